@@ -1,0 +1,3 @@
+from twistopt.cli import main
+
+raise SystemExit(main())
