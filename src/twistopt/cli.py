@@ -1,0 +1,88 @@
+"""Command-line interface: parse, build, call -- nothing else.
+
+``main(argv)`` is tested in-process. Bad input (config, flags, paths) prints one line
+on stderr and returns 2; a numerical failure prints one line and returns 1; no
+traceback reaches the user.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+
+from twistopt.config import ConfigError
+from twistopt.io.files import OutputError
+
+
+class UsageError(ValueError):
+    """A bad command-line argument."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, exit code 2, no usage dump
+        raise UsageError(f"{self.prog}: {message}")
+
+
+def _add_config_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("config", nargs="?", default=None,
+                   help="TOML config (default: configs/default.toml)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                   help="override a config value (repeatable)")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="twistopt", description="Hydrogel twisting-actuator analysis and design.")
+    sub = parser.add_subparsers(dest="command", parser_class=_Parser)
+
+    swell = sub.add_parser("swell", help="free swelling of the gel against temperature")
+    _add_config_args(swell)
+    swell.add_argument("--ph", type=float, nargs="+", default=None, help="bath pH value(s), 0..14")
+    swell.add_argument("--temperatures", default=None, metavar="START:STOP:COUNT",
+                       help="temperatures in K, e.g. 290:330:81")
+    swell.add_argument("--mixing", choices=("exact", "truncated"), default=None)
+    swell.add_argument("--branch", choices=("heating", "cooling"), default="heating")
+    swell.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    swell.add_argument("--plot", default=None, metavar="FILE.png", help="plot lambda/lambda0 against T")
+    swell.add_argument("--out", default=None, metavar="DIR", help="also write swell.json and the config here")
+    swell.set_defaults(handler="twistopt.commands.swell:run")
+    return parser
+
+
+def _dispatch(args) -> int:
+    import importlib
+
+    module, func = args.handler.split(":")
+    return getattr(importlib.import_module(module), func)(args)
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+        if args.command is None:
+            parser.print_help(sys.stderr)
+            return 2
+        return _dispatch(args)
+    except (ConfigError, OutputError, UsageError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    except ValueError as err:  # validation in constructors: still the user's input
+        print(f"error: {str(err).splitlines()[0] if str(err) else err.__class__.__name__}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("error: interrupted", file=sys.stderr)
+        return 130
+    except _numerical_failures() as err:
+        print(f"error: numerical failure: {str(err).splitlines()[0]}", file=sys.stderr)
+        return 1
+
+
+def _numerical_failures():
+    try:
+        from twistopt.solve.stepping import SolveFailure
+    except ImportError:  # the FE core may not be installed in a partial checkout
+        return (ArithmeticError,)
+    return (SolveFailure, ArithmeticError)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())

@@ -1,0 +1,285 @@
+"""Typed, frozen, validated run configuration.
+
+A config is a TOML file with the sections below; every key has a type, a default and
+an allowed range, declared once in the dataclass field metadata. Loading is strict:
+an unknown section or key, a wrong type or an out-of-range value raises ConfigError
+with one line naming the key, the value and what is allowed. ``--set
+section.key=value`` overrides are parsed as TOML literals and validated the same way.
+The resolved config (defaults filled in) is a plain dict via ``to_dict`` and is saved
+with every result.
+
+Parameters that MODEL.md marks as [assumed] (f, pKa, c_salt, Nv, v, the elastomer
+modulus) are entries here with MODEL.md's defaults.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping
+
+DEFAULT_CONFIG = Path(__file__).resolve().parents[2] / "configs" / "default.toml"
+
+
+class ConfigError(ValueError):
+    """A config value, key or file that cannot be used; the message is one line."""
+
+
+def _spec(default, *, lo=None, hi=None, lo_open=False, hi_open=False, choices=None,
+          optional=False, doc=""):
+    return field(default=default, metadata=dict(lo=lo, hi=hi, lo_open=lo_open,
+                                                 hi_open=hi_open, choices=choices,
+                                                 optional=optional, doc=doc))
+
+
+@dataclass(frozen=True)
+class Geometry:
+    polygon: int = _spec(4, lo=3, hi=8, doc="number of faces n of the gel core")
+    edge_um: float = _spec(200.0, lo=0.0, lo_open=True, hi=1e5, doc="core edge a [um]")
+    strip_aspect: float = _spec(1.0, lo=0.0, lo_open=True, hi=10.0, doc="strip b/c")
+    strip_fraction: float = _spec(0.5, lo=0.0, lo_open=True, hi=1.0, doc="strip c/a")
+    offset_um: float = _spec(0.0, lo=0.0, hi=1e5, doc="gap vertex-strip [um]")
+    length_mm: float = _spec(1.0, lo=0.0, lo_open=True, hi=1e3, doc="rod length L [mm]")
+    chirality: int = _spec(1, choices=(1, -1), doc="+1 paper pinwheel, -1 mirror image")
+
+
+@dataclass(frozen=True)
+class Material:
+    mixing: str = _spec("truncated", choices=("truncated", "exact"))
+    Nv: float = _spec(0.01, lo=0.0, lo_open=True, hi=10.0, doc="N v [-] (assumed)")
+    v_m3: float = _spec(1e-28, lo=0.0, lo_open=True, hi=1e-20, doc="water molecule volume [m^3] (assumed)")
+    A0: float = _spec(-12.947, lo=-1e3, hi=1e3)
+    B0: float = _spec(0.04496, lo=-10.0, hi=10.0, doc="[1/K]")
+    A1: float = _spec(17.92, lo=-1e3, hi=1e3)
+    B1: float = _spec(-0.0569, lo=-10.0, hi=10.0, doc="[1/K]")
+    f: float = _spec(0.05, lo=0.0, hi=1.0, doc="v x acid groups per dry volume (assumed)")
+    pKa: float = _spec(4.3, lo=0.0, hi=14.0, doc="acid pKa (assumed)")
+    c_salt_molar: float = _spec(1e-3, lo=0.0, lo_open=True, hi=10.0, doc="bath salt [mol/L] (assumed)")
+    elastomer_shear_ratio: float = _spec(1.0, lo=0.0, lo_open=True, hi=1e6,
+                                         doc="mu_e / NkT at 290 K (calibrated)")
+    elastomer_bulk_ratio: float = _spec(1e3, lo=10.0, hi=1e8, doc="kappa / mu_e of the elastomer penalty")
+
+
+@dataclass(frozen=True)
+class Load:
+    ph: float = _spec(2.0, lo=0.0, hi=14.0)
+    T_start_K: float = _spec(290.0, lo=0.0, lo_open=True, hi=1000.0)
+    T_end_K: float = _spec(320.0, lo=0.0, lo_open=True, hi=1000.0)
+    T_reference_K: float = _spec(290.0, lo=0.0, lo_open=True, hi=1000.0,
+                                 doc="T0 of the free-swollen reference state")
+    block_at_rad: float | None = _spec(None, lo=0.0, lo_open=True, hi=1e3, optional=True,
+                                       doc="block the free end once its twist reaches this angle")
+
+
+@dataclass(frozen=True)
+class Model:
+    kind: str = _spec("full3d", choices=("full3d", "reduced", "auto"))
+
+
+@dataclass(frozen=True)
+class Mesh:
+    refinement: int = _spec(2, lo=1, hi=12)
+
+
+@dataclass(frozen=True)
+class Solver:
+    linear: str = _spec("auto", choices=("auto", "pardiso", "scipy"))
+    rtol: float = _spec(1e-8, lo=0.0, lo_open=True, hi=1e-2, doc="residual / force scale")
+    max_newton: int = _spec(30, lo=1, hi=1000)
+    step_K: float = _spec(1.0, lo=0.0, lo_open=True, hi=100.0, doc="initial temperature step")
+    min_step_K: float = _spec(1e-4, lo=0.0, lo_open=True, hi=10.0)
+    max_step_K: float = _spec(2.0, lo=0.0, lo_open=True, hi=100.0)
+
+
+@dataclass(frozen=True)
+class Output:
+    fields: bool = _spec(False, doc="write VTU/XDMF fields")
+    plot: bool = _spec(True, doc="write PNG plots")
+
+
+@dataclass(frozen=True)
+class Swell:
+    temperatures: str = _spec("290:330:81", doc="START:STOP:COUNT in K")
+
+
+@dataclass(frozen=True)
+class Config:
+    geometry: Geometry = field(default_factory=Geometry)
+    material: Material = field(default_factory=Material)
+    load: Load = field(default_factory=Load)
+    model: Model = field(default_factory=Model)
+    mesh: Mesh = field(default_factory=Mesh)
+    solver: Solver = field(default_factory=Solver)
+    output: Output = field(default_factory=Output)
+    swell: Swell = field(default_factory=Swell)
+
+    def to_dict(self) -> dict:
+        return {s.name: {f.name: _plain(getattr(getattr(self, s.name), f.name))
+                         for f in dataclasses.fields(getattr(self, s.name))}
+                for s in dataclasses.fields(self)}
+
+    def replace(self, **sections) -> "Config":
+        return dataclasses.replace(self, **sections)
+
+
+SECTIONS = {f.name: f.default_factory for f in dataclasses.fields(Config)}
+
+
+def _plain(value):
+    return list(value) if isinstance(value, tuple) else value
+
+
+def _range_text(meta) -> str:
+    if meta["choices"] is not None:
+        return "one of " + ", ".join(repr(c) for c in meta["choices"])
+    parts = []
+    if meta["lo"] is not None:
+        parts.append(("> " if meta["lo_open"] else ">= ") + f"{meta['lo']:g}")
+    if meta["hi"] is not None:
+        parts.append(("< " if meta["hi_open"] else "<= ") + f"{meta['hi']:g}")
+    return " and ".join(parts) if parts else "any value"
+
+
+def _coerce(key: str, f: dataclasses.Field, value: Any):
+    """Check type and range of one value; return it in its canonical type."""
+    meta = f.metadata
+    typ = f.type if isinstance(f.type, str) else f.type.__name__
+    if value is None:
+        if meta["optional"]:
+            return None
+        raise ConfigError(f"config: {key} is required (allowed: {_range_text(meta)})")
+    if typ.startswith("tuple"):
+        items = value if isinstance(value, (list, tuple)) else [value]
+        try:
+            return tuple(float(v) for v in items if not isinstance(v, bool))
+        except (TypeError, ValueError):
+            raise ConfigError(f"config: {key} = {value!r} must be a list of numbers") from None
+    base = typ.split("|")[0].strip()
+    if base == "bool":
+        if not isinstance(value, bool):
+            raise ConfigError(f"config: {key} = {value!r} must be true or false")
+        return value
+    if base == "str":
+        if not isinstance(value, str):
+            raise ConfigError(f"config: {key} = {value!r} must be a string ({_range_text(meta)})")
+        out = value
+    elif base == "int":
+        if isinstance(value, bool) or not isinstance(value, int):
+            if isinstance(value, float) and value.is_integer():
+                value = int(value)
+            else:
+                raise ConfigError(f"config: {key} = {value!r} must be an integer ({_range_text(meta)})")
+        out = value
+    elif base == "float":
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"config: {key} = {value!r} must be a number ({_range_text(meta)})")
+        out = float(value)
+        if not math.isfinite(out):
+            raise ConfigError(f"config: {key} = {value!r} must be finite ({_range_text(meta)})")
+    else:  # pragma: no cover - a declaration error, not a user error
+        raise TypeError(f"unsupported config type {typ} for {key}")
+    if meta["choices"] is not None and out not in meta["choices"]:
+        raise ConfigError(f"config: {key} = {value!r} is not allowed (allowed: {_range_text(meta)})")
+    lo, hi = meta["lo"], meta["hi"]
+    if lo is not None and (out < lo or (meta["lo_open"] and out == lo)):
+        raise ConfigError(f"config: {key} = {value!r} is out of range (allowed: {_range_text(meta)})")
+    if hi is not None and (out > hi or (meta["hi_open"] and out == hi)):
+        raise ConfigError(f"config: {key} = {value!r} is out of range (allowed: {_range_text(meta)})")
+    return out
+
+
+def _build_section(name: str, values: Mapping[str, Any]):
+    cls = SECTIONS[name]
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    for key in values:
+        if key not in fields:
+            raise ConfigError(f"config: unknown key {name}.{key} (allowed keys: {', '.join(fields)})")
+    kwargs = {k: _coerce(f"{name}.{k}", fields[k], v) for k, v in values.items()}
+    return cls(**kwargs)
+
+
+def _check_consistency(cfg: Config) -> None:
+    g, ld, s = cfg.geometry, cfg.load, cfg.solver
+    strip_um = g.strip_fraction * g.edge_um
+    if g.offset_um + strip_um > g.edge_um * (1 + 1e-12):
+        raise ConfigError(
+            f"config: geometry.offset_um = {g.offset_um!r} is out of range "
+            f"(allowed: <= edge_um*(1-strip_fraction) = {g.edge_um - strip_um:g})")
+    if s.min_step_K > s.max_step_K:
+        raise ConfigError(f"config: solver.min_step_K = {s.min_step_K!r} is out of range "
+                          f"(allowed: <= solver.max_step_K = {s.max_step_K:g})")
+    if ld.T_end_K == ld.T_start_K:
+        raise ConfigError(f"config: load.T_end_K = {ld.T_end_K!r} must differ from load.T_start_K")
+    parse_range(cfg.swell.temperatures, key="swell.temperatures")
+
+
+def from_dict(data: Mapping[str, Any]) -> Config:
+    """Validate a nested mapping (as parsed from TOML) into a Config."""
+    if not isinstance(data, Mapping):
+        raise ConfigError("config: top level must be a table of sections")
+    sections = {}
+    for name, values in data.items():
+        if name not in SECTIONS:
+            raise ConfigError(f"config: unknown section [{name}] (allowed: {', '.join(SECTIONS)})")
+        if not isinstance(values, Mapping):
+            raise ConfigError(f"config: [{name}] must be a table, got {values!r}")
+        sections[name] = _build_section(name, values)
+    cfg = Config(**sections)
+    _check_consistency(cfg)
+    return cfg
+
+
+def _parse_literal(text: str):
+    try:
+        return tomllib.loads(f"x = {text}")["x"]
+    except tomllib.TOMLDecodeError:
+        return text  # a bare word is a string: --set model.kind=reduced
+
+
+def apply_overrides(data: dict, overrides: list[str] | tuple[str, ...]) -> dict:
+    """Apply ``section.key=value`` strings to a nested dict (a copy)."""
+    out = {k: dict(v) if isinstance(v, Mapping) else v for k, v in data.items()}
+    for item in overrides:
+        if "=" not in item or "." not in item.split("=", 1)[0]:
+            raise ConfigError(f"--set: {item!r} must look like section.key=value")
+        path, text = item.split("=", 1)
+        section, key = path.strip().split(".", 1)
+        out.setdefault(section, {})
+        if not isinstance(out[section], dict):
+            raise ConfigError(f"--set: {section} is not a section")
+        out[section][key.strip()] = _parse_literal(text.strip())
+    return out
+
+
+def load_config(path: str | Path | None = None, overrides=()) -> Config:
+    """Read a TOML config (the default one when path is None) and apply overrides."""
+    path = Path(path) if path is not None else DEFAULT_CONFIG
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        raise ConfigError(f"config: file {str(path)!r} does not exist") from None
+    except (IsADirectoryError, PermissionError, UnicodeDecodeError) as err:
+        raise ConfigError(f"config: cannot read {str(path)!r}: {err.__class__.__name__}") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise ConfigError(f"config: {path}: invalid TOML: {err}") from None
+    return from_dict(apply_overrides(data, list(overrides)))
+
+
+def parse_range(text: str, key: str = "--temperatures") -> tuple[float, float, int]:
+    """'START:STOP:COUNT' -> (start, stop, count) with count >= 1 and positive values."""
+    parts = str(text).split(":")
+    try:
+        if len(parts) != 3:
+            raise ValueError
+        start, stop, count = float(parts[0]), float(parts[1]), int(parts[2])
+    except ValueError:
+        raise ConfigError(f"{key}: {text!r} must be START:STOP:COUNT, e.g. 290:330:81") from None
+    if not (math.isfinite(start) and math.isfinite(stop)) or start <= 0 or stop <= 0:
+        raise ConfigError(f"{key}: {text!r} has a temperature <= 0 K (allowed: > 0)")
+    if not 1 <= count <= 100000:
+        raise ConfigError(f"{key}: count {count} is out of range (allowed: 1..100000)")
+    return start, stop, count
