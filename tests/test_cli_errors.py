@@ -1,0 +1,47 @@
+"""Bad input on the command line: one line on stderr, exit code 2, no traceback."""
+import pytest
+
+from twistopt.cli import main
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["swell", "--set", "geometry.polygon=2"], ["geometry.polygon", "2", ">= 3"]),
+    (["swell", "--set", "load.ph=15"], ["load.ph", "15"]),
+    (["swell", "--ph", "15"], ["--ph", "15", "0..14"]),
+    (["swell", "--ph", "-0.5"], ["--ph", "-0.5"]),
+    (["swell", "--temperatures", "290:330"], ["--temperatures", "START:STOP:COUNT"]),
+    (["swell", "--temperatures", "0:330:5"], ["--temperatures", "<= 0"]),
+    (["swell", "--mixing", "hong"], ["--mixing", "hong"]),
+    (["swell", "--ph", "abc"], ["--ph", "abc"]),
+    (["swell", "--plot", "out.txt"], ["--plot", "out.txt"]),
+    (["swell", "nonexistent.toml"], ["nonexistent.toml", "does not exist"]),
+    (["swell", "--set", "nonsense"], ["section.key=value"]),
+    (["swell", "--set", "model.kind=fem2d"], ["model.kind", "fem2d"]),
+    (["frobnicate"], ["frobnicate"]),
+])
+def test_bad_input_one_line_exit_2(argv, words, capsys):
+    code = main(argv)
+    captured = capsys.readouterr()
+    assert code == 2
+    err = captured.err.strip()
+    assert len(err.splitlines()) == 1, err
+    assert "Traceback" not in err
+    for w in words:
+        assert w in err, (w, err)
+    assert captured.out == ""
+
+
+def test_unknown_key_in_config_file(tmp_path, capsys):
+    cfg = tmp_path / "c.toml"
+    cfg.write_text("[geometry]\npolgon = 4\n")
+    assert main(["swell", str(cfg)]) == 2
+    err = capsys.readouterr().err
+    assert "geometry.polgon" in err and len(err.strip().splitlines()) == 1
+
+
+def test_unwritable_output_folder(tmp_path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    assert main(["swell", "--out", str(blocker / "sub")]) == 2
+    err = capsys.readouterr().err
+    assert "--out" in err and len(err.strip().splitlines()) == 1
