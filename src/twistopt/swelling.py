@@ -1,0 +1,393 @@
+"""Free (stress-free, homogeneous) swelling F = lam I of the gel (MODEL.md).
+
+Design:
+- g(lam, T, pH) = Nv (1/lam - 1/lam^3) + mu_mix(lam^-3, T) - v Pi_ion(lam^3)/kT is linear in
+  T, so the equilibrium curve T(lam) = -g(lam, 0)/(dg/dT) is explicit. Everything uses it:
+  1. T(lam) on a fixed log grid of lam in (lam_lo, lam_max]; lam_lo sits just above the
+     stretch where dg/dT = 0, below which T(lam) -> +inf on the collapsed side;
+  2. the extrema of T(lam) (sign changes of dT/dlam on the grid, refined by a bracketed
+     Newton solve of dT/dlam = 0) are inserted into the grid, so T(lam) is monotone
+     between consecutive nodes;
+  3. at a temperature T the heating branch is the LARGEST root of g(., T) and the cooling
+     branch the SMALLEST (both are stable: dg/dlam = -(dg/dT) T'(lam) > 0 there, and they
+     are exactly the branches followed by a monotone ramp through an S-shaped curve). The
+     nodes bracket the root, a safeguarded Newton solve on g finishes it.
+- A local maximum of T(lam) is the heating jump, a local minimum the cooling jump.
+- Derivatives: the root is returned through a custom JVP (implicit function theorem on g),
+  so d lam / d(T, pH, params) never goes through the iterations.
+- Failures are values inside jit (`SwellingSolution.ok`), RuntimeError at the edge (the
+  public functions, when called with concrete values). Stretches are from the DRY state.
+"""
+from __future__ import annotations
+
+from functools import partial
+from typing import NamedTuple, Optional, Tuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from twistopt.materials import gel
+from twistopt.materials.gel import GelParams
+
+LAM_MAX = 20.0  # top of the grid; at 290 K the default gel swells to lam ~ 3
+N_GRID = 600  # log grid nodes; extrema are refined, so this only has to resolve the shape
+NEWTON_ITERS = 60  # bracketed Newton; bisection alone would reach round-off in ~60
+MAX_EXTREMA = 4  # at most two loops of T(lam); the Afroze chi gives at most one
+RESIDUAL_TOL = 1e-10  # |g| accepted at a root; g's terms are O(1e-3 .. 1)
+BRANCHES = ("heating", "cooling")
+_T_PIVOT = 300.0  # T where g is evaluated to extrapolate its linear T-dependence [K]
+
+
+class SwellingSolution(NamedTuple):
+    """lam: stretch from dry [-]; residual: g at lam [-]; ok: bracket found and |g| small."""
+
+    lam: jax.Array
+    residual: jax.Array
+    ok: jax.Array
+
+
+def free_swelling_residual(lam, T, pH, p: GelParams, mixing: str):
+    """g(lam, T, pH) [-] (MODEL.md), lam from the dry state; g = 0 at free swelling."""
+    lam = jnp.asarray(lam, dtype=float)
+    J = lam**3
+    return (p.Nv * (1.0 / lam - 1.0 / J) + gel.mixing_chemical_potential(1.0 / J, T, p, mixing)
+            - gel.reduced_ionic_pressure(J, pH, p))
+
+
+def _residual_and_slope_in_T(lam, pH, p, mixing):
+    """(g at T_PIVOT, dg/dT) [-, 1/K]; dg/dT by autodiff (exact: g is linear in T)."""
+    T = jnp.full_like(jnp.asarray(lam, dtype=float), _T_PIVOT)
+    return jax.jvp(lambda t: free_swelling_residual(lam, t, pH, p, mixing), (T,),
+                   (jnp.ones_like(T),))
+
+
+def curve_temperature(lam, pH, p: GelParams, mixing: str):
+    """T(lam) [K], the temperature at which F = lam I is a free-swelling state.
+
+    Exact because g is linear in T (one Newton step from T_PIVOT); meaningful where
+    dg/dT > 0, i.e. lam > lower_stretch(p).
+    """
+    g0, b = _residual_and_slope_in_T(lam, pH, p, mixing)
+    return _T_PIVOT - g0 / b
+
+
+def lower_stretch(p: GelParams):
+    """Lower end of the swelling domain [-]: just above max(1, lam_b), where dg/dT(lam_b) = 0.
+
+    dg/dT = phi^2 (B0 - B1 + 2 B1 phi) for both mixing forms (the T-coefficient of
+    mu_mix); with B1 < 0 it changes sign at phi* = (B1 - B0)/(2 B1), lam_b = phi*^(-1/3).
+    """
+    B1_safe = jnp.where(p.B1 < 0.0, p.B1, -1.0)
+    phi_star = (B1_safe - p.B0) / (2.0 * B1_safe)
+    has_zero = (p.B1 < 0.0) & (phi_star > 0.0) & (phi_star < 1.0)
+    lam_b = jnp.where(has_zero, jnp.clip(phi_star, 1e-3, 1.0) ** (-1.0 / 3.0), 1.0)
+    return lam_b * (1.0 + 1e-7)
+
+
+# ----------------------------------------------------------------------------- root finding
+def _bracketed_root(fun, lo, hi, iters: int = NEWTON_ITERS):
+    """Root of scalar `fun` in [lo, hi], fun(lo) and fun(hi) of opposite signs (or zero).
+
+    Newton with the derivative by autodiff; a bisection step whenever Newton would leave
+    the bracket or fails to halve the previous step (rtsafe). Fixed iteration count.
+    """
+    f_lo = fun(lo)
+    a = jnp.where(f_lo <= 0.0, lo, hi)  # fun(a) <= 0 <= fun(b)
+    b = jnp.where(f_lo <= 0.0, hi, lo)
+
+    def body(_, carry):
+        a, b, x, dx_old = carry
+        fx, dfx = jax.value_and_grad(fun)(x)
+        a = jnp.where(fx <= 0.0, x, a)
+        b = jnp.where(fx > 0.0, x, b)
+        step = fx / dfx
+        x_newton = x - step
+        newton_ok = (jnp.isfinite(x_newton) & ((x_newton - a) * (x_newton - b) < 0.0)
+                     & (jnp.abs(step) < 0.5 * dx_old))
+        x_new = jnp.where(newton_ok, x_newton, 0.5 * (a + b))
+        x_new = jnp.where(fx == 0.0, x, x_new)  # an exact root stays put
+        dx = jnp.where(newton_ok, jnp.abs(step), 0.5 * jnp.abs(b - a))
+        return a, b, x_new, dx
+
+    x0 = 0.5 * (lo + hi)
+    _, _, x, _ = jax.lax.fori_loop(0, iters, body, (a, b, x0, jnp.abs(hi - lo)))
+    return x
+
+
+class _Curve(NamedTuple):
+    """T(lam) sampled for one pH: grid nodes with the refined extrema inserted."""
+
+    lam: jax.Array  # (N_GRID + MAX_EXTREMA,) sorted nodes [-]
+    T: jax.Array  # T(lam) at the nodes [K]
+    grid_lam: jax.Array  # (N_GRID,) the plain log grid [-]
+    grid_dT: jax.Array  # dT/dlam on it [K]
+    ext_lam: jax.Array  # (MAX_EXTREMA,) refined extrema (padding: grid_lam[0]) [-]
+    ext_kind: jax.Array  # +1 local max, -1 local min, 0 padding
+    ok: jax.Array  # dg/dT > 0 on the whole grid, all finite, extrema not truncated
+
+
+def _build_curve(pH, p, mixing, n_grid, lam_max) -> _Curve:
+    T_of = lambda l: curve_temperature(l, pH, p, mixing)  # noqa: E731
+    dT_of = jax.grad(T_of)
+    lam = jnp.exp(jnp.linspace(jnp.log(lower_stretch(p)), jnp.log(lam_max), n_grid))
+    lam = jax.lax.stop_gradient(lam)
+    _, slope = _residual_and_slope_in_T(lam, pH, p, mixing)
+    T = T_of(lam)
+    dT = jax.vmap(dT_of)(lam)
+    rising = dT > 0.0
+    change = rising[:-1] != rising[1:]
+    n_change = jnp.sum(change)
+    idx = jnp.nonzero(change, size=MAX_EXTREMA, fill_value=0)[0]
+    valid = jnp.arange(MAX_EXTREMA) < n_change
+    ext = jax.vmap(lambda a, b: _bracketed_root(dT_of, a, b))(lam[idx], lam[idx + 1])
+    ext = jax.lax.stop_gradient(jnp.where(valid, ext, lam[0]))
+    kind = jnp.where(valid, jnp.where(rising[idx], 1, -1), 0)
+    nodes = jnp.concatenate([lam, ext])
+    order = jnp.argsort(nodes)
+    T_nodes = jnp.concatenate([T, T_of(ext)])[order]
+    ok = jnp.all(slope > 0.0) & jnp.all(jnp.isfinite(T)) & (n_change <= MAX_EXTREMA)
+    return _Curve(nodes[order], T_nodes, lam, dT, ext, kind, ok)
+
+
+def _root_on_curve(curve: _Curve, T, pH, p, mixing, branch) -> SwellingSolution:
+    """Largest (heating) or smallest (cooling) root of g(., T); no derivative attached."""
+    lam, Tn = curve.lam, curve.T
+    brackets = ((Tn[:-1] - T) * (Tn[1:] - T) <= 0.0) & (lam[1:] > lam[:-1])
+    n = brackets.shape[0]
+    if branch == "heating":
+        k = n - 1 - jnp.argmax(brackets[::-1])
+    else:
+        k = jnp.argmax(brackets)
+    g = lambda l: free_swelling_residual(l, T, pH, p, mixing)  # noqa: E731
+    root = jax.lax.stop_gradient(_bracketed_root(g, lam[k], lam[k + 1]))
+    res = g(root)
+    ok = curve.ok & jnp.any(brackets) & (jnp.abs(res) <= RESIDUAL_TOL)
+    return SwellingSolution(root, res, ok)
+
+
+@partial(jax.custom_jvp, nondiff_argnums=(0,))
+def _implicit_stretch(mixing, lam, T, pH, p):
+    return lam
+
+
+@_implicit_stretch.defjvp
+def _implicit_stretch_jvp(mixing, primals, tangents):
+    # g(lam(theta), theta) = 0  =>  dlam = -(dg/dtheta . dtheta) / (dg/dlam). `lam` passes
+    # through the custom function again so that second derivatives are implicit too.
+    lam, T, pH, p = primals
+    _, dT, dpH, dp = tangents
+    lam = _implicit_stretch(mixing, lam, T, pH, p)
+    _, dg_dlam = jax.jvp(lambda l: free_swelling_residual(l, T, pH, p, mixing), (lam,),
+                         (jnp.ones_like(lam),))
+    _, dg = jax.jvp(lambda t, h, q: free_swelling_residual(lam, t, h, q, mixing),
+                    (T, pH, p), (dT, dpH, dp))
+    return lam, -dg / dg_dlam
+
+
+def _check_branch(branch):
+    if branch not in BRANCHES:
+        raise ValueError(f"branch = {branch!r} is not allowed; allowed: {list(BRANCHES)}")
+
+
+@partial(jax.jit, static_argnames=("mixing", "branch", "n_grid", "lam_max"))
+def solve_free_swelling(T, pH, p: GelParams, mixing: str, branch: str = "heating", *,
+                        n_grid: int = N_GRID, lam_max: float = LAM_MAX) -> SwellingSolution:
+    """Free-swelling stretch on `branch` at temperatures T [K] and pH (broadcast together).
+
+    jit/vmap-able; failures are `ok == False` values (no exception). lam is differentiable
+    w.r.t. T, pH and params (implicit), residual and ok are not.
+    """
+    gel.check_mixing(mixing)
+    _check_branch(branch)
+    T = jnp.asarray(T, dtype=float)
+    pH = jnp.asarray(pH, dtype=float)
+    Tb, pHb = jnp.broadcast_arrays(T, pH)
+    Ts = jax.lax.stop_gradient(Tb).ravel()
+    if pH.ndim == 0:  # one curve for all temperatures
+        curve = _build_curve(jax.lax.stop_gradient(pH), p, mixing, n_grid, lam_max)
+        sol = jax.vmap(lambda t: _root_on_curve(curve, t, pH, p, mixing, branch))(Ts)
+    else:
+        def one(t, h):
+            return _root_on_curve(_build_curve(h, p, mixing, n_grid, lam_max), t, h, p,
+                                  mixing, branch)
+        sol = jax.vmap(one)(Ts, jax.lax.stop_gradient(pHb).ravel())
+    sol = jax.tree_util.tree_map(lambda x: x.reshape(Tb.shape), sol)
+    lam = _implicit_stretch(mixing, jax.lax.stop_gradient(sol.lam), Tb, pHb, p)
+    return SwellingSolution(lam, sol.residual, sol.ok)
+
+
+def _raise_if_failed(sol: SwellingSolution, T, pH, what: str, lam_max: float):
+    """RuntimeError with the first failing point, if the solution is concrete and failed."""
+    if gel._is_traced(sol):
+        return
+    ok = np.asarray(sol.ok)
+    if ok.all():
+        return
+    Tb, pHb = np.broadcast_arrays(np.asarray(T, float), np.asarray(pH, float))
+    i = np.flatnonzero(~ok.ravel())[0]
+    raise RuntimeError(
+        f"{what}: no free-swelling root found at T = {Tb.ravel()[i]:g} K, pH = "
+        f"{pHb.ravel()[i]:g} ({(~ok).sum()} of {ok.size} points failed; residual g = "
+        f"{np.asarray(sol.residual).ravel()[i]:.3g}, tolerance {RESIDUAL_TOL:g}); tried: "
+        f"bracketing on a log grid of lam in (lower_stretch, {lam_max:g}] plus safeguarded "
+        f"Newton. The root may lie beyond lam_max or dg/dT may be <= 0 for these params.")
+
+
+def _validate(T, pH, p, mixing, branch):
+    gel.check_temperature(T)
+    gel.check_ph(pH)
+    gel.check_mixing(mixing)
+    _check_branch(branch)
+    if not isinstance(p, GelParams):
+        raise ValueError(f"p must be a GelParams, got {type(p).__name__}")
+    p.validate()
+
+
+def swelling_curve(temperatures, pH, p: GelParams, mixing: str, branch: str = "heating", *,
+                   n_grid: int = N_GRID, lam_max: float = LAM_MAX):
+    """Stretches from dry [-] on the heating or cooling branch; temperatures [K] and pH
+    broadcast together. Differentiable w.r.t. params where the branch is smooth.
+
+    Heating starts swollen and stays on the swollen branch until it ceases to exist (the
+    local maximum of T(lam)), then it is on the collapsed one; cooling the reverse.
+    Raises ValueError for bad input, RuntimeError if no root is found (concrete inputs).
+    """
+    _validate(temperatures, pH, p, mixing, branch)
+    sol = solve_free_swelling(temperatures, pH, p, mixing, branch, n_grid=n_grid,
+                              lam_max=lam_max)
+    _raise_if_failed(sol, temperatures, pH, "swelling_curve", lam_max)
+    return sol.lam
+
+
+def reference_stretch(T0, pH, p: GelParams, mixing: str, *, branch: str = "heating",
+                      n_grid: int = N_GRID, lam_max: float = LAM_MAX):
+    """lam0 [-]: the stable free-swelling stretch at (T0 [K], pH), from the dry state.
+
+    The swollen (heating-branch) root by default; below the cooling jump (e.g. at 290 K)
+    it is the only root. Differentiable w.r.t. T0, pH and params (implicit).
+    """
+    return swelling_curve(T0, pH, p, mixing, branch, n_grid=n_grid, lam_max=lam_max)
+
+
+# ----------------------------------------------------------------------------- transitions
+class TransitionArrays(NamedTuple):
+    """Transition data for one pH as arrays (jit/vmap-able). NaN marks 'not applicable'
+    (jumps and equal-energy for a continuous transition, steepest for a discontinuous one).
+
+    heating_jump_lam: (before, after) stretches at the heating jump; same for cooling.
+    """
+
+    discontinuous: jax.Array
+    heating_jump_K: jax.Array
+    cooling_jump_K: jax.Array
+    equal_energy_K: jax.Array
+    steepest_K: jax.Array
+    heating_jump_lam: jax.Array
+    cooling_jump_lam: jax.Array
+    ok: jax.Array
+
+
+class Transitions(NamedTuple):
+    """Volume phase transition at one pH. Temperatures in K; None where not applicable.
+
+    kind: "discontinuous" (T(lam) has a local max and min) or "continuous".
+    heating_jump_K / cooling_jump_K: local max / min of T(lam); equal_energy_K: swollen and
+    collapsed free-swelling states have equal W(lam I) per dry volume (between the two);
+    steepest_K: where |d lam/dT| is largest (continuous only); *_lam: (before, after).
+    """
+
+    kind: str
+    heating_jump_K: Optional[float]
+    cooling_jump_K: Optional[float]
+    equal_energy_K: Optional[float]
+    steepest_K: Optional[float]
+    heating_jump_lam: Optional[Tuple[float, float]]
+    cooling_jump_lam: Optional[Tuple[float, float]]
+
+
+def _free_energy(lam, T, pH, p, mixing):
+    """W(lam I) / (kT/v) [-]: free-swelling free energy per dry volume, dimensionless."""
+    F = lam * jnp.eye(3)
+    return gel.dry_energy(F, T, pH, p, mixing) / (gel.BOLTZMANN * T / p.v)
+
+
+@partial(jax.jit, static_argnames=("mixing", "n_grid", "lam_max"))
+def transition_temperatures(pH, p: GelParams, mixing: str, *, n_grid: int = N_GRID,
+                            lam_max: float = LAM_MAX) -> TransitionArrays:
+    """Transitions at one (scalar) pH as a TransitionArrays; vmap it over pH.
+
+    The jump temperatures are differentiable w.r.t. params (envelope theorem: T'(lam) = 0
+    there); the equal-energy and steepest temperatures are returned without derivatives.
+    """
+    gel.check_mixing(mixing)
+    pH = jnp.asarray(pH, dtype=float)
+    curve = _build_curve(jax.lax.stop_gradient(pH), p, mixing, n_grid, lam_max)
+    T_of = lambda l: curve_temperature(l, pH, p, mixing)  # noqa: E731
+    is_max, is_min = curve.ext_kind == 1, curve.ext_kind == -1
+    discontinuous = jnp.any(is_max) & jnp.any(is_min)
+    lam_heat = curve.ext_lam[jnp.argmax(jnp.where(is_max, curve.ext_lam, -jnp.inf))]
+    lam_cool = curve.ext_lam[jnp.argmin(jnp.where(is_min, curve.ext_lam, jnp.inf))]
+    T_heat, T_cool = T_of(lam_heat), T_of(lam_cool)
+    sg = jax.lax.stop_gradient
+
+    def root(T, branch):
+        return _root_on_curve(curve, sg(T), sg(pH), sg(p), mixing, branch)
+
+    after_heat, after_cool = root(T_heat, "cooling"), root(T_cool, "heating")
+
+    def delta_w(T):
+        # the roots carry no derivative, so d/dT is the envelope dW/dT at fixed lam
+        lam_s, lam_c = root(T, "heating").lam, root(T, "cooling").lam
+        return (_free_energy(lam_s, T, sg(pH), sg(p), mixing)
+                - _free_energy(lam_c, T, sg(pH), sg(p), mixing))
+
+    lo, hi = sg(T_cool), sg(T_heat)
+    lo, hi = jnp.where(discontinuous, lo, 300.0), jnp.where(discontinuous, hi, 301.0)
+    T_eq = _bracketed_root(delta_w, lo, hi)
+    eq_ok = (delta_w(lo) <= 0.0) & (delta_w(hi) >= 0.0)
+
+    # steepest point (continuous): the maximum of T'(lam) < 0, a root of T''(lam)
+    dT = curve.grid_dT
+    i = jnp.clip(jnp.argmax(dT[1:-1]) + 1, 1, dT.shape[0] - 2)
+    lam_a, lam_b = curve.grid_lam[i - 1], curve.grid_lam[i + 1]
+    d2T = jax.grad(jax.grad(T_of))
+    lam_s = _bracketed_root(d2T, lam_a, lam_b)
+    steep_ok = (d2T(lam_a) >= 0.0) & (d2T(lam_b) <= 0.0)
+    T_steep = sg(T_of(lam_s))
+
+    nan = jnp.nan
+    ok = curve.ok & jnp.where(discontinuous, after_heat.ok & after_cool.ok & eq_ok, steep_ok)
+    return TransitionArrays(
+        discontinuous=discontinuous,
+        heating_jump_K=jnp.where(discontinuous, T_heat, nan),
+        cooling_jump_K=jnp.where(discontinuous, T_cool, nan),
+        equal_energy_K=jnp.where(discontinuous, sg(T_eq), nan),
+        steepest_K=jnp.where(discontinuous, nan, T_steep),
+        heating_jump_lam=jnp.where(discontinuous, jnp.stack([lam_heat, after_heat.lam]), nan),
+        cooling_jump_lam=jnp.where(discontinuous, jnp.stack([lam_cool, after_cool.lam]), nan),
+        ok=ok)
+
+
+def transitions(pH, p: GelParams, mixing: str, *, n_grid: int = N_GRID,
+                lam_max: float = LAM_MAX) -> Transitions:
+    """The volume phase transition at one pH (Python values; None where not applicable).
+
+    Raises ValueError for bad input, RuntimeError if the curve could not be analysed.
+    """
+    _validate(300.0, pH, p, mixing, "heating")
+    if np.ndim(pH) != 0:
+        raise ValueError(f"pH must be a scalar here (got shape {np.shape(pH)}); "
+                         "vmap transition_temperatures over pH instead")
+    t = jax.device_get(transition_temperatures(pH, p, mixing, n_grid=n_grid, lam_max=lam_max))
+    if not bool(t.ok):
+        raise RuntimeError(
+            f"transitions: could not analyse T(lam) at pH = {float(pH):g} (discontinuous = "
+            f"{bool(t.discontinuous)}); tried: extrema of T(lam) on a log grid of lam in "
+            f"(lower_stretch, {lam_max:g}], {n_grid} nodes, refined by bracketed Newton.")
+    if bool(t.discontinuous):
+        return Transitions("discontinuous", float(t.heating_jump_K), float(t.cooling_jump_K),
+                           float(t.equal_energy_K), None,
+                           tuple(float(x) for x in t.heating_jump_lam),
+                           tuple(float(x) for x in t.cooling_jump_lam))
+    return Transitions("continuous", None, None, None, float(t.steepest_K), None, None)
