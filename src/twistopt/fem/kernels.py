@@ -1,0 +1,100 @@
+"""Element kernels: energy and tangent of one element group.
+
+Design: kernels are written for one quadrature point (W(F, mat)) and lifted
+over [ne, nq] with vmap.  The energy is the primary object; the residual is
+its gradient (taken by the caller with jax.grad).  The element tangent is not
+a dense Hessian of the element energy: per Gauss point the material tangent
+A = d2W/dF2 (3x3x3x3, jax.hessian of the point energy) is contracted with the
+shape gradients, K_e[a i, b k] = sum_q dV_q dN_a/dX_J A_iJkL dN_b/dX_L, one
+side first.  Mean dilatation adds U''(theta) V_e g g^T and folds
+U'(theta) d2J/dF2 into A, with g = d theta / d u_e.
+"""
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from .groups import ElementGroup
+from .hex8 import element_geometry
+from .kinematics import cofactor3, det3
+
+_EYE = jnp.eye(3)
+
+
+def _points(fn):
+    """Lift fn(F, mat) from one point to [ne, nq] points (mat broadcast)."""
+    return jax.vmap(jax.vmap(fn, (0, None)), (0, None))
+
+
+def deformation_gradients(u, X, conn):
+    """F at all Gauss points: u, X [nnodes, 3], conn [ne, 8] -> (F [ne, nq, 3, 3], dNdX, dV)."""
+    dNdX, dV = element_geometry(X, conn)
+    F = _EYE + jnp.einsum("eai,eqaJ->eqiJ", u[conn], dNdX)
+    return F, dNdX, dV
+
+
+def _mean_dilatation(F, dV):
+    """theta_e = (1/V_e) sum_q dV_q J_q; returns (theta [ne], V_e [ne], J [ne, nq])."""
+    J = det3(F)
+    Ve = dV.sum(axis=1)
+    return (dV * J).sum(axis=1) / Ve, Ve, J
+
+
+def group_energy(group: ElementGroup, u, X, mat, conn):
+    """Stored energy of one group (J): scalar."""
+    F, _, dV = deformation_gradients(u, X, conn)
+    e = jnp.sum(dV * _points(group.energy)(F, mat))
+    if group.formulation == "mean_dilatation":
+        theta, Ve, _ = _mean_dilatation(F, dV)
+        e = e + jnp.sum(Ve * jax.vmap(group.volumetric, (0, None))(theta, mat))
+    return e
+
+
+def group_element_energies(group: ElementGroup, u, X, mat, conn):
+    """Per-element stored energy [ne] (J), e.g. for post-processing."""
+    F, _, dV = deformation_gradients(u, X, conn)
+    e = jnp.sum(dV * _points(group.energy)(F, mat), axis=1)
+    if group.formulation == "mean_dilatation":
+        theta, Ve, _ = _mean_dilatation(F, dV)
+        e = e + Ve * jax.vmap(group.volumetric, (0, None))(theta, mat)
+    return e
+
+
+def _contract(dNdX, dV, A):
+    """K[e,a,i,b,k] = sum_q dV dN_aJ A_iJkL dN_bL for dNdX [ne,nq,8,3], A [ne,nq,3,3,3,3].
+
+    One side first, t[e,q,a,i,k,L] = sum_J dV dN_aJ A_iJkL, then the other.
+    Both contractions are unrolled into broadcast multiply-adds: XLA fuses
+    them into loops that run ~3x faster on CPU than einsum's batched tiny
+    dot_generals (measured in benchmarks/assembly_throughput.py).
+    """
+    # The barrier materialises the inputs: otherwise XLA fuses the (costly)
+    # material tangent into every one of the unrolled loops and recomputes it.
+    dNdX, dV, A = jax.lax.optimization_barrier((dNdX, dV, A))
+    dw = dNdX * dV[..., None, None]
+    t = sum(dw[:, :, :, None, None, None, J] * A[:, :, None, :, J, :, :] for J in range(3))
+    nq = dNdX.shape[1]
+    return sum(t[:, q, :, :, None, :, L] * dNdX[:, q, None, None, :, None, L]
+               for q in range(nq) for L in range(3))
+
+
+def group_tangents(group: ElementGroup, u, X, mat, conn):
+    """Element stiffness matrices [ne, 24, 24] (N/m), local dof = 3*a + i."""
+    F, dNdX, dV = deformation_gradients(u, X, conn)
+    A = _points(jax.hessian(group.energy))(F, mat)               # [ne, nq, 3,3,3,3]
+    g = None
+    if group.formulation == "mean_dilatation":
+        theta, Ve, _ = _mean_dilatation(F, dV)
+        dU = jax.vmap(jax.grad(group.volumetric), (0, None))(theta, mat)
+        d2U = jax.vmap(jax.grad(jax.grad(group.volumetric)), (0, None))(theta, mat)
+        dJ = cofactor3(F)                                             # [ne, nq, 3, 3]
+        d2J = jax.vmap(jax.vmap(jax.hessian(det3)))(F)                # [ne, nq, 3,3,3,3]
+        A = A + dU[:, None, None, None, None, None] * d2J
+        # g_{a i} = d theta / d u_{a i} = (1/V_e) sum_q dV_q dJ/dF_iJ dN_a/dX_J
+        g = jnp.einsum("eqaJ,eqiJ->eai", dNdX * dV[..., None, None], dJ) / Ve[:, None, None]
+    ne = F.shape[0]
+    K = _contract(dNdX, dV, A).reshape(ne, 24, 24)
+    if g is not None:
+        g = g.reshape(ne, 24)
+        K = K + (Ve * d2U)[:, None, None] * g[:, :, None] * g[:, None, :]
+    return K

@@ -1,0 +1,162 @@
+"""Newton's method on an energy, with an Armijo line search and a shift fallback.
+
+Design: works on callables of a flat state x [n] only --
+``energy(x) -> float`` and ``residual_and_tangent(x) -> (r [n], K data)``,
+r = dE/dx, K data on the pattern of an analysed linear solver (solve.linear),
+optionally a cheaper ``residual(x) -> r`` for the convergence check (then the
+tangent is assembled only when another step is needed).  Each iteration:
+stop if ||r|| <= max(rtol * force_scale, atol); factor K, dx = -K^{-1} r; if dx is not a descent direction (K
+indefinite), shift the diagonal, K + sigma I, until it is; backtrack on the
+energy until Armijo holds, rejecting non-finite energies (inverted elements).
+Failures are returned as values (converged=False, message, history), never
+raised and never NaN.  The last factor is returned so that callers (load
+stepping predictors, adjoints) can reuse it; it belongs to the last
+iterate before x, not to x itself (factor_at_x says which).
+"""
+from __future__ import annotations
+
+import time
+from typing import Any, Callable, NamedTuple, Optional
+
+import numpy as np
+
+INDEFINITE_POLICIES = ("shift", "positive", "none")
+
+
+class NewtonResult(NamedTuple):
+    """Outcome of `newton`.
+
+    x: final state [n]; converged: bool; iterations: Newton steps taken;
+    residual_history: ||r|| at every iterate (list of floats, first = x0);
+    energy: E(x); negative_eigenvalues: of the last factored tangent (None if
+    unknown or none factored); message: one line saying what happened;
+    factor: last factor (or None); factor_at_x: True if factor is K(x);
+    shifted_steps: steps that used the diagonal-shift fallback;
+    timings: seconds spent in "residual", "assembly" (residual and tangent),
+    "factor", "solve", "energy".
+    """
+    x: np.ndarray
+    converged: bool
+    iterations: int
+    residual_history: list
+    energy: float
+    negative_eigenvalues: Optional[int]
+    message: str
+    factor: Any = None
+    factor_at_x: bool = False
+    shifted_steps: int = 0
+    timings: dict = {}
+
+
+def _timed(timings, key, fn, *args):
+    t0 = time.perf_counter()
+    out = fn(*args)
+    timings[key] = timings.get(key, 0.0) + time.perf_counter() - t0
+    return out
+
+
+def newton(energy: Callable, residual_and_tangent: Callable, solver, x0, *,
+           residual: Optional[Callable] = None,
+           rtol: float = 1e-8, atol: float = 0.0, force_scale: Optional[float] = None,
+           max_iter: int = 30, max_backtracks: int = 30, armijo: float = 1e-4,
+           indefinite: str = "shift", max_shifts: int = 12) -> NewtonResult:
+    """Minimise energy(x) from x0 by Newton's method.
+
+    solver: an analysed linear solver (solve.linear.analyse) for K's pattern.
+    residual: optional cheap r(x) used for the convergence check.
+    force_scale: N; converged when ||r|| <= max(rtol * force_scale, atol);
+        None means ||r(x0)||.
+    indefinite: "shift" shifts K only when dx is not a descent direction;
+        "positive" also whenever the factor reports negative eigenvalues (pure
+        minimisation, e.g. to leave an unstable branch); "none" never (the step
+        then fails if it is not a descent direction).
+    """
+    if indefinite not in INDEFINITE_POLICIES:
+        raise ValueError(f"indefinite must be one of {INDEFINITE_POLICIES}, got {indefinite!r}")
+    if not (rtol >= 0 and atol >= 0 and (rtol > 0 or atol > 0)):
+        raise ValueError(f"rtol, atol must be >= 0 and not both 0, got {rtol}, {atol}")
+    if max_iter < 0:
+        raise ValueError(f"max_iter must be >= 0, got {max_iter}")
+    timings: dict = {}
+    x = np.array(x0, dtype=np.float64)
+    E = float(_timed(timings, "energy", energy, x))
+    hist: list = []
+    factor, neg, shifted = None, None, 0
+
+    def result(converged, msg, at_x=False):
+        return NewtonResult(x, converged, len(hist) - 1 if hist else 0, hist, E, neg, msg,
+                            factor, at_x, shifted, timings)
+
+    if not np.isfinite(E):
+        return result(False, f"initial state has non-finite energy {E} (inverted elements?)")
+    scale = None if force_scale is None else float(force_scale)
+    for it in range(max_iter + 1):
+        data = None
+        if residual is not None:
+            r = _timed(timings, "residual", lambda: np.asarray(residual(x)))
+        else:
+            r, data = _timed(timings, "assembly",
+                             lambda: tuple(map(np.asarray, residual_and_tangent(x))))
+        rn = float(np.linalg.norm(r))
+        hist.append(rn)
+        if not np.isfinite(rn):
+            return result(False, f"non-finite residual at iteration {it}")
+        if scale is None:
+            scale = rn
+        tol = max(rtol * scale, atol)
+        if rn <= tol:
+            return result(True, f"converged in {it} iterations: |r| = {rn:.3e} <= {tol:.3e}")
+        if it == max_iter:
+            break
+        if data is None:
+            r, data = _timed(timings, "assembly",
+                             lambda: tuple(map(np.asarray, residual_and_tangent(x))))
+        try:
+            factor = _timed(timings, "factor", solver.factor, data)
+            neg = factor.negative_eigenvalues
+            dx = -_timed(timings, "solve", factor.solve, r)
+        except Exception as err:          # report, do not swallow: it ends Newton
+            return result(False, f"linear solve failed at iteration {it}: {err}")
+        slope = float(r @ dx)
+        want_shift = not (np.isfinite(slope) and slope < 0) or (
+            indefinite == "positive" and neg is not None and neg > 0)
+        if want_shift and indefinite != "none":
+            dmax = float(np.max(np.abs(data[solver.diagonal]))) or 1.0
+            sigma = 1e-6 * dmax
+            for _ in range(max_shifts):
+                shifted_data = data.copy()
+                shifted_data[solver.diagonal] += sigma
+                try:
+                    factor = _timed(timings, "factor", solver.factor, shifted_data)
+                    neg = factor.negative_eigenvalues
+                    dx = -_timed(timings, "solve", factor.solve, r)
+                    slope = float(r @ dx)
+                except Exception:
+                    slope = np.nan
+                if np.isfinite(slope) and slope < 0 and not (
+                        indefinite == "positive" and neg is not None and neg > 0):
+                    break
+                sigma *= 10.0
+            else:
+                return result(False, f"iteration {it}: no descent direction after {max_shifts} "
+                                     f"diagonal shifts up to {sigma / 10:.3e}")
+            shifted += 1
+        elif want_shift:
+            return result(False, f"iteration {it}: Newton step is not a descent direction "
+                                 f"(r.dx = {slope:.3e}, negative eigenvalues: {neg})")
+        alpha, tried = 1.0, []
+        round_off = 16 * np.finfo(float).eps * abs(E)
+        for _ in range(max_backtracks):
+            xt = x + alpha * dx
+            Et = float(_timed(timings, "energy", energy, xt))
+            tried.append(Et)
+            if np.isfinite(Et) and Et <= E + armijo * alpha * slope + round_off:
+                break
+            alpha *= 0.5
+        else:
+            return result(False, f"line search failed at iteration {it}: no finite energy "
+                                 f"decrease after {max_backtracks} backtracks (E = {E:.6e}, "
+                                 f"r.dx = {slope:.3e}, last trial E = {tried[-1]})")
+        x, E = xt, Et
+    return result(False, f"not converged after {max_iter} iterations: |r| = {hist[-1]:.3e} > "
+                         f"{max(rtol * scale, atol):.3e}")

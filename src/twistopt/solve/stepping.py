@@ -1,0 +1,176 @@
+"""Adaptive load stepping over a scalar load parameter, with a tangent predictor.
+
+Design: generic over callables.  An `EquilibriumProblem` bundles
+``energy(x, q)``, ``residual(x, q)``, ``residual_and_tangent(x, q)`` (JAX
+functions of the state x [n] and a load PyTree q) and ``load(lam) -> q``
+(lam: temperature, angle, pH, ...).  `load_path` walks lam from lam0 to lam1:
+predict, solve with `newton`, grow the step after easy solves, cut it on
+failure, and raise `SolveFailure` below the step floor.
+
+Predictor "tangent" (default): the linearised step to the new load,
+    K(x) dx = -(r(x, q) + dr/dq(x, q) . (q_new - q)),
+with dr/dq . dq a JAX JVP (for moved Dirichlet values this is exactly
+K_fp du_p; for a temperature step it is dr/dT dT), reusing the last Newton
+factor.  Without it the first iterate of a large boundary rotation inverts
+the elements under the face.  "secant" extrapolates the last two converged
+states; "none" starts from the last state.
+"""
+from __future__ import annotations
+
+import math
+import time
+from typing import Any, Callable, NamedTuple, Optional
+
+import numpy as np
+import jax
+
+from .newton import NewtonResult, newton
+
+PREDICTORS = ("tangent", "secant", "none")
+
+
+class SolveFailure(RuntimeError):
+    """Load stepping gave up.  Carries load, step, residual_history, tried."""
+
+    def __init__(self, message, *, load, step, residual_history, tried):
+        super().__init__(message)
+        self.load, self.step = load, step
+        self.residual_history, self.tried = residual_history, tried
+
+
+class EquilibriumProblem(NamedTuple):
+    """Callables of one equilibrium problem (build with `equilibrium_problem`)."""
+    energy: Callable
+    residual: Callable
+    residual_and_tangent: Callable
+    load: Callable
+    linearised_residual: Callable   # (x, q, dq) -> r(x, q) + dr/dq . dq
+
+
+def equilibrium_problem(energy, residual, residual_and_tangent, load) -> EquilibriumProblem:
+    """Bundle the callables; compiles the JVP used by the tangent predictor once."""
+    def lin(x, q, dq):
+        r, dr = jax.jvp(lambda qq: residual(x, qq), (q,), (dq,))
+        return r + dr
+    return EquilibriumProblem(energy, residual, residual_and_tangent, load, jax.jit(lin))
+
+
+class StepRecord(NamedTuple):
+    load: float
+    iterations: int
+    residual_history: list
+    energy: float
+    negative_eigenvalues: Optional[int]
+    predictor: str
+
+
+class PathResult(NamedTuple):
+    """x: final state; load: final lam; steps: StepRecord per converged step;
+    newton: last NewtonResult; timings: summed Newton timings plus "predictor"."""
+    x: np.ndarray
+    load: float
+    steps: list
+    newton: NewtonResult
+    timings: dict
+
+
+def _add(t, more):
+    for k, v in more.items():
+        t[k] = t.get(k, 0.0) + v
+
+
+def load_path(problem: EquilibriumProblem, solver, x0, lam0: float, lam1: float, *,
+              step: float, min_step: Optional[float] = None, max_step: Optional[float] = None,
+              grow: float = 1.5, cut: float = 0.5, easy_iterations: int = 4,
+              predictor: str = "tangent", force_scale: Optional[float] = None,
+              callback: Optional[Callable] = None, newton_options: Optional[dict] = None,
+              ) -> PathResult:
+    """Follow equilibria from (x0, lam0) to lam1; x0 must be in equilibrium at lam0.
+
+    step, min_step, max_step: load increments (same units as lam, > 0).
+    force_scale: Newton's residual scale; None uses, per step, the norm of the
+        linearised out-of-balance force of the increment, |r + dr/dq dq|.
+    callback(lam, x, newton_result) is called after every converged step.
+    """
+    if predictor not in PREDICTORS:
+        raise ValueError(f"predictor must be one of {PREDICTORS}, got {predictor!r}")
+    span = abs(lam1 - lam0)
+    if not (step > 0 and math.isfinite(step)):
+        raise ValueError(f"step must be finite and > 0, got {step}")
+    max_step = span if max_step is None else max_step
+    min_step = step * 1e-4 if min_step is None else min_step
+    if not (0 < min_step <= step <= max(max_step, step)):
+        raise ValueError(f"need 0 < min_step <= step, got min_step={min_step}, step={step}")
+    if not (0 < cut < 1 and grow >= 1):
+        raise ValueError(f"need 0 < cut < 1 and grow >= 1, got cut={cut}, grow={grow}")
+    opts = dict(newton_options or {})
+    sign = 1.0 if lam1 >= lam0 else -1.0
+    x, lam = np.array(x0, dtype=np.float64), float(lam0)
+    q = problem.load(lam)
+    prev = None                      # (lam, x) of the converged state before this one
+    factor = None
+    timings: dict = {}
+    steps: list = []
+    last = None
+    dlam = min(step, max_step)
+    tried, hist = [], []             # attempts since the last converged step
+    while sign * (lam1 - lam) > 1e-12 * max(span, 1.0):
+        lam_new = lam + sign * dlam
+        if sign * (lam1 - lam_new) < 1e-9 * dlam:
+            lam_new = lam1
+        q_new = problem.load(lam_new)
+        t0 = time.perf_counter()
+        dq = jax.tree_util.tree_map(lambda a, b: a - b, q_new, q)
+        b = np.asarray(problem.linearised_residual(x, q, dq))
+        scale = force_scale if force_scale is not None else float(np.linalg.norm(b))
+        starts = []
+        if predictor == "tangent":
+            if factor is None:
+                _, data = problem.residual_and_tangent(x, q)
+                factor = solver.factor(np.asarray(data))
+            try:
+                starts.append(("tangent", x - factor.solve(b)))
+            except Exception:        # superseded factor: refactor at x
+                _, data = problem.residual_and_tangent(x, q)
+                factor = solver.factor(np.asarray(data))
+                starts.append(("tangent", x - factor.solve(b)))
+        elif predictor == "secant" and prev is not None:
+            starts.append(("secant", x + (x - prev[1]) * (lam_new - lam) / (lam - prev[0])))
+        starts.append(("none", x))
+        timings["predictor"] = timings.get("predictor", 0.0) + time.perf_counter() - t0
+        res = None
+        for name, xs in starts:
+            res = newton(lambda z: problem.energy(z, q_new),
+                         lambda z: problem.residual_and_tangent(z, q_new),
+                         solver, xs, residual=lambda z: problem.residual(z, q_new),
+                         force_scale=scale or None, **opts)
+            _add(timings, res.timings)
+            tried.append(f"{name} predictor at lam={lam_new:.6g}: {res.message}")
+            hist.append(res.residual_history)
+            if res.converged:
+                break
+        if res.converged:
+            tried, hist = [], []
+            prev = (lam, x)
+            x, lam, q, last = res.x, lam_new, q_new, res
+            factor = res.factor          # K at (nearly) x: good enough for the predictor
+            steps.append(StepRecord(lam, res.iterations, res.residual_history, res.energy,
+                                    res.negative_eigenvalues, name))
+            if callback is not None:
+                callback(lam, x, res)
+            if res.iterations <= easy_iterations:
+                dlam = min(dlam * grow, max_step)
+        else:
+            factor = None
+            dlam *= cut
+            if dlam < min_step:
+                raise SolveFailure(
+                    f"load stepping failed at lam={lam:.6g} -> {lam_new:.6g}: step "
+                    f"{dlam / cut:.3e} cut below the floor {min_step:.3e}; tried: "
+                    + " | ".join(tried), load=lam, step=dlam / cut,
+                    residual_history=hist, tried=tried)
+    if last is None:   # lam0 == lam1: nothing to do, but report the state honestly
+        last = newton(lambda z: problem.energy(z, q),
+                      lambda z: problem.residual_and_tangent(z, q),
+                      solver, x, force_scale=force_scale, **opts)
+    return PathResult(x, lam, steps, last, timings)
