@@ -1,0 +1,405 @@
+"""The exact reduced (cross-section) model of a long actuator, with implicit design gradients.
+
+Design (GEOMETRY.md "Reduced model for long actuators"):
+- `make_reduced_model(topology)` builds, once per section topology (static), the
+  `reduced_assembly.ReducedModel`: pattern, analysed linear solver, jitted energy,
+  residual, tangent and observables of (x, Load).
+- `section_load(model, design, material, T, pH)` turns dynamic inputs (design in metres,
+  `MaterialVector`, temperature, pH) into the `Load` PyTree, differentiably: node
+  coordinates from `mesh.actuator.section_coordinates`, lam0 from
+  `swelling.reference_stretch` at T0, mu_e = (mu_e/NkT) x NkT at 290 K.
+- `solve_ramp` follows the equilibrium in T with `twistopt.solve.stepping.load_path`
+  (Newton with energy line search; adaptive steps) and records tau, lambda_z, strip and
+  core moments, theta = tau (L - l_c a) at the requested temperatures.
+- `equilibrium` is a `jax.custom_vjp` map (design, material) -> x* built with
+  `twistopt.solve.implicit.equilibrium_map`: forward = host Newton from a warm start,
+  backward = one adjoint solve with the factor of K(x*) (computed once after convergence),
+  never through the Newton iterations.  `reduced_outputs`/`reduced_twist` are plain JAX
+  functions of x*, so jax.grad gives d(twist)/d(design, material).
+- Not jit-able end to end (the linear solver is on the host); batches are a Python loop
+  over designs reusing the symbolic factorisation (`evaluate_designs`).
+"""
+from __future__ import annotations
+
+from typing import Any, NamedTuple, Optional, Sequence
+
+import numpy as np
+import jax
+import jax.numpy as jnp
+
+from twistopt import swelling
+from twistopt.materials import elastomer as elastomer_model
+from twistopt.materials.gel import BOLTZMANN, GelParams, GelState
+from twistopt.mesh import actuator
+from twistopt.models import reduced_assembly as ra
+from twistopt.models import reduced_section as rs
+from twistopt.solve import implicit, stepping
+from twistopt.solve.newton import newton
+
+#: Clamped-end correction length l_c in units of the edge a, per polygon count n:
+#: theta = tau (L - l_c a).  PROVENANCE: NOT YET MEASURED -- placeholders (0.0) until the
+#: full 3-D model measures them (GEOMETRY.md); do not read them as results.
+CLAMPED_END_CORRECTION = {n: 0.0 for n in range(3, 9)}
+CLAMPED_END_CORRECTION_PROVENANCE = "not yet measured (placeholder 0.0 for every n)"
+
+#: Temperature of the elastomer modulus definition mu_e = ratio x N k T(290 K) [K].
+MODULUS_TEMPERATURE = 290.0
+REFERENCE_TEMPERATURE = 290.0
+DESIGN_NAMES = actuator.ActuatorDesign._fields
+MATERIAL_NAMES = ("mu_ratio", "Nv", "f", "pKa")
+NEWTON_OPTIONS = dict(rtol=1e-10, atol=0.0, force_scale=1.0, max_iter=40)
+
+
+class MaterialVector(NamedTuple):
+    """Design-relevant material parameters: mu_e/NkT(290 K), N v, f, pKa (dimensionless)."""
+    mu_ratio: Any = 1.0
+    Nv: Any = 0.01
+    f: Any = 0.05
+    pKa: Any = 4.3
+
+
+class Settings(NamedTuple):
+    """Fixed (non-differentiated) settings: mixing (static str), base GelParams for the
+    other constants, kappa/mu_e, reference temperature T0 [K]."""
+    mixing: str = "truncated"
+    base_params: GelParams = GelParams()
+    bulk_ratio: float = elastomer_model.default_bulk_ratio
+    T0: float = REFERENCE_TEMPERATURE
+
+
+class ActuatorReduced(NamedTuple):
+    """A reduced model of one actuator section topology (static)."""
+    topology: Any
+    model: ra.ReducedModel
+    settings: Settings
+
+
+def make_reduced_model(topology, settings: Settings = Settings(), *, backend: str = "auto",
+                       prescribe_tau: bool = False, energies: Optional[rs.SectionEnergies] = None,
+                       sample_design=None) -> ActuatorReduced:
+    """Static set-up for a `mesh.actuator.SectionTopology` (or ActuatorTopology).
+
+    sample_design: any valid design of the topology (picks the pinned nodes); defaults to
+    a = 200 um with the paper's ratios (offset 20 um if the topology has a gap).
+    """
+    if settings.mixing not in ("truncated", "exact"):
+        raise ValueError(f"mixing must be 'truncated' or 'exact', got {settings.mixing!r}")
+    if not settings.bulk_ratio >= 10.0:
+        raise ValueError(f"bulk_ratio must be >= 10 (kappa/mu_e), got {settings.bulk_ratio}")
+    sec = topology.section if isinstance(topology, actuator.ActuatorTopology) else topology
+    if sample_design is None:
+        a = 200e-6
+        off = 0.1 * a if sec.has_offset else 0.0
+        frac = 0.5 if sec.has_free_face else 1.0 - off / a
+        sample_design = actuator.make_design(a, 1.0, frac, off, 5 * a)
+    X = np.asarray(actuator.section_coordinates(sec, sample_design))
+    en = energies if energies is not None else rs.default_energies(settings.mixing)
+    model = ra.build_reduced_model(sec.quads, sec.phase, sec.strip_index, X, en,
+                                   prescribe_tau=prescribe_tau, backend=backend)
+    return ActuatorReduced(sec, model, settings)
+
+
+def as_design(d) -> actuator.ActuatorDesign:
+    """ActuatorDesign from a design vector [5] (edge, b/c, c/a, offset, length; metres)."""
+    if isinstance(d, actuator.ActuatorDesign):
+        return d
+    d = jnp.asarray(d, dtype=jnp.float64)
+    if d.shape != (5,):
+        raise ValueError(f"design vector must have shape (5,) = {DESIGN_NAMES}, got {d.shape}")
+    return actuator.ActuatorDesign(*d)
+
+
+def as_material(m) -> MaterialVector:
+    """MaterialVector from a vector [4] (mu_e/NkT, Nv, f, pKa)."""
+    if isinstance(m, MaterialVector):
+        return m
+    m = jnp.asarray(m, dtype=jnp.float64)
+    if m.shape != (4,):
+        raise ValueError(f"material vector must have shape (4,) = {MATERIAL_NAMES}, got {m.shape}")
+    return MaterialVector(*m)
+
+
+def stress_scale(Nv, v) -> Any:
+    """N k T at 290 K [Pa] (the elastomer modulus unit and the energy scale)."""
+    return Nv * BOLTZMANN * MODULUS_TEMPERATURE / v
+
+
+def section_load(am: ActuatorReduced, design, material, T, pH, tau=0.0) -> ra.Load:
+    """Differentiable Load for one (design [m], MaterialVector, T [K], pH); tau [rad/m]
+    is used only when the model prescribes it."""
+    design, mv = as_design(design), as_material(material)
+    st = am.settings
+    params = st.base_params._replace(Nv=mv.Nv, f=mv.f, pKa=mv.pKa)
+    lam0 = swelling.reference_stretch(st.T0, pH, params, st.mixing)
+    NkT = stress_scale(params.Nv, params.v)
+    mu_e = mv.mu_ratio * NkT
+    mat = rs.SectionMaterial(GelState(jnp.asarray(T, jnp.float64), jnp.asarray(pH, jnp.float64),
+                                      lam0, params), mu_e, st.bulk_ratio * mu_e)
+    X = actuator.section_coordinates(am.topology, design)
+    return ra.Load(X, mat, ra.Scales(jnp.asarray(design.edge, jnp.float64), NkT),
+                   jnp.asarray(tau, jnp.float64))
+
+
+class SectionState(NamedTuple):
+    """Physical observables of one equilibrium (SI): u [nn, 3] m, tau rad/m, lambda_z,
+    strip_moment [nstrips] N m, core_moment N m, element_moment [ne] N m."""
+    u: Any
+    tau: Any
+    lambda_z: Any
+    strip_moment: Any
+    core_moment: Any
+    element_moment: Any
+
+
+def observe(am: ActuatorReduced, x, q: ra.Load) -> SectionState:
+    """Observables of a (dimensionless, free) state x for Load q; a JAX function of (x, q)."""
+    u, tau, lam, m, owner = am.model.fns["observables"](jnp.asarray(x), q, am.model.args)
+    return SectionState(u, tau, lam, owner[:-1], owner[-1], m)
+
+
+def twist_angle(am: ActuatorReduced, tau, design):
+    """theta = tau (L - l_c a) [rad], l_c from CLAMPED_END_CORRECTION (placeholder)."""
+    design = as_design(design)
+    lc = CLAMPED_END_CORRECTION[am.topology.n]
+    return tau * (design.length - lc * design.edge)
+
+
+def _problem(am: ActuatorReduced, design, material, pH):
+    m, A = am.model, am.model.args
+    return stepping.equilibrium_problem(
+        lambda x, q: m.fns["energy_with_floor"](x, q, A),
+        lambda x, q: m.fns["residual"](x, q, A),
+        lambda x, q: m.fns["residual_and_tangent"](x, q, A),
+        lambda T: section_load(am, design, material, T, pH))
+
+
+def solve_at(am: ActuatorReduced, q: ra.Load, x0=None, **newton_options):
+    """Newton equilibrium for Load q from x0 (default: the reference state) -> NewtonResult.
+
+    Raises RuntimeError with Newton's message if it does not converge.
+    """
+    m, A = am.model, am.model.args
+    x0 = np.zeros(m.nfree) if x0 is None else np.asarray(x0, dtype=np.float64)
+    opts = {**NEWTON_OPTIONS, **newton_options}
+    res = newton(lambda x: m.fns["energy_with_floor"](x, q, A),
+                 lambda x: m.fns["residual_and_tangent"](x, q, A), m.solver, x0, **opts)
+    if not res.converged:
+        raise RuntimeError(f"reduced model: Newton failed at T = {float(q.material.gel.T):.6g} K: "
+                           f"{res.message}")
+    return res
+
+
+class ReducedResult(NamedTuple):
+    """Per-temperature arrays of a ramp (model = "reduced"): T [K], tau [rad/m], lambda_z,
+    strip_moment [nT, nstrips] N m, core_moment [nT] N m, theta [rad], newton_iterations
+    (summed over the adaptive steps to each T), negative_eigenvalues (of the last tangent),
+    converged [nT] bool; x: last converged dimensionless state; message; steps: number of
+    adaptive steps taken."""
+    T: np.ndarray
+    tau: np.ndarray
+    lambda_z: np.ndarray
+    strip_moment: np.ndarray
+    core_moment: np.ndarray
+    theta: np.ndarray
+    newton_iterations: np.ndarray
+    negative_eigenvalues: np.ndarray
+    converged: np.ndarray
+    x: np.ndarray
+    message: str
+    steps: int
+    model: str = "reduced"
+
+
+def solve_ramp(am: ActuatorReduced, design, material=MaterialVector(), pH=2.0, temperatures=None,
+               *, step: float = 1.0, min_step: float = 1e-4, max_step: float = 2.0,
+               on_failure: str = "raise", newton_options: Optional[dict] = None,
+               bifurcation_seed: bool = True) -> ReducedResult:
+    """Quasi-static temperature ramp from the stress-free reference at temperatures[0].
+
+    temperatures: increasing or decreasing [nT] K (default 290..320 every 1 K); the first
+    must be the reference T0 (the state there is x = 0).  on_failure: "raise" re-raises
+    `stepping.SolveFailure`; "stop" returns the converged prefix with converged=False for
+    the rest (arrays are truncated, never NaN-filled) and the failure message.
+    bifurcation_seed: at every output temperature the tangent's inertia is checked; a
+    converged state with negative eigenvalues (e.g. the untwisted symmetric state past the
+    twisting bifurcation) is left along the softest eigenvector, its sign chosen so that
+    tau has the sign of the section's chirality (a CONVENTION: the reduced functional is
+    invariant under (tau, u_z) -> (-tau, -u_z), so it cannot pick the sign itself), and
+    re-minimised with Newton in pure-minimisation mode.
+    """
+    if on_failure not in ("raise", "stop"):
+        raise ValueError(f"on_failure must be 'raise' or 'stop', got {on_failure!r}")
+    T = np.arange(290.0, 320.0 + 1e-9, 1.0) if temperatures is None else np.asarray(temperatures, float)
+    if T.ndim != 1 or T.size < 1 or abs(T[0] - am.settings.T0) > 1e-12:
+        raise ValueError(f"temperatures must be a 1-D array starting at T0 = {am.settings.T0} K, "
+                         f"got {T[:3]}...")
+    design = as_design(design)
+    prob = _problem(am, design, material, pH)
+    opts = {**NEWTON_OPTIONS, **(newton_options or {})}
+    opts.pop("force_scale", None)
+    x = np.zeros(am.model.nfree)
+    rows, its, negs, msg, nsteps, events = [], [], [], "ok", 0, []
+    q = section_load(am, design, material, T[0], pH)
+    rows.append(observe(am, x, q)), its.append(0), negs.append(0)
+    for T_a, T_b in zip(T[:-1], T[1:]):
+        try:
+            path = stepping.load_path(prob, am.model.solver, x, float(T_a), float(T_b),
+                                      step=min(step, abs(T_b - T_a)), min_step=min_step,
+                                      max_step=max_step, force_scale=1.0, newton_options=opts)
+        except stepping.SolveFailure as err:
+            if on_failure == "raise":
+                raise
+            msg = str(err)
+            break
+        x = path.x
+        nsteps += len(path.steps)
+        n_it = sum(s.iterations for s in path.steps)
+        neg = _negative_eigenvalues(am, x, prob.load(float(T_b)))
+        if neg and bifurcation_seed:
+            # Unstable symmetric state: leave it along the softest mode (energy minimisation).
+            x, extra, neg = _leave_unstable_state(am, x, prob.load(float(T_b)), opts)
+            n_it += extra
+            events.append(f"left an unstable state at T = {T_b:.6g} K along its softest mode")
+        its.append(n_it)
+        negs.append(neg)
+        rows.append(observe(am, x, section_load(am, design, material, T_b, pH)))
+    k = len(rows)
+    tau = np.array([float(r.tau) for r in rows])
+    conv = np.zeros(T.size, dtype=bool)
+    conv[:k] = True
+    if events:
+        msg = "; ".join(events) + ("" if msg == "ok" else "; " + msg)
+    return ReducedResult(T[:k], tau, np.array([float(r.lambda_z) for r in rows]),
+                         np.array([np.asarray(r.strip_moment) for r in rows]),
+                         np.array([float(r.core_moment) for r in rows]),
+                         np.asarray(twist_angle(am, tau, design)), np.array(its), np.array(negs),
+                         conv, x, msg, nsteps)
+
+
+def _tangent_matrix(am: ActuatorReduced, x, q):
+    """Full symmetric free-free tangent (scipy CSR) at x."""
+    import scipy.sparse as sp
+    m = am.model
+    _, data = m.fns["residual_and_tangent"](jnp.asarray(x), q, m.args)
+    n = m.nfree
+    rows = np.repeat(np.arange(n), np.diff(m.indptr))
+    U = sp.csr_matrix((np.asarray(data), m.indices, m.indptr), shape=(n, n))
+    return U + sp.triu(U, 1).T
+
+
+def _negative_eigenvalues(am: ActuatorReduced, x, q) -> int:
+    """Inertia of K(x): PARDISO's count when available, else a dense/sparse eigen check."""
+    m = am.model
+    _, data = m.fns["residual_and_tangent"](jnp.asarray(x), q, m.args)
+    f = m.solver.factor(np.asarray(data))
+    if f.negative_eigenvalues is not None:
+        return int(f.negative_eigenvalues)
+    K = _tangent_matrix(am, x, q)
+    return int(np.sum(np.linalg.eigvalsh(K.toarray()) < 0))
+
+
+def _softest_mode(K):
+    """Eigenpair of the smallest eigenvalue of a symmetric sparse K."""
+    if K.shape[0] <= 4000:
+        w, v = np.linalg.eigh(K.toarray())
+        return w[0], v[:, 0]
+    import scipy.sparse.linalg as spla
+    w, v = spla.eigsh(K, k=1, which="SA")
+    return w[0], v[:, 0]
+
+
+def _leave_unstable_state(am: ActuatorReduced, x, q, opts):
+    """Perturb x along the softest mode (|tau ell| ~ 1e-3) and minimise; (x, its, neg)."""
+    w, v = _softest_mode(_tangent_matrix(am, x, q))
+    itau = int(np.searchsorted(am.model.free, am.model.ndof - 2))
+    has_tau = itau < am.model.nfree and am.model.free[itau] == am.model.ndof - 2
+    sign = float(am.topology.chirality)
+    if has_tau and v[itau] != 0.0:
+        sign *= np.sign(v[itau])
+    amp = 1e-3 / max(abs(v[itau]), 1e-3) if has_tau else 1e-2
+    res = newton(lambda z: am.model.fns["energy_with_floor"](z, q, am.model.args),
+                 lambda z: am.model.fns["residual_and_tangent"](z, q, am.model.args),
+                 am.model.solver, x + sign * amp * v, **{**opts, "force_scale": 1.0, "max_iter": 400,
+                                                          "indefinite": "positive"})
+    if not res.converged:
+        raise RuntimeError(f"reduced model: leaving the unstable state at T = "
+                           f"{float(q.material.gel.T):.6g} K (lowest eigenvalue {w:.3e}) failed: "
+                           f"{res.message}")
+    return res.x, res.iterations, _negative_eigenvalues(am, res.x, q)
+
+
+# ------------------------------------------------------------------ implicit differentiation
+
+def equilibrium(am: ActuatorReduced, design_vector, material_vector, T, pH, warm_start,
+                **newton_options):
+    """x*(design [5], material [4]) at (T [K], pH): dimensionless free state, differentiable.
+
+    warm_start: a converged state on the wanted branch (e.g. `solve_ramp(...).x` or the
+    state at a nearby design); Newton starts there, so the branch is the warm start's.
+    Gradients: one adjoint solve with the factor of K(x*) (jax.grad / jax.vjp, not jit).
+    """
+    m, A = am.model, am.model.args
+    cache = {}
+
+    def load_of(params):
+        d, mv = params
+        return section_load(am, d, mv, T, pH)
+
+    def solve(params):
+        q = load_of(params)
+        res = solve_at(am, q, warm_start, **newton_options)
+        _, data = m.fns["residual_and_tangent"](jnp.asarray(res.x), q, A)
+        cache["factor"] = m.solver.factor(np.asarray(data))     # factor of K(x*), once
+        return res.x
+
+    def residual(x, params):
+        return m.fns["residual"](x, load_of(params), A)
+
+    def tangent_factor(x, params):
+        f = cache.get("factor")
+        try:                       # PARDISO factors are invalidated by a later factor()
+            f.solve(np.zeros(m.nfree))
+            return f
+        except Exception:
+            _, data = m.fns["residual_and_tangent"](x, load_of(params), A)
+            return m.solver.factor(np.asarray(data))
+
+    x_of = implicit.equilibrium_map(solve, residual, tangent_factor)
+    return x_of((as_design_vector(design_vector), as_material_vector(material_vector)))
+
+
+def as_design_vector(d):
+    if isinstance(d, actuator.ActuatorDesign):
+        return jnp.stack([jnp.asarray(v, jnp.float64) for v in d])
+    return jnp.asarray(d, dtype=jnp.float64)
+
+
+def as_material_vector(m):
+    if isinstance(m, MaterialVector):
+        return jnp.stack([jnp.asarray(v, jnp.float64) for v in m])
+    return jnp.asarray(m, dtype=jnp.float64)
+
+
+def reduced_outputs(am: ActuatorReduced, design_vector, material_vector, T, pH, warm_start,
+                    **newton_options) -> dict:
+    """Differentiable outputs at equilibrium: tau [rad/m], theta [rad], lambda_z,
+    strip_moment (of strip 0) [N m], core_moment [N m]; plus x (the state)."""
+    d, mv = as_design_vector(design_vector), as_material_vector(material_vector)
+    x = equilibrium(am, d, mv, T, pH, warm_start, **newton_options)
+    s = observe(am, x, section_load(am, d, mv, T, pH))
+    return dict(tau=s.tau, theta=twist_angle(am, s.tau, d), lambda_z=s.lambda_z,
+                strip_moment=s.strip_moment[0], core_moment=s.core_moment, x=x)
+
+
+def reduced_twist(am: ActuatorReduced, design_vector, material_vector, T, pH, warm_start,
+                  **newton_options):
+    """theta = tau (L - l_c a) [rad] at equilibrium; jax.grad-able w.r.t. design and material."""
+    return reduced_outputs(am, design_vector, material_vector, T, pH, warm_start,
+                           **newton_options)["theta"]
+
+
+def evaluate_designs(am: ActuatorReduced, designs: Sequence, material=MaterialVector(), pH=2.0,
+                     temperatures=None, **ramp_options) -> list:
+    """solve_ramp for each design [k, 5] of one topology: a Python loop sharing the model's
+    symbolic factorisation and compiled functions (vmap cannot pass through the host solver)."""
+    return [solve_ramp(am, d, material, pH, temperatures, **ramp_options) for d in designs]

@@ -1,0 +1,291 @@
+"""Static set-up and sparse assembly of the reduced (cross-section) model.
+
+Design: a `ReducedModel` is built once per section topology (numpy, static):
+the element DOF maps, the free/pinned partition, the upper-triangle CSR
+pattern of the free-free tangent with, for every element-matrix entry, its
+slot in the CSR data array (entries outside go to a dump slot, explicit zeros
+are kept, so the symbolic analysis of `twistopt.solve.linear` is reused for
+every Newton step, temperature and design), and the analysed linear solver.
+Everything that changes (node coordinates, material, temperature) is a
+dynamic argument of the jitted functions; index arrays are passed as
+arguments, not closed over.
+
+Unknowns are dimensionless so that one residual norm is meaningful:
+z = [u / ell (3 per node), tau ell, lambda_z - 1], energy E / (sigma ell^2), with
+ell a length (the edge a) and sigma a stress scale (NkT) passed in `Scales`.
+Pinned DOFs (rigid motions, GEOMETRY.md): the three displacements of the node
+at the section centre and u_y of the node farthest along +x (rotation about
+z).  p -> R_z p and p -> p + t e_z are exact symmetries of F~; in-plane
+translations are not once tau != 0 (they move the twist axis), but for an
+n-fold symmetric section (n >= 2) symmetry puts the axis at the centre, so
+pinning the centre node is exact there.  With `prescribe_tau` the twist rate
+is a given value, not an unknown (torsion tests).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, NamedTuple
+
+import numpy as np
+import jax
+import jax.numpy as jnp
+
+from twistopt.solve import linear
+from twistopt.models import reduced_section as rs
+
+
+class Scales(NamedTuple):
+    """Non-dimensionalisation: ell (m), sigma (Pa). Treated as constants (no gradient)."""
+    ell: Any
+    sigma: Any
+
+
+class Load(NamedTuple):
+    """Dynamic inputs of one equilibrium: X [nnodes, 2] (m), material, scales, tau (rad/m,
+    used only when the model prescribes tau)."""
+    X: Any
+    material: rs.SectionMaterial
+    scales: Scales
+    tau: Any = 0.0
+
+
+def _upper_pattern(edofs, fmap):
+    """CSR (upper triangle, diagonal first) of the free-free block and entry slots."""
+    nfree = int(fmap.max()) + 1
+    loc = fmap[edofs]                                            # [ne, k]
+    r = np.broadcast_to(loc[:, :, None], loc.shape + (loc.shape[1],)).reshape(-1)
+    c = np.broadcast_to(loc[:, None, :], loc.shape + (loc.shape[1],)).reshape(-1)
+    keep = (r >= 0) & (c >= 0) & (r <= c)
+    keys = r[keep].astype(np.int64) * nfree + c[keep]
+    uniq, inv = np.unique(keys, return_inverse=True)
+    rows, cols = uniq // nfree, uniq % nfree
+    indptr = np.zeros(nfree + 1, dtype=np.int64)
+    np.add.at(indptr, rows + 1, 1)
+    indptr = np.cumsum(indptr)
+    if np.any(np.diff(indptr) < 1) or np.any(cols[indptr[:-1]] != np.arange(nfree)):
+        raise ValueError("free-free pattern lacks a diagonal entry (a node in no element?)")
+    slots = np.full(r.size, uniq.size, dtype=np.int64)          # dump slot = nnz
+    slots[keep] = inv
+    return indptr.astype(np.int32), cols.astype(np.int32), slots
+
+
+@dataclass(frozen=True, eq=False)
+class ReducedModel:
+    """Static reduced model of one section topology (build with `build_reduced_model`).
+
+    cells [ne, 4] counter-clockwise quads; phase [ne] (0 gel, 1 elastomer);
+    strip_index [ne] (-1 core); nstrips; energies (static callables);
+    prescribe_tau; pinned: pinned global DOF ids; free: free global DOF ids.
+    """
+    cells: np.ndarray = field(repr=False)
+    phase: np.ndarray = field(repr=False)
+    strip_index: np.ndarray = field(repr=False)
+    nstrips: int
+    nnodes: int
+    energies: rs.SectionEnergies = field(repr=False)
+    prescribe_tau: bool
+    pinned: np.ndarray = field(repr=False)
+    free: np.ndarray = field(repr=False)
+    indptr: np.ndarray = field(repr=False)
+    indices: np.ndarray = field(repr=False)
+    solver: Any = field(repr=False)
+    fns: dict = field(repr=False)
+    args: dict = field(repr=False)
+
+    @property
+    def ndof(self) -> int:
+        return 3 * self.nnodes + 2
+
+    @property
+    def nfree(self) -> int:
+        return self.free.size
+
+
+def _pinned_dofs(X):
+    """Centre node (u_x, u_y, u_z) and u_y of the node farthest along +x."""
+    X = np.asarray(X, dtype=np.float64)
+    size = np.ptp(X, axis=0).max()
+    centre = int(np.argmin(np.hypot(X[:, 0], X[:, 1])))
+    if np.hypot(*X[centre]) > 1e-9 * size:
+        raise ValueError(f"X: the section needs a node at its symmetry centre (0, 0); the nearest "
+                         f"is at {X[centre].tolist()}")
+    far = np.flatnonzero(X[:, 0] >= X[:, 0].max() - 1e-9 * size)
+    gauge = int(far[np.argmin(np.abs(X[far, 1]))])
+    return np.array([3 * centre, 3 * centre + 1, 3 * centre + 2, 3 * gauge + 1])
+
+
+def build_reduced_model(cells, phase, strip_index, X_sample, energies: rs.SectionEnergies, *,
+                        prescribe_tau: bool = False, backend: str = "auto") -> ReducedModel:
+    """Set up the reduced model of a section mesh (static; once per topology).
+
+    cells [ne, 4] (int, counter-clockwise); phase [ne] (0 gel, 1 elastomer);
+    strip_index [ne] (-1 in the core, else 0..nstrips-1); X_sample [nnodes, 2] (m):
+    coordinates of one design, used only to pick the pinned nodes and check the
+    orientation.  backend: linear solver of twistopt.solve.linear.
+    """
+    cells = np.asarray(cells, dtype=np.int64)
+    phase = np.asarray(phase, dtype=np.int64)
+    strip_index = np.asarray(strip_index, dtype=np.int64)
+    X_sample = np.asarray(X_sample, dtype=np.float64)
+    if cells.ndim != 2 or cells.shape[1] != 4:
+        raise ValueError(f"cells must have shape [ne, 4], got {cells.shape}")
+    ne = cells.shape[0]
+    if phase.shape != (ne,) or not np.all(np.isin(phase, (0, 1))):
+        raise ValueError(f"phase must have shape ({ne},) with values in {{0, 1}}")
+    if strip_index.shape != (ne,) or strip_index.min() < -1:
+        raise ValueError(f"strip_index must have shape ({ne},) with values >= -1")
+    if X_sample.ndim != 2 or X_sample.shape[1] != 2 or cells.max() >= X_sample.shape[0]:
+        raise ValueError(f"X_sample must have shape [nnodes >= {cells.max() + 1}, 2], got {X_sample.shape}")
+    det = rs.quad_jacobians_numpy(X_sample, cells)
+    if np.any(det <= 0):
+        bad = int(np.flatnonzero((det <= 0).any(axis=1))[0])
+        raise ValueError(f"cells: quad {bad} is inverted or not counter-clockwise "
+                         f"(det J min {det[bad].min():.3e})")
+    nn = X_sample.shape[0]
+    ndof = 3 * nn + 2
+    edofs = np.concatenate([(3 * cells[:, :, None] + np.arange(3)).reshape(ne, 12),
+                            np.broadcast_to([ndof - 2, ndof - 1], (ne, 2))], axis=1)
+    pinned = _pinned_dofs(X_sample)
+    if prescribe_tau:
+        pinned = np.append(pinned, ndof - 2)
+    fmap = np.full(ndof, -1, dtype=np.int64)
+    free = np.setdiff1d(np.arange(ndof), pinned)
+    fmap[free] = np.arange(free.size)
+    groups = {}
+    for name, ph in (("gel", 0), ("elastomer", 1)):
+        ids = np.flatnonzero(phase == ph)
+        groups[name] = ids
+    order = np.concatenate([groups["gel"], groups["elastomer"]])
+    indptr, indices, slots = _upper_pattern(edofs[order], fmap)
+    slots = slots.reshape(order.size, 14 * 14)
+    ng = groups["gel"].size
+    nstrips = int(strip_index.max()) + 1 if strip_index.max() >= 0 else 0
+    args = dict(
+        cells=jnp.asarray(cells), edofs=jnp.asarray(edofs), free=jnp.asarray(free),
+        gel=jnp.asarray(groups["gel"]), elastomer=jnp.asarray(groups["elastomer"]),
+        slots_gel=jnp.asarray(slots[:ng]), slots_elastomer=jnp.asarray(slots[ng:]),
+        owner=jnp.asarray(np.where(strip_index >= 0, strip_index, nstrips)))
+    present = tuple(g for g in ("gel", "elastomer") if groups[g].size)
+    fns = _make_functions(energies, ndof, nn, bool(prescribe_tau), int(indices.size), nstrips,
+                          present)
+    solver = linear.analyse(indptr, indices, backend)
+    return ReducedModel(cells, phase, strip_index, nstrips, nn, energies, bool(prescribe_tau),
+                        pinned, free, indptr, indices, solver, fns, args)
+
+
+def _make_functions(energies, ndof, nn, prescribe_tau, nnz, nstrips, present):
+    """Jitted pure functions of (x_free, Load, index args); closes over static sizes only."""
+    kernels = {name: rs.element_energy(energies, name == "elastomer")
+               for name in ("gel", "elastomer")}
+    moments = {name: rs.element_moment(energies, name == "elastomer")
+               for name in ("gel", "elastomer")}
+
+    def full_vector(x, q, A):
+        sc = jax.lax.stop_gradient(q.scales)
+        z = jnp.zeros(ndof, dtype=x.dtype).at[A["free"]].set(x)
+        if prescribe_tau:
+            z = z.at[ndof - 2].set(q.tau * sc.ell)
+        return z
+
+    def geometry(q, A):
+        dNdX, dA = rs.quad_geometry(q.X, A["cells"])
+        return dNdX, dA
+
+    def element_vectors(z, A, ids):
+        return z[A["edofs"][ids]]                                  # [e, 14]
+
+    def local_energy(kernel, q, X3e, dNdX_e, dA_e):
+        sc = jax.lax.stop_gradient(q.scales)
+
+        def f(ze):
+            x_e = X3e + sc.ell * ze[:12].reshape(4, 3)
+            return kernel(x_e, dNdX_e, dA_e, ze[12] / sc.ell, 1.0 + ze[13], q.material) / (sc.sigma * sc.ell ** 2)
+        return f
+
+    def group_terms(z, q, A, name, what):
+        ids = A[name]
+        dNdX, dA = geometry(q, A)
+        X3 = jnp.concatenate([q.X, jnp.zeros((q.X.shape[0], 1), q.X.dtype)], axis=1)
+        X3e = X3[A["cells"][ids]]
+        ze = element_vectors(z, A, ids)
+
+        def one(ze_, X3e_, dNdX_, dA_):
+            f = local_energy(kernels[name], q, X3e_, dNdX_, dA_)
+            return f(ze_) if what == "energy" else jax.hessian(f)(ze_)
+        return jax.vmap(one)(ze, X3e, dNdX[ids], dA[ids])
+
+    def energy_full(z, q, A):
+        return sum(jnp.sum(group_terms(z, q, A, g, "energy")) for g in present)
+
+    def energy(x, q, A):
+        return energy_full(full_vector(x, q, A), q, A)
+
+    def energy_with_floor(x, q, A):
+        """Energy plus a constant of the size of the summands' magnitude (for Newton only).
+
+        Newton's line search tolerates 16 eps |E| of round-off; the element sum carries an
+        absolute round-off of ~eps x (stress x area) even where E itself is tiny (small
+        strains), so the constant 10 (area / ell^2) makes that guard see it.  It changes
+        no minimiser and no gradient.
+        """
+        sc = jax.lax.stop_gradient(q.scales)
+        _, dA = geometry(q, A)
+        return energy(x, q, A) + 10.0 * jax.lax.stop_gradient(jnp.sum(dA)) / sc.ell ** 2
+
+    def residual(x, q, A):
+        return jax.grad(energy)(x, q, A)
+
+    def tangent_data(x, q, A):
+        z = full_vector(x, q, A)
+        data = jnp.zeros(nnz + 1, dtype=x.dtype)
+        for g in present:
+            H = group_terms(z, q, A, g, "hessian")                  # [e, 14, 14]
+            data = data + jax.ops.segment_sum(H.reshape(-1), A["slots_" + g].reshape(-1),
+                                              num_segments=nnz + 1)
+        return data[:nnz]
+
+    def residual_and_tangent(x, q, A):
+        return residual(x, q, A), tangent_data(x, q, A)
+
+    def observables(x, q, A):
+        """Physical (u [nn,3] m, tau rad/m, lam, element moments [ne] N m, per-owner moments)."""
+        z = full_vector(x, q, A)
+        sc = jax.lax.stop_gradient(q.scales)
+        u = sc.ell * z[:3 * nn].reshape(nn, 3)
+        tau, lam = z[ndof - 2] / sc.ell, 1.0 + z[ndof - 1]
+        dNdX, dA = geometry(q, A)
+        x3 = jnp.concatenate([q.X, jnp.zeros((nn, 1), q.X.dtype)], axis=1) + u
+        m = jnp.zeros(A["cells"].shape[0], dtype=x.dtype)
+        for g in present:
+            ids = A[g]
+            mg = jax.vmap(moments[g], in_axes=(0, 0, 0, None, None, None))(
+                x3[A["cells"][ids]], dNdX[ids], dA[ids], tau, lam, q.material)
+            m = m.at[ids].set(mg)
+        owner = jax.ops.segment_sum(m, A["owner"], num_segments=nstrips + 1)
+        return u, tau, lam, m, owner
+
+    def element_tau_derivative(x, q, A):
+        """dE_e/dtau of every element (N m): an independent route to the element moment."""
+        z = full_vector(x, q, A)
+        sc = jax.lax.stop_gradient(q.scales)
+        out = jnp.zeros(A["cells"].shape[0], dtype=x.dtype)
+        dNdX, dA = geometry(q, A)
+        X3 = jnp.concatenate([q.X, jnp.zeros((nn, 1), q.X.dtype)], axis=1)
+        for g in present:
+            ids = A[g]
+            ze = element_vectors(z, A, ids)
+
+            def one(ze_, X3e_, dNdX_, dA_, g=g):
+                x_e = X3e_ + sc.ell * ze_[:12].reshape(4, 3)
+                return jax.grad(kernels[g], argnums=3)(x_e, dNdX_, dA_, ze_[12] / sc.ell, 1.0 + ze_[13],
+                                                       q.material)
+            out = out.at[ids].set(jax.vmap(one)(ze, X3[A["cells"][ids]], dNdX[ids], dA[ids]))
+        return out
+
+    return dict(energy=jax.jit(energy), energy_with_floor=jax.jit(energy_with_floor),
+                residual=jax.jit(residual),
+                tangent_data=jax.jit(tangent_data),
+                residual_and_tangent=jax.jit(residual_and_tangent),
+                observables=jax.jit(observables),
+                element_tau_derivative=jax.jit(element_tau_derivative),
+                full_vector=jax.jit(full_vector))

@@ -1,0 +1,148 @@
+"""Kinematics and energy of one cross-section of a uniformly twisted, stretched prism.
+
+Design (GEOMETRY.md "Reduced model for long actuators"): far from the ends
+y(X, Y, Z) = Q(tau Z) p(X, Y) + lambda_z Z e_z, so with frame indifference the
+energy per unit length is int_A W(F~) dA with
+
+    F~ = [dp/dX, dp/dY, tau e_z x p + lambda_z e_z].
+
+p is interpolated on bilinear quads (the hex8 element's section: 2x2 Gauss
+points, the 2x2x2 rule with the Z direction integrated exactly).  Each kernel
+is written for one element and vmapped; the two global unknowns (tau,
+lambda_z) enter every element.  Gel elements integrate their energy density
+pointwise; elastomer elements integrate the isochoric part pointwise and the
+volumetric part on the element mean dilatation (no locking), as in 3-D.
+Stresses and the z-moment come from autodiff of the element energy with
+respect to its Gauss-point F~, never from hand-derived formulas.
+
+Units: X, p in m, tau in rad/m, energies per unit length in J/m, moments N m.
+"""
+from __future__ import annotations
+
+from typing import Any, Callable, NamedTuple
+
+import numpy as np
+import jax
+import jax.numpy as jnp
+
+#: Reference quad corners (counter-clockwise) [4, 2], 2x2 Gauss points and weights.
+QUAD_CORNERS = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]], dtype=np.float64)
+QUAD_GAUSS = QUAD_CORNERS / np.sqrt(3.0)
+QUAD_WEIGHTS = np.ones(4, dtype=np.float64)
+_N_GAUSS = np.prod(1.0 + QUAD_GAUSS[:, None, :] * QUAD_CORNERS[None], axis=-1) / 4.0  # [q, a]
+_DN_GAUSS = np.stack([QUAD_CORNERS[None, :, 0] * (1.0 + QUAD_GAUSS[:, None, 1] * QUAD_CORNERS[None, :, 1]),
+                      QUAD_CORNERS[None, :, 1] * (1.0 + QUAD_GAUSS[:, None, 0] * QUAD_CORNERS[None, :, 0])],
+                     axis=-1) / 4.0                                                  # [q, a, j]
+_EZ = np.array([0.0, 0.0, 1.0])
+
+
+class SectionEnergies(NamedTuple):
+    """Static energy callables (per unit reference volume, Pa).
+
+    gel(F [3,3], gel_state) ; elastomer_isochoric(F [3,3], mu) ; elastomer_volumetric(J, kappa).
+    """
+    gel: Callable
+    elastomer_isochoric: Callable
+    elastomer_volumetric: Callable
+
+
+class SectionMaterial(NamedTuple):
+    """Dynamic material PyTree: gel state (e.g. materials.gel.GelState), mu_e, kappa_e in Pa."""
+    gel: Any
+    mu_e: Any
+    kappa_e: Any
+
+
+def default_energies(mixing: str = "truncated") -> SectionEnergies:
+    """The project's gel (`reference_energy`) and elastomer energies for a mixing law."""
+    from twistopt.materials import elastomer, gel
+    if mixing not in ("truncated", "exact"):
+        raise ValueError(f"mixing must be 'truncated' or 'exact', got {mixing!r}")
+    return SectionEnergies(lambda F, s: gel.reference_energy(F, s, mixing),
+                           elastomer.isochoric_energy, elastomer.volumetric_energy)
+
+
+def quad_geometry(X, cells):
+    """Shape gradients and quadrature weights of every quad.
+
+    X [nnodes, 2] (m, JAX, differentiable); cells [ne, 4] (counter-clockwise).
+    Returns dNdX [ne, 4q, 4a, 2] (1/m) and dA [ne, 4q] = w_q det J_q (m^2).
+    """
+    Xe = X[cells]                                                   # [e, a, 2]
+    jac = jnp.einsum("qaj,eai->eqij", _DN_GAUSS, Xe)
+    det = jac[..., 0, 0] * jac[..., 1, 1] - jac[..., 0, 1] * jac[..., 1, 0]
+    inv = jnp.stack([jnp.stack([jac[..., 1, 1], -jac[..., 0, 1]], -1),
+                     jnp.stack([-jac[..., 1, 0], jac[..., 0, 0]], -1)], -2) / det[..., None, None]
+    dNdX = jnp.einsum("qaj,eqji->eqai", _DN_GAUSS, inv)
+    return dNdX, det * QUAD_WEIGHTS
+
+
+def quad_jacobians_numpy(X, cells) -> np.ndarray:
+    """det J [ne, 8] at the 4 Gauss points and the 4 corners (numpy, set-up checks)."""
+    X, cells = np.asarray(X, dtype=np.float64), np.asarray(cells)
+    pts = np.concatenate([QUAD_GAUSS, QUAD_CORNERS])
+    dN = np.stack([QUAD_CORNERS[None, :, 0] * (1.0 + pts[:, None, 1] * QUAD_CORNERS[None, :, 1]),
+                   QUAD_CORNERS[None, :, 1] * (1.0 + pts[:, None, 0] * QUAD_CORNERS[None, :, 0])],
+                  axis=-1) / 4.0
+    jac = np.einsum("qaj,eai->eqij", dN, X[cells])
+    return jac[..., 0, 0] * jac[..., 1, 1] - jac[..., 0, 1] * jac[..., 1, 0]
+
+
+def gauss_kinematics(x_e, dNdX_e, tau, lam):
+    """F~ [4q, 3, 3] and p [4q, 3] at the Gauss points of one element.
+
+    x_e [4, 3]: current positions p of the element's nodes (m);
+    dNdX_e [4q, 4a, 2]; tau (rad/m); lam (axial stretch).
+    """
+    grad = jnp.einsum("ai,qaj->qij", x_e, dNdX_e)                  # [q, 3, 2]
+    p = jnp.asarray(_N_GAUSS) @ x_e                                 # [q, 3]
+    third = tau * jnp.stack([-p[:, 1], p[:, 0], jnp.zeros_like(p[:, 0])], -1) + lam * _EZ
+    return jnp.concatenate([grad, third[:, :, None]], axis=2), p
+
+
+def pointwise_energy(Fq, dA, W, mat):
+    """sum_q dA_q W(F_q, mat) (J/m). Fq [q, 3, 3], dA [q]."""
+    return jnp.sum(dA * jax.vmap(W, in_axes=(0, None))(Fq, mat))
+
+
+def mean_dilatation_energy(Fq, dA, W_iso, U, mu, kappa):
+    """sum_q dA_q W_iso(F_q) + A_e U(theta_e), theta_e = (1/A_e) sum_q dA_q J_q (J/m)."""
+    area = jnp.sum(dA)
+    theta = jnp.sum(dA * jnp.linalg.det(Fq)) / area
+    return jnp.sum(dA * jax.vmap(W_iso, in_axes=(0, None))(Fq, mu)) + area * U(theta, kappa)
+
+
+def element_energy_of_F(energies: SectionEnergies, elastomer: bool):
+    """(Fq [q,3,3], dA [q], mat: SectionMaterial) -> element energy per unit length (J/m)."""
+    if elastomer:
+        return lambda Fq, dA, mat: mean_dilatation_energy(
+            Fq, dA, energies.elastomer_isochoric, energies.elastomer_volumetric,
+            mat.mu_e, mat.kappa_e)
+    return lambda Fq, dA, mat: pointwise_energy(Fq, dA, energies.gel, mat.gel)
+
+
+def element_energy(energies: SectionEnergies, elastomer: bool):
+    """(x_e [4,3], dNdX_e, dA_e, tau, lam, mat) -> element energy per unit length (J/m)."""
+    e_of_F = element_energy_of_F(energies, elastomer)
+
+    def energy(x_e, dNdX_e, dA_e, tau, lam, mat):
+        Fq, _ = gauss_kinematics(x_e, dNdX_e, tau, lam)
+        return e_of_F(Fq, dA_e, mat)
+    return energy
+
+
+def element_moment(energies: SectionEnergies, elastomer: bool):
+    """(x_e, dNdX_e, dA_e, tau, lam, mat) -> z-moment of the section tractions (N m).
+
+    M_e = sum_q [p_q x (dE_e/dF_q) e_z] . e_z, where dE_e/dF_q = dA_q P_q is the
+    first Piola stress at Gauss point q (including the mean-dilatation pressure)
+    from autodiff: int (y x P e_z) . e_z dA over the element.
+    """
+    e_of_F = element_energy_of_F(energies, elastomer)
+
+    def moment(x_e, dNdX_e, dA_e, tau, lam, mat):
+        Fq, p = gauss_kinematics(x_e, dNdX_e, tau, lam)
+        P_dA = jax.grad(e_of_F)(Fq, dA_e, mat)                     # [q, 3, 3]
+        t = P_dA[:, :, 2]                                           # traction on the section
+        return jnp.sum(p[:, 0] * t[:, 1] - p[:, 1] * t[:, 0])
+    return moment
