@@ -7,7 +7,9 @@ optionally a cheaper ``residual(x) -> r`` for the convergence check (then the
 tangent is assembled only when another step is needed).  Each iteration:
 stop if ||r|| <= max(rtol * force_scale, atol); factor K, dx = -K^{-1} r; if dx is not a descent direction (K
 indefinite), shift the diagonal, K + sigma I, until it is; backtrack on the
-energy until Armijo holds, rejecting non-finite energies (inverted elements).
+energy until Armijo holds, rejecting non-finite energies (inverted elements);
+a full step that fails Armijo is still taken if it halves ||r|| (energy
+round-off near the solution).
 Failures are returned as values (converged=False, message, history), never
 raised and never NaN.  The last factor is returned so that callers (load
 stepping predictors, adjoints) can reuse it; it belongs to the last
@@ -28,8 +30,8 @@ class NewtonResult(NamedTuple):
 
     x: final state [n]; converged: bool; iterations: Newton steps taken;
     residual_history: ||r|| at every iterate (list of floats, first = x0);
-    energy: E(x); negative_eigenvalues: of the last factored tangent (None if
-    unknown or none factored); message: one line saying what happened;
+    energy: E(x); negative_eigenvalues: of the last factored (unshifted)
+    tangent (None if unknown or none factored); message: one line saying what happened;
     factor: last factor (or None); factor_at_x: True if factor is K(x);
     shifted_steps: steps that used the diagonal-shift fallback;
     timings: seconds spent in "residual", "assembly" (residual and tangent),
@@ -90,6 +92,11 @@ def newton(energy: Callable, residual_and_tangent: Callable, solver, x0, *,
     if not np.isfinite(E):
         return result(False, f"initial state has non-finite energy {E} (inverted elements?)")
     scale = None if force_scale is None else float(force_scale)
+
+    def _halves_residual(xt, rn):
+        rt = (residual(xt) if residual is not None else residual_and_tangent(xt)[0])
+        rt = float(np.linalg.norm(np.asarray(rt)))
+        return np.isfinite(rt) and rt <= 0.5 * rn
     for it in range(max_iter + 1):
         data = None
         if residual is not None:
@@ -128,13 +135,13 @@ def newton(energy: Callable, residual_and_tangent: Callable, solver, x0, *,
                 shifted_data[solver.diagonal] += sigma
                 try:
                     factor = _timed(timings, "factor", solver.factor, shifted_data)
-                    neg = factor.negative_eigenvalues
+                    neg_s = factor.negative_eigenvalues
                     dx = -_timed(timings, "solve", factor.solve, r)
                     slope = float(r @ dx)
                 except Exception:
-                    slope = np.nan
+                    slope, neg_s = np.nan, None
                 if np.isfinite(slope) and slope < 0 and not (
-                        indefinite == "positive" and neg is not None and neg > 0):
+                        indefinite == "positive" and neg_s is not None and neg_s > 0):
                     break
                 sigma *= 10.0
             else:
@@ -146,11 +153,16 @@ def newton(energy: Callable, residual_and_tangent: Callable, solver, x0, *,
                                  f"(r.dx = {slope:.3e}, negative eigenvalues: {neg})")
         alpha, tried = 1.0, []
         round_off = 16 * np.finfo(float).eps * abs(E)
-        for _ in range(max_backtracks):
+        for k in range(max_backtracks):
             xt = x + alpha * dx
             Et = float(_timed(timings, "energy", energy, xt))
             tried.append(Et)
             if np.isfinite(Et) and Et <= E + armijo * alpha * slope + round_off:
+                break
+            if k == 0 and np.isfinite(Et) and _halves_residual(xt, rn):
+                # Near the solution the energy change can sink below the energy's
+                # round-off (it is a sum of O(1) terms that cancel); the full
+                # Newton step is then judged by the residual instead.
                 break
             alpha *= 0.5
         else:

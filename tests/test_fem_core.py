@@ -1,0 +1,193 @@
+"""FE core: patch test, rigid-motion invariance, tangent vs FD, residual vs scikit-fem."""
+import numpy as np
+import pytest
+import jax
+import jax.numpy as jnp
+
+import twistopt  # noqa: F401
+from twistopt.fem import DofPartition, ElementGroup, build_system, check_elements
+from twistopt.fem.kinematics import det3
+from twistopt.models.cube import box_mesh, neo_hookean
+from twistopt.solve import analyse, newton
+
+MAT_NH = {"mu": 1.0, "lam": 10.0}
+MAT_INC = {"mu": 1.0, "kappa": 50.0}
+
+
+def w_iso(F, mat):
+    return 0.5 * mat["mu"] * (det3(F) ** (-2.0 / 3.0) * jnp.sum(F * F) - 3.0)
+
+
+def u_vol(theta, mat):
+    return 0.5 * mat["kappa"] * (theta - 1.0) ** 2 + 0.1 * mat["kappa"] * (theta - 1.0) ** 3
+
+
+def group(conn, form):
+    if form == "pointwise":
+        return ElementGroup(conn, form, neo_hookean), MAT_NH
+    return ElementGroup(conn, form, w_iso, u_vol), MAT_INC
+
+
+def distorted_block(n=3, amp=0.12, seed=0):
+    """Unit-cube mesh with interior nodes moved randomly (boundary nodes stay on their faces)."""
+    X, conn = box_mesh(n, n, n)
+    rng = np.random.default_rng(seed)
+    interior = np.all((X > 1e-9) & (X < 1 - 1e-9), axis=1)
+    X = X.copy()
+    X[interior] += amp / n * rng.uniform(-1, 1, size=(interior.sum(), 3))
+    check_elements(X, conn)
+    return X, conn, interior
+
+
+F0 = np.array([[1.10, 0.05, -0.03], [0.02, 0.95, 0.04], [-0.01, 0.03, 1.05]])
+
+
+@pytest.mark.parametrize("form", ["pointwise", "mean_dilatation"])
+def test_patch_homogeneous_deformation(form):
+    X, conn, interior = distorted_block()
+    mask = np.repeat(~interior[:, None], 3, axis=1)
+    part = DofPartition(mask)
+    g, mat = group(conn, form)
+    s = build_system([g], part, X)
+    u_exact = X @ (F0 - np.eye(3)).T
+    u_p = jnp.asarray(u_exact.ravel()[part.prescribed])
+    Xj, mats = jnp.asarray(X), (mat,)
+    # exact interior force: zero at the exact state
+    r = np.asarray(s.residual(u_exact.ravel()[part.free], u_p, Xj, mats))
+    scale = np.abs(np.asarray(s.full_residual(jnp.asarray(u_exact), Xj, mats))).max()
+    assert np.abs(r).max() <= 1e-12 * scale
+    # and Newton from zero reproduces the homogeneous field in the interior
+    solver = analyse(s.ff.indptr, s.ff.indices, "scipy")
+    res = newton(lambda x: s.energy(x, u_p, Xj, mats),
+                 lambda x: s.residual_and_tangent(x, u_p, Xj, mats), solver,
+                 np.zeros(part.n_free), rtol=1e-13)
+    assert res.converged, res.message
+    np.testing.assert_allclose(res.x, u_exact.ravel()[part.free], atol=1e-12)
+    # the reaction on face x = 1 is the exact traction P N times its area (= 1)
+    P = np.asarray(jax.grad(g.energy)(jnp.asarray(F0), mat)) if form == "pointwise" else \
+        np.asarray(jax.grad(lambda F: w_iso(F, mat) + u_vol(det3(F), mat))(jnp.asarray(F0)))
+    rf = np.asarray(s.full_residual(jnp.asarray(u_exact), Xj, mats))
+    face = np.isclose(X[:, 0], 1.0)
+    np.testing.assert_allclose(rf[face].sum(axis=0), P[:, 0], rtol=1e-12, atol=1e-13)
+
+
+@pytest.mark.parametrize("form", ["pointwise", "mean_dilatation"])
+def test_rigid_motion_invariance(form):
+    X, conn, _ = distorted_block(2, seed=1)
+    mask = np.zeros(X.shape, bool)
+    mask[0] = True
+    part = DofPartition(mask)
+    g, mat = group(conn, form)
+    s = build_system([g], part, X)
+    rng = np.random.default_rng(2)
+    u = 0.05 * rng.standard_normal(X.shape)
+    R = np.linalg.qr(rng.standard_normal((3, 3)))[0]
+    R *= np.sign(np.linalg.det(R))
+    c = rng.standard_normal(3)
+    u2 = (X + u) @ R.T + c - X                     # x' = R x + c
+    Xj, mats = jnp.asarray(X), (mat,)
+    E1 = float(s.energy(jnp.asarray(u.ravel()[part.free]), jnp.asarray(u.ravel()[part.prescribed]), Xj, mats))
+    E2 = float(s.energy(jnp.asarray(u2.ravel()[part.free]), jnp.asarray(u2.ravel()[part.prescribed]), Xj, mats))
+    assert abs(E1) > 1e-3
+    assert abs(E2 - E1) <= 1e-13 * abs(E1)
+    r1 = np.asarray(s.full_residual(jnp.asarray(u), Xj, mats))
+    r2 = np.asarray(s.full_residual(jnp.asarray(u2), Xj, mats))
+    np.testing.assert_allclose(r2, r1 @ R.T, atol=1e-13 * np.abs(r1).max())
+    np.testing.assert_allclose(r1.sum(axis=0), 0.0, atol=1e-13 * np.abs(r1).max())  # equilibrium of a free body
+
+
+def upper_to_dense(indptr, indices, data, n):
+    A = np.zeros((n, n))
+    rows = np.repeat(np.arange(n), np.diff(indptr))
+    A[rows, indices] = data
+    return A + np.triu(A, 1).T
+
+
+@pytest.mark.parametrize("form", ["pointwise", "mean_dilatation"])
+def test_tangent_matches_central_fd_of_residual(form):
+    X, conn, _ = distorted_block(2, seed=3)
+    mask = np.zeros(X.shape, bool)
+    mask[np.isclose(X[:, 2], 0.0)] = True
+    mask[np.isclose(X[:, 2], 1.0), 0] = True          # some prescribed, some free on a face
+    part = DofPartition(mask)
+    g, mat = group(conn, form)
+    s = build_system([g], part, X)
+    rng = np.random.default_rng(4)
+    u = 0.08 * rng.standard_normal(X.shape)
+    Xj, mats = jnp.asarray(X), (mat,)
+    u_f, u_p = u.ravel()[part.free], jnp.asarray(u.ravel()[part.prescribed])
+    kff, kfp = map(np.asarray, s.tangent_blocks(jnp.asarray(u_f), u_p, Xj, mats))
+    K = upper_to_dense(s.ff.indptr, s.ff.indices, kff, part.n_free)
+    h = 1e-6
+    n = part.n_free
+    E = np.eye(n)
+    fd = np.stack([(np.asarray(s.residual(u_f + h * E[j], u_p, Xj, mats))
+                    - np.asarray(s.residual(u_f - h * E[j], u_p, Xj, mats))) / (2 * h)
+                   for j in range(n)], axis=1)
+    np.testing.assert_allclose(K, fd, rtol=0, atol=1e-7 * np.abs(K).max())
+    # K_fp against FD of r_f in the prescribed values
+    Kfp = np.zeros((n, part.n_prescribed))
+    rows = np.repeat(np.arange(n), np.diff(s.fp.indptr))
+    Kfp[rows, s.fp.indices] = kfp
+    for j in range(0, part.n_prescribed, 5):
+        d = np.zeros(part.n_prescribed)
+        d[j] = h
+        col = (np.asarray(s.residual(u_f, u_p + d, Xj, mats))
+               - np.asarray(s.residual(u_f, u_p - d, Xj, mats))) / (2 * h)
+        np.testing.assert_allclose(Kfp[:, j], col, atol=1e-7 * np.abs(K).max())
+
+
+def test_residual_matches_scikit_fem():
+    skfem = pytest.importorskip("skfem")
+    from skfem.helpers import ddot, det, grad, inv, transpose
+    m = skfem.MeshHex.init_tensor(*(np.linspace(0, 1, 3),) * 3)
+    p = m.p.copy()
+    interior = np.all((p > 1e-9) & (p < 1 - 1e-9), axis=0)
+    rng = np.random.default_rng(5)
+    p[:, interior] += 0.05 * rng.uniform(-1, 1, size=(3, interior.sum()))
+    m = skfem.MeshHex(p, m.t)
+    # skfem's hex numbering -> VTK order (see skfem.MeshHex1 docstring)
+    conn = m.t.T[:, [0, 3, 6, 2, 1, 5, 7, 4]]
+    X = m.p.T
+    basis = skfem.Basis(m, skfem.ElementVector(skfem.ElementHex1()), intorder=3)
+    assert basis.X.shape[-1] == 8                  # 2x2x2 Gauss, as in hex8
+    u = 0.05 * rng.standard_normal(X.shape)
+    mu, lam = MAT_NH["mu"], MAT_NH["lam"]
+    nd = basis.nodal_dofs                          # [3, nnodes]
+    U = np.zeros(basis.N)
+    U[nd.T.ravel()] = u.ravel()
+
+    @skfem.LinearForm
+    def piola(v, w):
+        F = grad(w["u"])
+        F = F + np.eye(3)[:, :, None, None]
+        J = det(F)
+        FinvT = transpose(inv(F))
+        P = mu * (F - FinvT) + lam * np.log(J) * FinvT
+        return ddot(P, grad(v))
+
+    r_sk = piola.assemble(basis, u=basis.interpolate(U))[nd.T]  # [nnodes, 3]
+    mask = np.zeros(X.shape, bool)
+    mask[0] = True
+    part = DofPartition(mask)
+    s = build_system([ElementGroup(conn, "pointwise", neo_hookean)], part, X)
+    r = np.asarray(s.full_residual(jnp.asarray(u), jnp.asarray(X), (MAT_NH,)))
+    np.testing.assert_allclose(r, r_sk, rtol=0, atol=1e-10 * np.abs(r_sk).max())
+
+
+def test_bad_input_raises_valueerror():
+    X, conn = box_mesh(1, 1, 1)
+    with pytest.raises(ValueError, match="formulation"):
+        ElementGroup(conn, "bbar", neo_hookean)
+    with pytest.raises(ValueError, match="volumetric"):
+        ElementGroup(conn, "mean_dilatation", w_iso)
+    with pytest.raises(ValueError, match="conn"):
+        ElementGroup(conn[:, :4], "pointwise", neo_hookean)
+    bad = conn[:, [1, 0, 3, 2, 5, 4, 7, 6]]        # mirrored: inverted element
+    with pytest.raises(ValueError, match="inverted"):
+        check_elements(X, bad)
+    with pytest.raises(ValueError, match="mask"):
+        DofPartition(np.ones((8, 3), bool))
+    part = DofPartition(np.zeros((8, 3), bool))
+    with pytest.raises(ValueError, match="inverted"):
+        build_system([ElementGroup(bad, "pointwise", neo_hookean)], part, X)

@@ -1,0 +1,90 @@
+"""Linear solvers: PARDISO and SuperLU agree, inertia of a known indefinite matrix, validation."""
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+from twistopt.solve import LinearSolveError, analyse, pardiso_available
+
+BACKENDS = ["scipy"] + (["pardiso"] if pardiso_available() else [])
+
+
+def banded_symmetric(n, eigs, seed=0, band=3):
+    """Dense-free construction of a sparse symmetric matrix with prescribed inertia:
+    A = Q D Q^T is dense, so instead take a banded A and read its inertia from eigvalsh."""
+    rng = np.random.default_rng(seed)
+    A = np.zeros((n, n))
+    for k in range(band + 1):
+        v = rng.standard_normal(n - k)
+        A += np.diag(v, k) + (np.diag(v, -k) if k else 0)
+    A += np.diag(eigs)
+    return A
+
+
+def upper_csr(A):
+    U = sp.csr_matrix(np.triu(A))
+    U.sort_indices()
+    # keep the full band pattern even where values vanish
+    return U.indptr, U.indices, U.data
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_solution_matches_dense_and_other_backend(backend):
+    n = 60
+    A = banded_symmetric(n, np.linspace(-5, 8, n))
+    indptr, indices, data = upper_csr(A)
+    b = np.random.default_rng(1).standard_normal((n, 2))
+    solver = analyse(indptr, indices, backend)
+    f = solver.factor(data)
+    x = f.solve(b)
+    np.testing.assert_allclose(A @ x, b, atol=1e-10 * np.abs(b).max())
+    np.testing.assert_allclose(f.solve(b[:, 0]), x[:, 0], rtol=1e-12, atol=1e-12)
+    # values change, pattern (and analysis) reused
+    A2 = A + np.diag(np.full(n, 0.5))
+    x2 = solver.factor(upper_csr(A2)[2]).solve(b[:, 0])
+    np.testing.assert_allclose(A2 @ x2, b[:, 0], atol=1e-10)
+
+
+@pytest.mark.skipif(not pardiso_available(), reason="pypardiso/MKL not importable")
+def test_pardiso_inertia_and_agreement_with_scipy():
+    n = 80
+    A = banded_symmetric(n, np.concatenate([-np.full(7, 9.0), np.full(n - 7, 9.0)]), seed=2)
+    expected = int(np.sum(np.linalg.eigvalsh(A) < 0))
+    assert 0 < expected < n
+    indptr, indices, data = upper_csr(A)
+    fp = analyse(indptr, indices, "pardiso").factor(data)
+    fs = analyse(indptr, indices, "scipy").factor(data)
+    assert fp.negative_eigenvalues == expected
+    assert fs.negative_eigenvalues is None          # SuperLU cannot tell (documented)
+    b = np.arange(n, dtype=float)
+    np.testing.assert_allclose(fp.solve(b), fs.solve(b), rtol=1e-10, atol=1e-12)
+    spd = A @ A + np.eye(n)
+    assert analyse(*upper_csr(spd)[:2], "pardiso").factor(upper_csr(spd)[2]).negative_eigenvalues == 0
+
+
+@pytest.mark.skipif(not pardiso_available(), reason="pypardiso/MKL not importable")
+def test_superseded_pardiso_factor_refuses_to_solve():
+    A = banded_symmetric(20, np.full(20, 10.0))
+    indptr, indices, data = upper_csr(A)
+    s = analyse(indptr, indices, "pardiso")
+    f1 = s.factor(data)
+    s.factor(data * 2)
+    with pytest.raises(LinearSolveError, match="superseded"):
+        f1.solve(np.ones(20))
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_bad_patterns_and_values(backend):
+    A = banded_symmetric(10, np.full(10, 10.0))
+    indptr, indices, data = upper_csr(A)
+    with pytest.raises(ValueError, match="backend"):
+        analyse(indptr, indices, "umfpack")
+    full = sp.csr_matrix(A)
+    with pytest.raises(ValueError, match="upper triangle"):
+        analyse(full.indptr, full.indices, backend)
+    s = analyse(indptr, indices, backend)
+    with pytest.raises(ValueError, match="shape"):
+        s.factor(data[:-1])
+    bad = data.copy()
+    bad[3] = np.nan
+    with pytest.raises(LinearSolveError, match="non-finite"):
+        s.factor(bad)

@@ -1,0 +1,117 @@
+"""Newton and load stepping on small energies with tridiagonal Hessians."""
+import numpy as np
+import pytest
+import jax
+import jax.numpy as jnp
+
+import twistopt  # noqa: F401
+from twistopt.solve import SolveFailure, analyse, equilibrium_problem, load_path, newton
+
+N = 12
+ROWS = np.concatenate([np.arange(N), np.arange(N - 1)])
+COLS = np.concatenate([np.arange(N), np.arange(1, N)])
+order = np.lexsort((COLS, ROWS))
+ROWS, COLS = ROWS[order], COLS[order]
+INDPTR = np.concatenate([[0], np.cumsum(np.bincount(ROWS, minlength=N))]).astype(np.int32)
+INDICES = COLS.astype(np.int32)
+B = jnp.linspace(0.5, 2.0, N)
+
+
+def make(e_point, coupling=0.3):
+    def energy(x, lam=1.0):
+        return jnp.sum(e_point(x, lam)) + 0.5 * coupling * jnp.sum(jnp.diff(x) ** 2)
+    grad = jax.jit(jax.grad(energy))
+    hess = jax.jit(jax.hessian(energy))
+    E = jax.jit(energy)
+
+    def rt(x, lam=1.0):
+        return np.asarray(grad(x, lam)), np.asarray(hess(x, lam))[ROWS, COLS]
+    return E, grad, rt
+
+
+@pytest.fixture(params=["scipy", "auto"])
+def solver(request):
+    return analyse(INDPTR, INDICES, request.param)
+
+
+def test_quadratic_convergence(solver):
+    E, g, rt = make(lambda x, lam: jnp.cosh(x) - lam * B * x)
+    res = newton(E, rt, solver, np.full(N, 2.0), rtol=1e-14)
+    assert res.converged, res.message
+    h = np.array(res.residual_history)
+    assert h[-1] <= 1e-14 * h[0] and res.iterations <= 8
+    # order of convergence p from three successive residuals before the last
+    p = np.log(h[-2] / h[-3]) / np.log(h[-3] / h[-4])
+    assert p > 1.8, (h, p)
+    np.testing.assert_allclose(np.asarray(g(jnp.asarray(res.x))), 0, atol=1e-13)
+
+
+def test_failure_is_a_value_with_history(solver):
+    E, g, rt = make(lambda x, lam: jnp.cosh(x) - lam * B * x)
+    res = newton(E, rt, solver, np.full(N, 3.0), max_iter=1)
+    assert not res.converged
+    assert "not converged after 1" in res.message
+    assert len(res.residual_history) == 2 and np.all(np.isfinite(res.residual_history))
+    assert np.all(np.isfinite(res.x)) and np.isfinite(res.energy)
+    res = newton(lambda x: np.nan, rt, solver, np.ones(N))
+    assert not res.converged and "non-finite energy" in res.message
+
+
+def test_line_search_rejects_non_finite_energies(solver):
+    # x - log x: the full Newton step from x = 10 lands at x < 0, where the energy is NaN
+    E, g, rt = make(lambda x, lam: x - jnp.log(x))
+    res = newton(E, rt, solver, np.full(N, 10.0), rtol=1e-12)
+    assert res.converged, res.message
+    np.testing.assert_allclose(res.x, 1.0, rtol=1e-10)
+
+
+def test_indefinite_tangent_shift_fallback(solver):
+    E, g, rt = make(lambda x, lam: x**4 / 4 - x**2 / 2 - 0.01 * B * x, coupling=0.05)
+    x0 = np.full(N, 0.1)                      # K = 3x^2 - 1 + coupling: indefinite here
+    res = newton(E, rt, solver, x0, rtol=1e-12)
+    assert res.converged, res.message
+    assert res.shifted_steps >= 1             # the plain Newton step is an ascent direction
+    assert res.energy < float(E(jnp.asarray(x0)))
+    res = newton(E, rt, solver, x0, indefinite="none")
+    assert not res.converged and "descent" in res.message
+    if solver.backend == "pardiso":
+        # "shift" may end on a saddle (it only asks for descent); "positive" uses the
+        # inertia to insist on a positive definite step matrix and reaches a minimum.
+        assert newton(E, rt, solver, x0, max_iter=1).negative_eigenvalues > 0
+        res = newton(E, rt, solver, x0, rtol=1e-12, indefinite="positive")
+        assert res.converged, res.message
+        assert np.all(np.abs(res.x) > 0.9)
+        assert solver.factor(rt(jnp.asarray(res.x))[1]).negative_eigenvalues == 0
+
+
+def test_load_path_tangent_predictor_is_exact_for_a_linear_problem():
+    A = 3.0 * np.eye(N) + np.diag(np.full(N - 1, -1.0), 1) + np.diag(np.full(N - 1, -1.0), -1)
+    Aj = jnp.asarray(A)
+
+    def energy(x, q):
+        return 0.5 * x @ Aj @ x - q * B @ x
+    residual = jax.jit(jax.grad(energy))
+    data = A[ROWS, COLS]
+    prob = equilibrium_problem(jax.jit(energy), residual,
+                               lambda x, q: (residual(x, q), data), lambda lam: jnp.float64(lam))
+    seen = []
+    out = load_path(prob, analyse(INDPTR, INDICES), np.zeros(N), 0.0, 1.0, step=0.25,
+                    callback=lambda lam, x, res: seen.append(lam))
+    assert seen == pytest.approx([0.25, 0.625, 1.0])   # grows x1.5 after easy steps
+    assert all(s.iterations == 0 for s in out.steps)
+    np.testing.assert_allclose(out.x, np.linalg.solve(A, np.asarray(B)), rtol=1e-12)
+
+
+def test_load_path_raises_solve_failure_with_history():
+    E, g, rt = make(lambda x, lam: jnp.cosh(x) - lam * B * x)
+    prob = equilibrium_problem(lambda x, q: E(x, q), lambda x, q: g(x, q),
+                               lambda x, q: rt(x, q), lambda lam: jnp.float64(lam))
+    with pytest.raises(SolveFailure) as info:
+        load_path(prob, analyse(INDPTR, INDICES), np.zeros(N), 0.0, 5.0, step=2.0, min_step=0.6,
+                  newton_options=dict(max_iter=1, rtol=1e-14))
+    err = info.value
+    assert err.load == 0.0 and err.step < 2.0
+    assert len(err.tried) >= 2 and "not converged" in err.tried[0]
+    assert all(len(h) == 2 for h in err.residual_history)
+    with pytest.raises(ValueError, match="predictor"):
+        load_path(prob, analyse(INDPTR, INDICES), np.zeros(N), 0.0, 1.0, step=0.5, predictor="cubic")
