@@ -44,6 +44,11 @@ def build_parser() -> argparse.ArgumentParser:
     swell.add_argument("--plot", default=None, metavar="FILE.png", help="plot lambda/lambda0 against T")
     swell.add_argument("--out", default=None, metavar="DIR", help="also write swell.json and the config here")
     swell.set_defaults(handler="twistopt.commands.swell:run")
+
+    sim = sub.add_parser("simulate", help="the actuator through the temperature ramp (3-D FE)")
+    _add_config_args(sim)
+    sim.add_argument("--out", required=True, metavar="DIR", help="result folder")
+    sim.set_defaults(handler="twistopt.commands.simulate:run")
     return parser
 
 

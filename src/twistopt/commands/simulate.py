@@ -1,0 +1,126 @@
+"""``twistopt simulate``: one actuator through a temperature ramp; result.json, history.csv, twist.png.
+
+A numerical failure still writes result.json (``converged: false``, the message, the
+partial history) and then exits with code 1 and one line on stderr.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from twistopt.commands.common import config_from_args, progress
+from twistopt.config import ConfigError
+from twistopt.io.files import prepare_output_dir, write_csv_atomic, write_json_atomic
+
+HISTORY_COLUMNS = ("T", "twist", "twist_rate", "strip_moment", "core_moment", "section_moment",
+                   "reaction_moment", "axial_stretch", "core_volume_ratio", "max_hencky",
+                   "newton_iterations", "negative_eigenvalues")
+CSV_NAMES = ("temperature_K", "twist_rad", "twist_rate_rad_per_m", "strip_moment_Nm", "core_moment_Nm",
+             "section_moment_Nm", "reaction_moment_Nm", "axial_stretch", "core_volume_ratio",
+             "max_hencky_strain", "newton_iterations", "negative_eigenvalues")
+
+
+def _signed_max(values):
+    values = np.asarray(values, dtype=float)
+    return float(values[np.argmax(np.abs(values))]) if values.size else float("nan")
+
+
+def summarise(cfg, history, *, model_kind, dofs, elements, runtime_s, newton_iterations, converged,
+              message, snaps=(), blocked_at=None, extra=None) -> dict:
+    col = {k: [h.get(k) for h in history] for k in HISTORY_COLUMNS}
+    result = dict(
+        temperature_K=col["T"], ph=cfg.load.ph, twist_rad=col["twist"], strip_moment_Nm=col["strip_moment"],
+        core_moment_Nm=col["core_moment"], twist_rate_rad_per_m=col["twist_rate"],
+        reaction_moment_Nm=col["reaction_moment"], axial_stretch=col["axial_stretch"],
+        core_volume_ratio=col["core_volume_ratio"], max_hencky_strain=col["max_hencky"],
+        max_twist_rad=_signed_max(col["twist"]), final_twist_rad=col["twist"][-1] if history else None,
+        max_strip_moment_Nm=_signed_max(col["strip_moment"]),
+        max_reaction_moment_Nm=_signed_max(col["reaction_moment"]),
+        model=model_kind, dofs=dofs, elements=elements, runtime_s=runtime_s,
+        newton_iterations=newton_iterations, converged=converged, message=message,
+        snaps=list(snaps), blocked_at=blocked_at,
+        moment_sign_convention="z-moment about the rod axis transmitted across z = L/2 from the upper "
+                               "onto the lower half; twist is the rotation of the free end about +z",
+        config=cfg.to_dict())
+    if extra:
+        result.update(extra)
+    return result
+
+
+def write_history(path, history):
+    rows = ([h.get(k) if h.get(k) is not None else "" for k in HISTORY_COLUMNS] for h in history)
+    write_csv_atomic(path, CSV_NAMES, rows)
+
+
+def _field_writer(out, model):
+    """An on_step callback writing the XDMF time series (temperature as time)."""
+    from twistopt.mesh.export import XdmfSeriesWriter, actuator_fields
+
+    X = np.asarray(model.X)
+    cells = np.asarray(model.topology.cells)
+    writer = XdmfSeriesWriter(out / "fields.xdmf", X, cells)
+    ctx = writer.__enter__()
+
+    def on_step(T, u, o):
+        pd, cd = actuator_fields(X, X + np.asarray(u), cells, np.asarray(model.topology.phase))
+        ctx.write(float(T), pd, cd)
+
+    return writer, on_step
+
+
+def run(args) -> int:
+    cfg = config_from_args(args)
+    if cfg.model.kind != "full3d":
+        raise ConfigError(f"config: model.kind = {cfg.model.kind!r} is not available in simulate yet "
+                          f"(allowed here: 'full3d')")
+    out = prepare_output_dir(args.out)
+    from twistopt.models.full3d import build_full3d, simulate, spec_from_config
+    from twistopt.solve import SolveFailure
+
+    spec = spec_from_config(cfg)
+    spec.design  # validates the geometry before any work
+    s = cfg.solver
+    t0 = time.perf_counter()
+    on_step, writer = None, None
+    if cfg.output.fields:
+        model = build_full3d(spec, linear=s.linear)
+        writer, on_step = _field_writer(out, model)
+    try:
+        res = simulate(spec, cfg.load.T_start_K, cfg.load.T_end_K, block_at=cfg.load.block_at_rad,
+                       linear=s.linear, progress=progress, on_step=on_step, step=s.step_K,
+                       min_step=s.min_step_K, max_step=s.max_step_K, rtol=s.rtol, max_newton=s.max_newton)
+    except SolveFailure as fail:
+        if writer is not None:
+            writer.__exit__(RuntimeError, fail, None)
+        write_json_atomic(out / "result.json", dict(converged=False, message=str(fail), model="full3d",
+                                                    ph=cfg.load.ph, config=cfg.to_dict(),
+                                                    runtime_s=time.perf_counter() - t0))
+        raise
+    if writer is not None:
+        writer.__exit__(None, None, None)
+    model = res["model"]
+    result = summarise(cfg, res["history"], model_kind="full3d", dofs=model.dofs, elements=model.elements,
+                       runtime_s=time.perf_counter() - t0, newton_iterations=res["newton_iterations"],
+                       converged=True, message=res["message"], snaps=res["snaps"],
+                       blocked_at=res["blocked_at"])
+    write_history(out / "history.csv", res["history"])
+    if cfg.output.plot:
+        from twistopt.io.plots import plot_twist_and_moment
+
+        plot_twist_and_moment(out / "twist.png", [dict(x=result["temperature_K"], twist_rad=result["twist_rad"],
+                                                       strip_moment_Nm=result["strip_moment_Nm"])],
+                              title=f"n = {cfg.geometry.polygon}, a = {cfg.geometry.edge_um:g} um, "
+                                    f"L = {cfg.geometry.length_mm:g} mm, pH {cfg.load.ph:g}")
+    if cfg.output.fields:
+        from twistopt.mesh.export import actuator_fields, write_vtu
+
+        X = np.asarray(model.X)
+        cells = np.asarray(model.topology.cells)
+        pd, cd = actuator_fields(X, X + res["u"], cells, np.asarray(model.topology.phase))
+        write_vtu(out / "final.vtu", X, cells, pd, cd)
+    write_json_atomic(out / "result.json", result)
+    print(f"twist {result['final_twist_rad']:+.5f} rad at {result['temperature_K'][-1]:.2f} K "
+          f"(max {result['max_twist_rad']:+.5f} rad), max strip moment {result['max_strip_moment_Nm']:+.4e} N m; "
+          f"{model.dofs} DOFs, {result['runtime_s']:.1f} s -> {out / 'result.json'}")
+    return 0

@@ -1,0 +1,390 @@
+"""The full 3-D biphasic actuator: mesh + materials + FE system + temperature ramp.
+
+Design: `build_full3d(cfg)` does all static work once per topology (mesh topology,
+element groups, sparsity pattern, symbolic factorisation, compiled kernels) and
+returns a `Full3D`. The dynamic values -- node coordinates (the design), the
+material PyTrees (T, pH, lam0, parameters, moduli) -- are arguments, so a new design
+or temperature never recompiles. `run_ramp` walks T with the shared adaptive load
+stepping of `twistopt.solve` and records the observables of GEOMETRY.md after every
+converged step. Energies are per unit reference volume: the mesh is drawn in the
+free-swollen reference at T0 and the run's pH (MODEL.md "Reference state").
+
+Sign conventions: twist theta is the unwrapped rotation of the free end about +z
+(right-handed); moments are z-moments about the rod axis transmitted across the
+mid-length section from the half z > L/2 onto the half z < L/2 (N m).
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Callable, NamedTuple, Optional
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from twistopt.fem import DofPartition, ElementGroup, build_system
+from twistopt.fem.kernels import group_energy
+from twistopt.materials import elastomer as elast
+from twistopt.materials.gel import BOLTZMANN, GelParams, GelState, reference_energy
+from twistopt.mesh.actuator import (ELASTOMER, GEL, ActuatorTopology, build_topology, make_design,
+                                    mesh_resolution, node_coordinates)
+from twistopt.mesh.export import cell_deformation_gradient
+from twistopt.models import observables as obs
+from twistopt.solve import SolveFailure, analyse, equilibrium_problem, load_path, newton
+from twistopt.swelling import reference_stretch
+
+
+class Materials(NamedTuple):
+    """Dynamic material data: the gel state and the elastomer moduli (SI)."""
+    gel: GelState
+    elastomer: elast.ElastomerParams
+
+
+@dataclass(frozen=True)
+class ActuatorSpec:
+    """Everything a 3-D (or reduced) actuator run needs, in SI units."""
+    polygon: int
+    edge: float
+    strip_aspect: float
+    strip_fraction: float
+    offset: float
+    length: float
+    chirality: int
+    params: GelParams
+    mixing: str
+    ph: float
+    T_reference: float
+    elastomer_shear_ratio: float
+    elastomer_bulk_ratio: float
+    refinement: int
+
+    @property
+    def design(self):
+        return make_design(self.edge, self.strip_aspect, self.strip_fraction, self.offset, self.length)
+
+    def shear_scale(self) -> float:
+        """N k T at the reference temperature [Pa]: the gel's network modulus."""
+        return self.params.Nv * BOLTZMANN * self.T_reference / self.params.v
+
+    def elastomer_params(self) -> elast.ElastomerParams:
+        mu = self.elastomer_shear_ratio * self.params.Nv * BOLTZMANN * 290.0 / self.params.v
+        return elast.ElastomerParams(mu=mu, kappa=self.elastomer_bulk_ratio * mu)
+
+
+def spec_from_config(cfg) -> ActuatorSpec:
+    """The SI actuator description of a validated Config."""
+    from twistopt.commands.common import gel_params
+
+    g, m, ld = cfg.geometry, cfg.material, cfg.load
+    return ActuatorSpec(
+        polygon=g.polygon, edge=g.edge_um * 1e-6, strip_aspect=g.strip_aspect,
+        strip_fraction=g.strip_fraction, offset=g.offset_um * 1e-6, length=g.length_mm * 1e-3,
+        chirality=g.chirality, params=gel_params(cfg), mixing=m.mixing, ph=ld.ph,
+        T_reference=ld.T_reference_K, elastomer_shear_ratio=m.elastomer_shear_ratio,
+        elastomer_bulk_ratio=m.elastomer_bulk_ratio, refinement=cfg.mesh.refinement)
+
+
+def actuator_topology(spec: ActuatorSpec, resolution=None) -> ActuatorTopology:
+    has_offset = spec.offset > 0.0
+    has_free_face = spec.offset + spec.strip_fraction * spec.edge < spec.edge * (1 - 1e-12)
+    res = resolution if resolution is not None else mesh_resolution(spec.refinement, has_offset=has_offset)
+    return build_topology(spec.polygon, res, chirality=spec.chirality, has_offset=has_offset,
+                          has_free_face=has_free_face)
+
+
+@dataclass(frozen=True, eq=False)
+class Full3D:
+    """Static half of a 3-D actuator model (build with `build_full3d`)."""
+    spec: ActuatorSpec
+    topology: ActuatorTopology
+    X: jax.Array                      # reference node coordinates [nnodes, 3] (m)
+    system: object                    # fem.FESystem (clamped z = 0)
+    solver: object                    # analysed linear solver of K_ff
+    lam0: float                       # free-swelling stretch of the reference state
+    _fns: dict = field(repr=False)
+    blocked: bool = False             # free end held fixed too (reaction moment reported)
+
+    @property
+    def dofs(self) -> int:
+        return self.system.partition.n_free
+
+    @property
+    def elements(self) -> int:
+        return int(self.topology.cells.shape[0])
+
+    def materials(self, T, ph=None) -> Materials:
+        ph = self.spec.ph if ph is None else ph
+        return Materials(GelState(jnp.float64(T), jnp.float64(ph), jnp.float64(self.lam0), self.spec.params),
+                         self.spec.elastomer_params())
+
+    def mats(self, m: Materials):
+        return (m.gel, m.elastomer)
+
+
+def _groups(topology: ActuatorTopology, mixing: str):
+    cells = np.asarray(topology.cells)
+    phase = np.asarray(topology.phase)
+    gel = ElementGroup(cells[phase == GEL], "pointwise",
+                       lambda F, st: reference_energy(F, st, mixing), name="gel")
+    rubber = ElementGroup(cells[phase == ELASTOMER], "mean_dilatation",
+                          lambda F, p: elast.isochoric_energy(F, p.mu),
+                          lambda th, p: elast.volumetric_energy(th, p.kappa), name="elastomer")
+    return gel, rubber
+
+
+def build_full3d(spec: ActuatorSpec, *, linear: str = "auto", resolution=None,
+                 blocked: bool = False) -> Full3D:
+    """Static set-up: topology, groups, clamped partition, pattern, symbolic analysis.
+
+    blocked=True also prescribes every DOF of the free end (the blocked-end case).
+    """
+    topology = actuator_topology(spec, resolution)
+    X = node_coordinates(topology, spec.design)
+    mask = np.zeros((X.shape[0], 3), bool)
+    mask[np.asarray(topology.clamped)] = True
+    if blocked:
+        mask[np.asarray(topology.free_end)] = True
+    groups = _groups(topology, spec.mixing)
+    system = build_system(groups, DofPartition(mask), X)
+    solver = analyse(system.ff.indptr, system.ff.indices, linear)
+    lam0 = float(reference_stretch(spec.T_reference, spec.ph, spec.params, spec.mixing))
+    fns = _section_force_functions(topology, groups)
+    return Full3D(spec, topology, X, system, solver, lam0, fns, blocked)
+
+
+def _section_force_functions(topology: ActuatorTopology, groups):
+    """Compiled nodal forces of the layer just below z = L/2, split by body.
+
+    The z-moment a body carries across the mid-length section is sum over its section
+    nodes of (x f_y - y f_x), where f is the nodal internal force of that body's cells
+    in the layer below the section: the force the upper half exerts on the lower half
+    through that body (a variationally consistent section resultant).
+    """
+    cells = np.asarray(topology.cells)
+    layer = np.asarray(topology.layer)
+    strip = np.asarray(topology.strip_index)
+    below = layer == (int(topology.nz) // 2 - 1)
+    gel, rubber = groups
+    n = int(topology.n)
+    bodies = [cells[below & (strip == k)] for k in range(n)] + [cells[below & (strip < 0)]]
+    mid = np.asarray(topology.mid_section)
+
+    def moments(u, X, mats, conns, mid_nodes):
+        out = []
+        for k, conn in enumerate(conns):
+            grp = rubber if k < n else gel
+            mat = mats[1] if k < n else mats[0]
+            f = jax.grad(lambda uu: group_energy(grp, uu, X, mat, conn))(u)[mid_nodes]
+            x = (X + u)[mid_nodes]
+            out.append(jnp.sum(x[:, 0] * f[:, 1] - x[:, 1] * f[:, 0]))
+        return jnp.stack(out)
+
+    return dict(moments=jax.jit(moments),
+                conns=tuple(jnp.asarray(b) for b in bodies), mid=jnp.asarray(mid))
+
+
+class StepObservables(NamedTuple):
+    T: float
+    twist: float               # unwrapped end rotation [rad]
+    twist_rate: float          # middle-region dtheta/dz [rad/m]
+    strip_moment: float        # mean z-moment of one strip at mid-length [N m]
+    core_moment: float         # z-moment of the core at mid-length [N m]
+    section_moment: float      # strips + core (zero in free twisting) [N m]
+    axial_stretch: float
+    core_volume_ratio: float
+    max_hencky: float
+    newton_iterations: int
+    negative_eigenvalues: Optional[int]
+    reaction_moment: float     # end reaction moment when blocked, else 0 [N m]
+
+
+def observe(model: Full3D, u, mats, previous_twist: float) -> dict:
+    """Observables of one displacement state u [nnodes, 3] (SI)."""
+    top, X = model.topology, model.X
+    x = X + u
+    fe = np.asarray(top.free_end)
+    theta = float(obs.unwrap(previous_twist, obs.end_rotation(X[fe], x[fe])))
+    nsec = int(top.section.weights.shape[0])
+    z = np.asarray(X[: (int(top.nz) + 1) * nsec: nsec, 2])
+    layer_angles = obs.layer_rotations(X, x, nsec)
+    rate = float(obs.twist_rate(layer_angles, z))
+    m = np.asarray(model._fns["moments"](u, X, model.mats(mats), model._fns["conns"], model._fns["mid"]))
+    n = int(top.n)
+    cells = np.asarray(top.cells)
+    gel_mask = np.asarray(top.phase) == GEL
+    axial = float(1.0 + jnp.mean(u[fe, 2]) / model.spec.length)
+    F = cell_deformation_gradient(X, x, cells)
+    reaction = 0.0
+    if model.blocked:
+        r = model.system.full_residual(u, X, model.mats(mats))[fe]
+        reaction = float(jnp.sum(x[fe, 0] * r[:, 1] - x[fe, 1] * r[:, 0]))
+    return dict(reaction_moment=reaction,twist=theta, twist_rate=rate, strip_moment=float(np.mean(m[:n])),
+                strip_moments=m[:n], core_moment=float(m[n]), section_moment=float(np.sum(m)),
+                axial_stretch=axial,
+                core_volume_ratio=float(obs.volume_ratio(X, x, cells, gel_mask)),
+                max_hencky=float(obs.max_hencky(F)))
+
+
+class RampResult(NamedTuple):
+    history: list              # one dict per converged step (observables + Newton stats)
+    u: np.ndarray              # final displacement [nnodes, 3]
+    x_free: np.ndarray         # final free DOFs (warm start of a continuation)
+    converged: bool
+    message: str
+    runtime_s: float
+    newton_iterations: int
+    timings: dict
+    snaps: list                # detected snaps: dict(T_before, T_after, twist_before, twist_after)
+
+
+def _force_scale(model: Full3D) -> float:
+    """A physical force scale for the residual test: NkT a^2 [N]."""
+    return model.spec.shear_scale() * model.spec.edge ** 2
+
+
+def _merge(total: dict, more: dict) -> None:
+    for k, v in more.items():
+        total[k] = total.get(k, 0.0) + v
+
+
+def _snap(problem, model, x, T, sign, snap_step, max_iter, rtol):
+    """(T_new, x_new, NewtonResult) of the energy minimum reached from x at T + snap_step."""
+    T_new = T + sign * snap_step
+    q = problem.load(T_new)
+    res = newton(lambda z: problem.energy(z, q), lambda z: problem.residual_and_tangent(z, q),
+                 model.solver, x, rtol=rtol, force_scale=_force_scale(model), max_iter=max_iter,
+                 indefinite="positive")
+    return (T_new, res.x, res) if res.converged else None
+
+
+def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, min_step: float = 2e-3,
+             max_step: float = 2.0, rtol: float = 1e-8, max_newton: int = 30,
+             progress: Optional[Callable[[str], None]] = None, on_step: Optional[Callable] = None,
+             stop_when: Optional[Callable[[dict], bool]] = None, snap_step: float = 0.25,
+             snap_iterations: int = 300, x0=None, twist0: float = 0.0, u_p=None) -> RampResult:
+    """Quasi-static temperature ramp T_start -> T_end from the reference state.
+
+    stop_when(obs) -> True ends the ramp after that step (scene-aware early stop).
+    A SolveFailure from the stepping propagates with its diagnostics.
+    """
+    system, X = model.system, model.X
+    part = system.partition
+    u_p = jnp.zeros(part.n_prescribed) if u_p is None else jnp.asarray(u_p)
+    history: list = []
+    snaps: list = []
+    t0 = time.perf_counter()
+    state = dict(twist=0.0)
+
+    def load(T):
+        return model.mats(model.materials(T))
+
+    problem = equilibrium_problem(
+        energy=lambda x, q: system.energy(jnp.asarray(x), u_p, X, q),
+        residual=lambda x, q: system.residual(x, u_p, X, q),
+        residual_and_tangent=lambda x, q: system.residual_and_tangent(jnp.asarray(x), u_p, X, q),
+        load=load)
+
+    class _Stop(Exception):
+        pass
+
+    def callback(T, x, res):
+        u = system.displacement(jnp.asarray(x), u_p)
+        o = observe(model, u, model.materials(T), state["twist"])
+        o.update(T=float(T), newton_iterations=int(res.iterations),
+                 negative_eigenvalues=res.negative_eigenvalues,
+                 residual=float(res.residual_history[-1]) if res.residual_history else 0.0)
+        state["twist"] = o["twist"]
+        state["x"] = np.array(x)
+        history.append(o)
+        if progress is not None:
+            progress(f"T = {o['T']:8.3f} K  twist = {o['twist']:+.5f} rad  strip moment = "
+                     f"{o['strip_moment']:+.4e} N m  Newton {o['newton_iterations']}")
+        if on_step is not None:
+            on_step(T, u, o)
+        if stop_when is not None and stop_when(o):
+            state["stop_x"] = np.array(x)
+            raise _Stop
+
+    if x0 is None and abs(T_start - model.spec.T_reference) > 1e-12:
+        # The mesh is the free-swollen state at T_reference: walk there first, unrecorded.
+        pre = run_ramp(model, model.spec.T_reference, T_start, step=step, min_step=min_step,
+                       max_step=max_step, rtol=rtol, max_newton=max_newton, snap_step=snap_step,
+                       snap_iterations=snap_iterations)
+        x0, twist0 = pre.x_free, pre.history[-1]["twist"]
+    x = np.zeros(part.n_free) if x0 is None else np.asarray(x0, dtype=np.float64)
+    state["twist"] = twist0
+    u0 = system.displacement(jnp.asarray(x), u_p)
+    o0 = observe(model, u0, model.materials(T_start), twist0)
+    o0.update(T=float(T_start), newton_iterations=0, negative_eigenvalues=None, residual=0.0)
+    history.append(o0)
+    T, timings, msg, sign = float(T_start), {}, "reached T_end", math.copysign(1.0, T_end - T_start)
+    newton_opts = dict(rtol=rtol, max_iter=max_newton, indefinite="positive")
+    try:
+        while sign * (T_end - T) > 1e-12:
+            try:
+                path = load_path(problem, model.solver, x, T, T_end, step=step, min_step=min_step,
+                                 max_step=max_step, force_scale=_force_scale(model), callback=callback,
+                                 newton_options=newton_opts)
+                x, T = path.x, path.load
+                _merge(timings, path.timings)
+            except SolveFailure as fail:
+                # Stepping stalls at a limit point of the heating path (NUMERICS.md 1): no nearby
+                # equilibrium exists at a higher T. Leave the branch on purpose: minimise the
+                # energy at T + snap_step from the last equilibrium with the globalised Newton
+                # (line search on the energy, tangent shifted positive definite).
+                x_last, T_last = state.get("x", x), history[-1]["T"]
+                res = _snap(problem, model, x_last, T_last, sign, snap_step, snap_iterations, rtol)
+                if res is None:
+                    raise SolveFailure(
+                        f"{fail} | snap: energy minimisation at T = {T_last + sign * snap_step:.4f} K from "
+                        f"the last equilibrium did not converge in {snap_iterations} iterations",
+                        load=fail.load, step=fail.step, residual_history=fail.residual_history,
+                        tried=list(fail.tried) + ["snap by energy minimisation"]) from None
+                T_new, xr, nres = res
+                before = history[-1]
+                callback(T_new, xr, nres)
+                snaps.append(dict(T_before=before["T"], T_after=T_new, twist_before=before["twist"],
+                                  twist_after=history[-1]["twist"], newton_iterations=nres.iterations,
+                                  negative_eigenvalues_before=before["negative_eigenvalues"]))
+                x, T = np.asarray(xr), T_new
+    except _Stop:
+        x, msg = state["stop_x"], "stopped: requested end point reached"
+    x_final = x
+    u = np.asarray(system.displacement(jnp.asarray(x_final), u_p))
+    its = int(sum(h["newton_iterations"] for h in history))
+    return RampResult(history, u, np.asarray(x_final), True, msg, time.perf_counter() - t0, its,
+                      timings, snaps)
+
+
+def simulate(spec: ActuatorSpec, T_start: float, T_end: float, *, block_at: Optional[float] = None,
+             linear: str = "auto", progress=None, on_step=None, **ramp_options) -> dict:
+    """The whole 3-D scene: free ramp, or free until the twist reaches ``block_at`` [rad]
+    and then the end held fixed up to T_end. Returns plain data (SI)."""
+    t0 = time.perf_counter()
+    model = build_full3d(spec, linear=linear)
+    stop = None
+    if block_at is not None:
+        stop = lambda o: abs(o["twist"]) >= block_at  # noqa: E731
+    first = run_ramp(model, T_start, T_end, progress=progress, on_step=on_step, stop_when=stop,
+                     **ramp_options)
+    history, snaps, its = list(first.history), list(first.snaps), first.newton_iterations
+    message, blocked_at = first.message, None
+    if block_at is not None and first.message.startswith("stopped"):
+        blocked_at = dict(T=history[-1]["T"], twist=history[-1]["twist"])
+        bmodel = build_full3d(spec, linear=linear, blocked=True)
+        part = bmodel.system.partition
+        u_flat = first.u.reshape(-1)
+        second = run_ramp(bmodel, history[-1]["T"], T_end, progress=progress, on_step=on_step,
+                          x0=u_flat[part.free], twist0=history[-1]["twist"], u_p=u_flat[part.prescribed],
+                          **ramp_options)
+        history += second.history[1:]
+        snaps += second.snaps
+        its += second.newton_iterations
+        message = f"blocked at T = {blocked_at['T']:.4f} K (twist {blocked_at['twist']:.4f} rad); {second.message}"
+        final_u = second.u
+    else:
+        final_u = first.u
+    return dict(model=model, history=history, snaps=snaps, newton_iterations=its, message=message,
+                blocked_at=blocked_at, u=final_u, runtime_s=time.perf_counter() - t0)
