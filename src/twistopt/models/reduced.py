@@ -332,6 +332,15 @@ def _leave_unstable_state(am: ActuatorReduced, x, q, opts):
 
 def equilibrium(am: ActuatorReduced, design_vector, material_vector, T, pH, warm_start,
                 **newton_options):
+    """See `equilibrium_prescribed`; free tau (the model must not prescribe it)."""
+    if am.model.prescribe_tau:
+        raise ValueError("equilibrium: this model prescribes tau; use equilibrium_prescribed")
+    return equilibrium_prescribed(am, design_vector, material_vector, T, pH, warm_start, 0.0,
+                                  **newton_options)
+
+
+def equilibrium_prescribed(am: ActuatorReduced, design_vector, material_vector, T, pH, warm_start,
+                           tau, **newton_options):
     """x*(design [5], material [4]) at (T [K], pH): dimensionless free state, differentiable.
 
     warm_start: a converged state on the wanted branch (e.g. `solve_ramp(...).x` or the
@@ -343,7 +352,7 @@ def equilibrium(am: ActuatorReduced, design_vector, material_vector, T, pH, warm
 
     def load_of(params):
         d, mv = params
-        return section_load(am, d, mv, T, pH)
+        return section_load(am, d, mv, T, pH, tau)
 
     def solve(params):
         q = load_of(params)
