@@ -7,13 +7,17 @@ functions of the state x [n] and a load PyTree q) and ``load(lam) -> q``
 predict, solve with `newton`, grow the step after easy solves, cut it on
 failure, and raise `SolveFailure` below the step floor.
 
-Predictor "tangent" (default): the linearised step to the new load,
+Predictor "tangent": the linearised step to the new load,
     K(x) dx = -(r(x, q) + dr/dq(x, q) . (q_new - q)),
 with dr/dq . dq a JAX JVP (for moved Dirichlet values this is exactly
 K_fp du_p; for a temperature step it is dr/dT dT), reusing the last Newton
 factor.  Without it the first iterate of a large boundary rotation inverts
-the elements under the face.  "secant" extrapolates the last two converged
-states; "none" starts from the last state.
+the elements under the face.  "quadratic" adds to it the previous step's
+predictor error scaled by (dlam / dlam_prev)^2 (the default) -- the error of a first-order
+predictor is c dlam^2 with c varying slowly along the path, so this removes
+its leading term and typically saves one Newton iteration per step.
+"secant" extrapolates the last two converged states; "none" starts from the
+last state.  A start that fails falls back to the next simpler one.
 """
 from __future__ import annotations
 
@@ -26,7 +30,7 @@ import jax
 
 from .newton import NewtonResult, newton
 
-PREDICTORS = ("tangent", "secant", "none")
+PREDICTORS = ("quadratic", "tangent", "secant", "none")
 
 
 class SolveFailure(RuntimeError):
@@ -82,7 +86,7 @@ def _add(t, more):
 def load_path(problem: EquilibriumProblem, solver, x0, lam0: float, lam1: float, *,
               step: float, min_step: Optional[float] = None, max_step: Optional[float] = None,
               grow: float = 1.5, cut: float = 0.5, easy_iterations: int = 4,
-              predictor: str = "tangent", force_scale: Optional[float] = None,
+              predictor: str = "quadratic", force_scale: Optional[float] = None,
               callback: Optional[Callable] = None, newton_options: Optional[dict] = None,
               ) -> PathResult:
     """Follow equilibria from (x0, lam0) to lam1; x0 must be in equilibrium at lam0.
@@ -109,6 +113,7 @@ def load_path(problem: EquilibriumProblem, solver, x0, lam0: float, lam1: float,
     q = problem.load(lam)
     prev = None                      # (lam, x) of the converged state before this one
     factor = None
+    pred_error = None                # (dlam, x_converged - x_linear) of the last step
     timings: dict = {}
     steps: list = []
     last = None
@@ -124,21 +129,26 @@ def load_path(problem: EquilibriumProblem, solver, x0, lam0: float, lam1: float,
         b = np.asarray(problem.linearised_residual(x, q, dq))
         scale = force_scale if force_scale is not None else float(np.linalg.norm(b))
         starts = []
-        if predictor == "tangent":
+        if predictor in ("tangent", "quadratic"):
             if factor is None:
                 _, data = problem.residual_and_tangent(x, q)
                 factor = solver.factor(np.asarray(data))
             try:
-                starts.append(("tangent", x - factor.solve(b)))
+                x_lin = x - factor.solve(b)
             except Exception:        # superseded factor: refactor at x
                 _, data = problem.residual_and_tangent(x, q)
                 factor = solver.factor(np.asarray(data))
-                starts.append(("tangent", x - factor.solve(b)))
+                x_lin = x - factor.solve(b)
+            if predictor == "quadratic" and pred_error is not None:
+                ratio = (lam_new - lam) / pred_error[0]
+                starts.append(("quadratic", x_lin + ratio**2 * pred_error[1]))
+            starts.append(("tangent", x_lin))
         elif predictor == "secant" and prev is not None:
             starts.append(("secant", x + (x - prev[1]) * (lam_new - lam) / (lam - prev[0])))
         starts.append(("none", x))
         timings["predictor"] = timings.get("predictor", 0.0) + time.perf_counter() - t0
         res = None
+        x_lin_start = dict(starts).get("tangent")
         for name, xs in starts:
             res = newton(lambda z: problem.energy(z, q_new),
                          lambda z: problem.residual_and_tangent(z, q_new),
@@ -151,6 +161,7 @@ def load_path(problem: EquilibriumProblem, solver, x0, lam0: float, lam1: float,
                 break
         if res.converged:
             tried, hist = [], []
+            pred_error = None if x_lin_start is None else (lam_new - lam, res.x - x_lin_start)
             prev = (lam, x)
             x, lam, q, last = res.x, lam_new, q_new, res
             factor = res.factor          # K at (nearly) x: good enough for the predictor
@@ -161,7 +172,7 @@ def load_path(problem: EquilibriumProblem, solver, x0, lam0: float, lam1: float,
             if res.iterations <= easy_iterations:
                 dlam = min(dlam * grow, max_step)
         else:
-            factor = None
+            factor, pred_error = None, None
             dlam *= cut
             if dlam < min_step:
                 raise SolveFailure(
