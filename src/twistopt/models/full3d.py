@@ -32,7 +32,7 @@ from twistopt.mesh.actuator import (ELASTOMER, GEL, ActuatorTopology, build_topo
                                     mesh_resolution, node_coordinates)
 from twistopt.mesh.export import cell_deformation_gradient
 from twistopt.models import observables as obs
-from twistopt.solve import SolveFailure, analyse, equilibrium_problem, load_path, newton
+from twistopt.solve import analyse, continuation, equilibrium_problem
 from twistopt.swelling import reference_stretch
 
 
@@ -244,21 +244,6 @@ def _force_scale(model: Full3D) -> float:
     return model.spec.shear_scale() * model.spec.edge ** 2
 
 
-def _merge(total: dict, more: dict) -> None:
-    for k, v in more.items():
-        total[k] = total.get(k, 0.0) + v
-
-
-def _snap(problem, model, x, T, sign, snap_step, max_iter, rtol):
-    """(T_new, x_new, NewtonResult) of the energy minimum reached from x at T + snap_step."""
-    T_new = T + sign * snap_step
-    q = problem.load(T_new)
-    res = newton(lambda z: problem.energy(z, q), lambda z: problem.residual_and_tangent(z, q),
-                 model.solver, x, rtol=rtol, force_scale=_force_scale(model), max_iter=max_iter,
-                 indefinite="positive")
-    return (T_new, res.x, res) if res.converged else None
-
-
 def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, min_step: float = 2e-3,
              max_step: float = 2.0, rtol: float = 1e-8, max_newton: int = 30,
              progress: Optional[Callable[[str], None]] = None, on_step: Optional[Callable] = None,
@@ -295,8 +280,10 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
         o.update(T=float(T), newton_iterations=int(res.iterations),
                  negative_eigenvalues=res.negative_eigenvalues,
                  residual=float(res.residual_history[-1]) if res.residual_history else 0.0)
+        if state.pop("snapping", False):
+            snaps.append(dict(T_before=history[-1]["T"], T_after=o["T"], twist_before=history[-1]["twist"],
+                              twist_after=o["twist"], newton_iterations=o["newton_iterations"]))
         state["twist"] = o["twist"]
-        state["x"] = np.array(x)
         history.append(o)
         if progress is not None:
             progress(f"T = {o['T']:8.3f} K  twist = {o['twist']:+.5f} rad  strip moment = "
@@ -319,38 +306,16 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
     o0 = observe(model, u0, model.materials(T_start), twist0)
     o0.update(T=float(T_start), newton_iterations=0, negative_eigenvalues=None, residual=0.0)
     history.append(o0)
-    T, timings, msg, sign = float(T_start), {}, "reached T_end", math.copysign(1.0, T_end - T_start)
-    newton_opts = dict(rtol=rtol, max_iter=max_newton, indefinite="positive")
+    msg = "reached T_end"
     try:
-        while sign * (T_end - T) > 1e-12:
-            try:
-                path = load_path(problem, model.solver, x, T, T_end, step=step, min_step=min_step,
-                                 max_step=max_step, force_scale=_force_scale(model), callback=callback,
-                                 newton_options=newton_opts)
-                x, T = path.x, path.load
-                _merge(timings, path.timings)
-            except SolveFailure as fail:
-                # Stepping stalls at a limit point of the heating path (NUMERICS.md 1): no nearby
-                # equilibrium exists at a higher T. Leave the branch on purpose: minimise the
-                # energy at T + snap_step from the last equilibrium with the globalised Newton
-                # (line search on the energy, tangent shifted positive definite).
-                x_last, T_last = state.get("x", x), history[-1]["T"]
-                res = _snap(problem, model, x_last, T_last, sign, snap_step, snap_iterations, rtol)
-                if res is None:
-                    raise SolveFailure(
-                        f"{fail} | snap: energy minimisation at T = {T_last + sign * snap_step:.4f} K from "
-                        f"the last equilibrium did not converge in {snap_iterations} iterations",
-                        load=fail.load, step=fail.step, residual_history=fail.residual_history,
-                        tried=list(fail.tried) + ["snap by energy minimisation"]) from None
-                T_new, xr, nres = res
-                before = history[-1]
-                callback(T_new, xr, nres)
-                snaps.append(dict(T_before=before["T"], T_after=T_new, twist_before=before["twist"],
-                                  twist_after=history[-1]["twist"], newton_iterations=nres.iterations,
-                                  negative_eigenvalues_before=before["negative_eigenvalues"]))
-                x, T = np.asarray(xr), T_new
+        ramp_res = continuation.ramp(problem, model.solver, x, T_start, T_end, step=step, min_step=min_step,
+                                     max_step=max_step, force_scale=_force_scale(model), rtol=rtol,
+                                     max_newton=max_newton, snap_step=snap_step,
+                                     snap_iterations=snap_iterations, callback=callback,
+                                     on_snap=lambda sn: state.update(snapping=True))
+        x, timings = ramp_res.x, ramp_res.timings
     except _Stop:
-        x, msg = state["stop_x"], "stopped: requested end point reached"
+        x, timings, msg = state["stop_x"], {}, "stopped: requested end point reached"
     x_final = x
     u = np.asarray(system.displacement(jnp.asarray(x_final), u_p))
     its = int(sum(h["newton_iterations"] for h in history))

@@ -1,0 +1,84 @@
+"""Load ramps that pass limit points: adaptive stepping, then a deliberate snap.
+
+At a limit point of the equilibrium path (the gel's volume transition, NUMERICS.md 1)
+no nearby equilibrium exists past the critical load, so adaptive stepping stalls with
+ever smaller steps. `ramp` then leaves the branch on purpose: from the last converged
+state it minimises the energy at lam + snap_step with the globalised Newton (Armijo
+line search on the energy, tangent shifted positive definite where indefinite), which
+lands on the lower-energy state of the next branch, records the snap, and resumes
+stepping. If the minimisation does not converge either, the original `SolveFailure`
+is re-raised with the snap attempt added to what was tried.
+"""
+from __future__ import annotations
+
+import math
+from typing import Callable, NamedTuple, Optional
+
+import numpy as np
+
+from .newton import newton
+from .stepping import EquilibriumProblem, SolveFailure, load_path
+
+
+class Snap(NamedTuple):
+    load_before: float
+    load_after: float
+    iterations: int
+    negative_eigenvalues: Optional[int]
+
+
+class RampResult(NamedTuple):
+    x: np.ndarray
+    load: float
+    snaps: list
+    timings: dict
+
+
+def ramp(problem: EquilibriumProblem, solver, x0, lam0: float, lam1: float, *, step: float,
+         min_step: float, max_step: float, force_scale: Optional[float], rtol: float = 1e-8,
+         max_newton: int = 30, snap_step: float = 0.25, snap_iterations: int = 300,
+         callback: Optional[Callable] = None, on_snap: Optional[Callable] = None) -> RampResult:
+    """Follow equilibria from (x0, lam0) to lam1, snapping past limit points.
+
+    callback(lam, x, newton_result) after every converged state (snaps included);
+    on_snap(Snap) after each snap, before its callback.
+    """
+    if not (snap_step > 0 and math.isfinite(snap_step)):
+        raise ValueError(f"snap_step must be finite and > 0, got {snap_step}")
+    sign = 1.0 if lam1 >= lam0 else -1.0
+    last = dict(lam=float(lam0), x=np.array(x0, dtype=np.float64))
+    snaps: list = []
+    timings: dict = {}
+    opts = dict(rtol=rtol, max_iter=max_newton, indefinite="positive")
+
+    def record(lam, x, res):
+        last.update(lam=float(lam), x=np.array(x))
+        if callback is not None:
+            callback(lam, x, res)
+
+    while sign * (lam1 - last["lam"]) > 1e-12 * max(abs(lam1 - lam0), 1.0):
+        try:
+            path = load_path(problem, solver, last["x"], last["lam"], lam1, step=step, min_step=min_step,
+                             max_step=max_step, force_scale=force_scale, callback=record,
+                             newton_options=opts)
+            for k, v in path.timings.items():
+                timings[k] = timings.get(k, 0.0) + v
+            last.update(lam=float(path.load), x=np.array(path.x))
+        except SolveFailure as fail:
+            lam_new = last["lam"] + sign * min(snap_step, abs(lam1 - last["lam"]))
+            q = problem.load(lam_new)
+            res = newton(lambda z: problem.energy(z, q), lambda z: problem.residual_and_tangent(z, q),
+                         solver, last["x"], rtol=rtol, force_scale=force_scale, max_iter=snap_iterations,
+                         indefinite="positive")
+            if not res.converged:
+                raise SolveFailure(
+                    f"{fail} | snap: energy minimisation at load {lam_new:.6g} from the last equilibrium "
+                    f"at {last['lam']:.6g}: {res.message}",
+                    load=fail.load, step=fail.step, residual_history=fail.residual_history,
+                    tried=list(fail.tried) + [f"snap by energy minimisation at {lam_new:.6g}"]) from None
+            snap = Snap(last["lam"], lam_new, res.iterations, res.negative_eigenvalues)
+            snaps.append(snap)
+            if on_snap is not None:
+                on_snap(snap)
+            record(lam_new, res.x, res)
+    return RampResult(last["x"], last["lam"], snaps, timings)

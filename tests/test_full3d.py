@@ -1,0 +1,70 @@
+"""The 3-D actuator: symmetry, scale invariance, section equilibrium, free-swelling block.
+
+Small meshes and short ramps (before the transition) keep this fast; the mesh-converged
+runs live in benchmarks/.
+"""
+import dataclasses
+
+import numpy as np
+import pytest
+
+from twistopt.config import load_config
+from twistopt.materials.gel import GelParams
+from twistopt.mesh.actuator import MeshResolution
+from twistopt.models.full3d import build_full3d, run_ramp, spec_from_config
+from twistopt.models.verification import swelling_block
+from twistopt import swelling
+
+TINY = MeshResolution(m_free=2, m_strip=2, m_gap=2, m_thick=2, nz=4)
+
+
+def _run(overrides, T_end=300.0):
+    spec = spec_from_config(load_config(overrides=overrides))
+    model = build_full3d(spec, resolution=TINY)
+    return model, run_ramp(model, 290.0, T_end, step=2.5, max_step=5.0)
+
+
+@pytest.fixture(scope="module")
+def paper_square():
+    return _run([])
+
+
+def test_ramp_twists_and_section_is_in_equilibrium(paper_square):
+    model, res = paper_square
+    h = res.history[-1]
+    assert res.converged and h["T"] == pytest.approx(300.0)
+    assert abs(h["twist"]) > 1e-3
+    # free twisting: strips and core carry equal and opposite moments across the section
+    assert abs(h["section_moment"]) <= 1e-8 * abs(h["core_moment"])
+    assert h["strip_moment"] * h["core_moment"] < 0
+    # all strips carry the same moment (n-fold symmetry)
+    assert np.ptp(h["strip_moments"]) <= 1e-6 * abs(h["strip_moment"])
+    assert h["core_volume_ratio"] < 1.0  # the gel shrinks on heating
+
+
+def test_mirror_image_twists_the_other_way(paper_square):
+    _, res = paper_square
+    _, mirror = _run(["geometry.chirality=-1"])
+    a, b = res.history[-1], mirror.history[-1]
+    assert b["twist"] == pytest.approx(-a["twist"], rel=1e-7)
+    assert b["strip_moment"] == pytest.approx(-a["strip_moment"], rel=1e-7)
+
+
+def test_scale_invariance(paper_square):
+    _, res = paper_square
+    _, half = _run(["geometry.edge_um=100", "geometry.length_mm=0.5"])
+    a, b = res.history[-1], half.history[-1]
+    assert b["twist"] == pytest.approx(a["twist"], rel=1e-7)
+    assert b["strip_moment"] == pytest.approx(a["strip_moment"] / 8.0, rel=1e-7)
+    assert b["twist_rate"] == pytest.approx(2.0 * a["twist_rate"], rel=1e-7)
+
+
+@pytest.mark.parametrize("mixing", ["exact", "truncated"])
+def test_free_swelling_block_follows_scalar_curve(mixing):
+    """STUDIES.md item 2, across the transition (discontinuous with exact mixing)."""
+    p = GelParams()
+    res = swelling_block(p, mixing, 2.0, 320.0)
+    ref = np.asarray(swelling.swelling_curve(res.temperatures, 2.0, p, mixing, branch="heating")) / res.lam0
+    np.testing.assert_allclose(res.stretch_ratio, ref, rtol=1e-7)
+    assert res.max_deviation.max() < 1e-6          # homogeneous to round-off of the Newton tolerance
+    assert ref.min() < 0.5 and ref.max() == pytest.approx(1.0)  # the ramp really crossed the transition
