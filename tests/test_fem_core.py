@@ -191,3 +191,17 @@ def test_bad_input_raises_valueerror():
     part = DofPartition(np.zeros((8, 3), bool))
     with pytest.raises(ValueError, match="inverted"):
         build_system([ElementGroup(bad, "pointwise", neo_hookean)], part, X)
+
+
+def test_new_values_do_not_recompile():
+    X, conn, _ = distorted_block(2, seed=6)
+    mask = np.zeros(X.shape, bool)
+    mask[np.isclose(X[:, 2], 0.0)] = True
+    part = DofPartition(mask)
+    s = build_system([ElementGroup(conn, "pointwise", neo_hookean)], part, X)
+    fn = s._fns["residual_and_tangent"]
+    for k in range(3):   # new displacements, coordinates and moduli: same compiled code
+        mats = ({"mu": jnp.float64(1.0 + k), "lam": jnp.float64(3.0 * k + 1.0)},)
+        s.residual_and_tangent(jnp.full(part.n_free, 0.01 * k), jnp.zeros(part.n_prescribed),
+                               jnp.asarray(X) * (1.0 + 0.1 * k), mats)
+    assert fn._cache_size() == 1
