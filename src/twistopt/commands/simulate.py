@@ -53,29 +53,74 @@ def write_history(path, history):
     write_csv_atomic(path, CSV_NAMES, rows)
 
 
-def _field_writer(out, model):
+def _field_writer(out, spec):
     """An on_step callback writing the XDMF time series (temperature as time)."""
+    from twistopt.mesh.actuator import node_coordinates
     from twistopt.mesh.export import XdmfSeriesWriter, actuator_fields
+    from twistopt.models.full3d import actuator_topology
 
-    X = np.asarray(model.X)
-    cells = np.asarray(model.topology.cells)
+    topology = actuator_topology(spec)
+    X = np.asarray(node_coordinates(topology, spec.design))
+    cells = np.asarray(topology.cells)
+    phase = np.asarray(topology.phase)
     writer = XdmfSeriesWriter(out / "fields.xdmf", X, cells)
     ctx = writer.__enter__()
 
     def on_step(T, u, o):
-        pd, cd = actuator_fields(X, X + np.asarray(u), cells, np.asarray(model.topology.phase))
+        pd, cd = actuator_fields(X, X + np.asarray(u), cells, phase)
         ctx.write(float(T), pd, cd)
 
     return writer, on_step
 
 
+def _finish(cfg, out, result, history):
+    write_history(out / "history.csv", history)
+    if cfg.output.plot:
+        from twistopt.io.plots import plot_twist_and_moment
+
+        plot_twist_and_moment(out / "twist.png", [dict(x=result["temperature_K"], twist_rad=result["twist_rad"],
+                                                       strip_moment_Nm=result["strip_moment_Nm"])],
+                              title=f"n = {cfg.geometry.polygon}, a = {cfg.geometry.edge_um:g} um, "
+                                    f"L = {cfg.geometry.length_mm:g} mm, pH {cfg.load.ph:g} ({result['model']})")
+    write_json_atomic(out / "result.json", result)
+    print(f"twist {result['final_twist_rad']:+.5f} rad at {result['temperature_K'][-1]:.2f} K "
+          f"(max {result['max_twist_rad']:+.5f} rad), max strip moment {result['max_strip_moment_Nm']:+.4e} N m; "
+          f"{result['model']}, {result['dofs']} DOFs, {result['runtime_s']:.1f} s -> {out / 'result.json'}")
+    return 0
+
+
+def _run_reduced(cfg, out, choice) -> int:
+    from twistopt.models.full3d import spec_from_config
+    from twistopt.models.scene import simulate_reduced
+
+    if cfg.load.block_at_rad is not None:
+        raise ConfigError("config: load.block_at_rad needs model.kind = 'full3d' (the reduced model has no ends)")
+    if cfg.output.fields:
+        raise ConfigError("config: output.fields = true needs model.kind = 'full3d'")
+    t0 = time.perf_counter()
+    spec = spec_from_config(cfg)
+    spec.design
+    s = cfg.solver
+    res = simulate_reduced(spec, cfg.load.T_start_K, cfg.load.T_end_K, step=s.step_K, min_step=s.min_step_K,
+                           max_step=s.max_step_K, linear=s.linear)
+    result = summarise(cfg, res["history"], model_kind="reduced", dofs=res["dofs"], elements=res["elements"],
+                       runtime_s=time.perf_counter() - t0, newton_iterations=res["newton_iterations"],
+                       converged=True, message=res["message"],
+                       extra=dict(model_choice=choice.reason,
+                                  clamped_end_correction_a=res["clamped_end_correction"],
+                                  clamped_end_correction_provenance=res["clamped_end_correction_provenance"]))
+    return _finish(cfg, out, result, res["history"])
+
+
 def run(args) -> int:
     cfg = config_from_args(args)
-    if cfg.model.kind != "full3d":
-        raise ConfigError(f"config: model.kind = {cfg.model.kind!r} is not available in simulate yet "
-                          f"(allowed here: 'full3d')")
     out = prepare_output_dir(args.out)
-    from twistopt.models.full3d import build_full3d, simulate, spec_from_config
+    from twistopt.models.scene import choose_model
+
+    choice = choose_model(cfg)
+    if choice.kind == "reduced":
+        return _run_reduced(cfg, out, choice)
+    from twistopt.models.full3d import simulate, spec_from_config
     from twistopt.solve import SolveFailure
 
     spec = spec_from_config(cfg)
@@ -84,8 +129,7 @@ def run(args) -> int:
     t0 = time.perf_counter()
     on_step, writer = None, None
     if cfg.output.fields:
-        model = build_full3d(spec, linear=s.linear)
-        writer, on_step = _field_writer(out, model)
+        writer, on_step = _field_writer(out, spec)
     try:
         res = simulate(spec, cfg.load.T_start_K, cfg.load.T_end_K, block_at=cfg.load.block_at_rad,
                        linear=s.linear, progress=progress, on_step=on_step, step=s.step_K,
@@ -103,15 +147,7 @@ def run(args) -> int:
     result = summarise(cfg, res["history"], model_kind="full3d", dofs=model.dofs, elements=model.elements,
                        runtime_s=time.perf_counter() - t0, newton_iterations=res["newton_iterations"],
                        converged=True, message=res["message"], snaps=res["snaps"],
-                       blocked_at=res["blocked_at"])
-    write_history(out / "history.csv", res["history"])
-    if cfg.output.plot:
-        from twistopt.io.plots import plot_twist_and_moment
-
-        plot_twist_and_moment(out / "twist.png", [dict(x=result["temperature_K"], twist_rad=result["twist_rad"],
-                                                       strip_moment_Nm=result["strip_moment_Nm"])],
-                              title=f"n = {cfg.geometry.polygon}, a = {cfg.geometry.edge_um:g} um, "
-                                    f"L = {cfg.geometry.length_mm:g} mm, pH {cfg.load.ph:g}")
+                       blocked_at=res["blocked_at"], extra=dict(model_choice=choice.reason))
     if cfg.output.fields:
         from twistopt.mesh.export import actuator_fields, write_vtu
 
@@ -119,8 +155,4 @@ def run(args) -> int:
         cells = np.asarray(model.topology.cells)
         pd, cd = actuator_fields(X, X + res["u"], cells, np.asarray(model.topology.phase))
         write_vtu(out / "final.vtu", X, cells, pd, cd)
-    write_json_atomic(out / "result.json", result)
-    print(f"twist {result['final_twist_rad']:+.5f} rad at {result['temperature_K'][-1]:.2f} K "
-          f"(max {result['max_twist_rad']:+.5f} rad), max strip moment {result['max_strip_moment_Nm']:+.4e} N m; "
-          f"{model.dofs} DOFs, {result['runtime_s']:.1f} s -> {out / 'result.json'}")
-    return 0
+    return _finish(cfg, out, result, res["history"])

@@ -1,0 +1,74 @@
+"""Scene-aware model choice and the reduced-model run in the 3-D result format.
+
+The scene (the config's geometry and `model.kind`) decides the work: `"full3d"` always
+meshes the rod; `"reduced"` solves the uniform cross-section problem (GEOMETRY.md,
+"Reduced model") and reports theta = tau (L - l_c a); `"auto"` takes the reduced model
+when the rod is long enough for the uniform middle region to dominate (L/a >= 10),
+and says why in the result.
+"""
+from __future__ import annotations
+
+import time
+from typing import NamedTuple
+
+import numpy as np
+
+#: L/a from which `model.kind = "auto"` picks the reduced model (issue 4: the reduced
+#: model is claimed within 1 % of 3-D in the middle region for L/a >= 10).
+AUTO_REDUCED_MIN_ASPECT = 10.0
+
+
+class ModelChoice(NamedTuple):
+    kind: str       # "full3d" or "reduced"
+    reason: str
+
+
+def choose_model(cfg) -> ModelChoice:
+    kind = cfg.model.kind
+    aspect = cfg.geometry.length_mm * 1e3 / cfg.geometry.edge_um
+    if kind != "auto":
+        return ModelChoice(kind, f"model.kind = {kind!r} requested")
+    if aspect >= AUTO_REDUCED_MIN_ASPECT and cfg.load.block_at_rad is None:
+        return ModelChoice("reduced", f"auto: L/a = {aspect:.3g} >= {AUTO_REDUCED_MIN_ASPECT:g} and a free end")
+    why = "a blocked end" if cfg.load.block_at_rad is not None else f"L/a = {aspect:.3g} < {AUTO_REDUCED_MIN_ASPECT:g}"
+    return ModelChoice("full3d", f"auto: {why} needs the 3-D model")
+
+
+def simulate_reduced(spec, T_start: float, T_end: float, *, step: float = 1.0, min_step: float = 1e-4,
+                     max_step: float = 2.0, output_step: float = 1.0, linear: str = "auto") -> dict:
+    """The reduced model through the ramp; history rows use the 3-D observable names."""
+    from twistopt.mesh.actuator import build_section_topology, mesh_resolution
+    from twistopt.models import reduced
+
+    t0 = time.perf_counter()
+    if abs(T_start - spec.T_reference) > 1e-12:
+        raise ValueError(f"load.T_start_K = {T_start!r} must equal load.T_reference_K = {spec.T_reference!r} "
+                         "for the reduced model")
+    has_offset = spec.offset > 0.0
+    has_free_face = spec.offset + spec.strip_fraction * spec.edge < spec.edge * (1 - 1e-12)
+    topo = build_section_topology(spec.polygon, mesh_resolution(spec.refinement, has_offset=has_offset),
+                                  chirality=spec.chirality, has_offset=has_offset, has_free_face=has_free_face)
+    settings = reduced.Settings(mixing=spec.mixing, base_params=spec.params,
+                                bulk_ratio=spec.elastomer_bulk_ratio, T0=spec.T_reference)
+    design = spec.design
+    am = reduced.make_reduced_model(topo, settings, backend=linear, sample_design=design)
+    material = reduced.MaterialVector(spec.elastomer_shear_ratio, spec.params.Nv, spec.params.f, spec.params.pKa)
+    count = max(2, int(round(abs(T_end - T_start) / output_step)) + 1)
+    temps = np.linspace(T_start, T_end, count)
+    res = reduced.solve_ramp(am, design, material, spec.ph, temps, step=step, min_step=min_step,
+                             max_step=max_step)
+    history = []
+    for i in range(len(res.T)):
+        strips = np.atleast_1d(res.strip_moment[i])
+        history.append(dict(T=float(res.T[i]), twist=float(res.theta[i]), twist_rate=float(res.tau[i]),
+                            strip_moment=float(np.mean(strips)), strip_moments=strips,
+                            core_moment=float(res.core_moment[i]),
+                            section_moment=float(np.sum(strips) + res.core_moment[i]),
+                            reaction_moment=0.0, axial_stretch=float(res.lambda_z[i]),
+                            core_volume_ratio=None, max_hencky=None,
+                            newton_iterations=int(res.newton_iterations[i]),
+                            negative_eigenvalues=int(res.negative_eigenvalues[i])))
+    return dict(history=history, message=res.message, newton_iterations=int(np.sum(res.newton_iterations)),
+                dofs=int(am.model.nfree), elements=int(topo.ncells), runtime_s=time.perf_counter() - t0,
+                clamped_end_correction=reduced.CLAMPED_END_CORRECTION[spec.polygon],
+                clamped_end_correction_provenance=reduced.CLAMPED_END_CORRECTION_PROVENANCE)
