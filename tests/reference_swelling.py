@@ -140,7 +140,7 @@ class Ref:
             mix = (J - 1) * (chi / J - 1 / J - 1 / (2 * J**2) - 1 / (3 * J**3))
         return el + mix + self.G(J)
 
-    def grid(self, n=3000, lam_hi=30.0):
+    def grid(self, n=2000, lam_hi=30.0):
         return np.exp(np.linspace(math.log(self.lam_lo), math.log(lam_hi), n))
 
     def extrema(self):
@@ -155,7 +155,7 @@ class Ref:
 
     def roots(self, T):
         """All stable roots of g(., T) (g rising through 0), ascending."""
-        lam = self.grid(6000)
+        lam = self.grid(2000)
         gv = np.array([self.g(x, T) for x in lam])
         idx = np.nonzero((gv[:-1] < 0) & (gv[1:] >= 0))[0]
         return [brentq(self.g, lam[i], lam[i + 1], args=(T,), **_TIGHT) for i in idx]

@@ -5,13 +5,12 @@ Design:
   T, so the equilibrium curve T(lam) = -g(lam, 0)/(dg/dT) is explicit. Everything uses it:
   1. T(lam) on a fixed log grid of lam in (lam_lo, lam_max]; lam_lo sits just above the
      stretch where dg/dT = 0, below which T(lam) -> +inf on the collapsed side;
-  2. the extrema of T(lam) (sign changes of dT/dlam on the grid, refined by a bracketed
-     Newton solve of dT/dlam = 0) are inserted into the grid, so T(lam) is monotone
-     between consecutive nodes;
+  2. the extrema of T(lam) (turning points of the sampled curve, refined by golden-section
+     search) are inserted into the grid, so T(lam) is monotone between consecutive nodes;
   3. at a temperature T the heating branch is the LARGEST root of g(., T) and the cooling
      branch the SMALLEST (both are stable: dg/dlam = -(dg/dT) T'(lam) > 0 there, and they
      are exactly the branches followed by a monotone ramp through an S-shaped curve). The
-     nodes bracket the root, a safeguarded Newton solve on g finishes it.
+     nodes bracket the root, bisection on g finishes it to round-off.
 - A local maximum of T(lam) is the heating jump, a local minimum the cooling jump.
 - Derivatives: the root is returned through a custom JVP (implicit function theorem on g),
   so d lam / d(T, pH, params) never goes through the iterations.
@@ -32,7 +31,8 @@ from twistopt.materials.gel import GelParams
 
 LAM_MAX = 20.0  # top of the grid; at 290 K the default gel swells to lam ~ 3
 N_GRID = 600  # log grid nodes; extrema are refined, so this only has to resolve the shape
-NEWTON_ITERS = 60  # bracketed Newton; bisection alone would reach round-off in ~60
+BISECT_ITERS = 64  # halvings of a grid cell (width < 1 %): far below round-off
+GOLDEN_ITERS = 80  # golden-section steps: 0.618^80 ~ 2e-17 of a two-cell bracket
 MAX_EXTREMA = 4  # at most two loops of T(lam); the Afroze chi gives at most one
 RESIDUAL_TOL = 1e-10  # |g| accepted at a root; g's terms are O(1e-3 .. 1)
 BRANCHES = ("heating", "cooling")
@@ -86,33 +86,53 @@ def lower_stretch(p: GelParams):
 
 
 # ----------------------------------------------------------------------------- root finding
-def _bracketed_root(fun, lo, hi, iters: int = NEWTON_ITERS):
+# Value-only solvers on purpose: the result gets its derivative from the implicit function
+# theorem, so the iterations need none, and a derivative-free loop body keeps the jitted
+# graph (nested custom JVPs of the Donnan root) small and quick to compile.
+def _bisect(fun, lo, hi, iters: int = BISECT_ITERS):
     """Root of scalar `fun` in [lo, hi], fun(lo) and fun(hi) of opposite signs (or zero).
 
-    Newton with the derivative by autodiff; a bisection step whenever Newton would leave
-    the bracket or fails to halve the previous step (rtsafe). Fixed iteration count.
+    Plain bisection, fixed iteration count: 64 halvings of a grid cell reach round-off.
     """
-    f_lo = fun(lo)
-    a = jnp.where(f_lo <= 0.0, lo, hi)  # fun(a) <= 0 <= fun(b)
-    b = jnp.where(f_lo <= 0.0, hi, lo)
+    neg_lo = fun(lo) <= 0.0
+    a = jnp.where(neg_lo, lo, hi)  # fun(a) <= 0 <= fun(b)
+    b = jnp.where(neg_lo, hi, lo)
 
-    def body(_, carry):
-        a, b, x, dx_old = carry
-        fx, dfx = jax.value_and_grad(fun)(x)
-        a = jnp.where(fx <= 0.0, x, a)
-        b = jnp.where(fx > 0.0, x, b)
-        step = fx / dfx
-        x_newton = x - step
-        newton_ok = (jnp.isfinite(x_newton) & ((x_newton - a) * (x_newton - b) < 0.0)
-                     & (jnp.abs(step) < 0.5 * dx_old))
-        x_new = jnp.where(newton_ok, x_newton, 0.5 * (a + b))
-        x_new = jnp.where(fx == 0.0, x, x_new)  # an exact root stays put
-        dx = jnp.where(newton_ok, jnp.abs(step), 0.5 * jnp.abs(b - a))
-        return a, b, x_new, dx
+    def body(_, ab):
+        a, b = ab
+        m = 0.5 * (a + b)
+        left = fun(m) <= 0.0
+        return jnp.where(left, m, a), jnp.where(left, b, m)
 
-    x0 = 0.5 * (lo + hi)
-    _, _, x, _ = jax.lax.fori_loop(0, iters, body, (a, b, x0, jnp.abs(hi - lo)))
-    return x
+    a, b = jax.lax.fori_loop(0, iters, body, (a, b))
+    return 0.5 * (a + b)
+
+
+_GOLD = 0.5 * (3.0 - 5.0**0.5)
+
+
+def _golden_max(fun, lo, hi, iters: int = GOLDEN_ITERS):
+    """Maximiser of a unimodal scalar `fun` on [lo, hi] (golden section, fixed iterations).
+
+    The location is good to ~sqrt(eps) relative; the maximum value to ~eps.
+    """
+    c = lo + _GOLD * (hi - lo)
+    d = hi - _GOLD * (hi - lo)
+
+    def body(_, st):
+        a, b, c, d, fc, fd = st
+        left = fc >= fd  # the maximum is in [a, d]
+        a2, b2 = jnp.where(left, a, c), jnp.where(left, d, b)
+        c2 = jnp.where(left, a2 + _GOLD * (b2 - a2), d)
+        d2 = jnp.where(left, c, b2 - _GOLD * (b2 - a2))
+        x_new = jnp.where(left, c2, d2)
+        f_new = fun(x_new)
+        fc2 = jnp.where(left, f_new, fd)
+        fd2 = jnp.where(left, fc, f_new)
+        return a2, b2, c2, d2, fc2, fd2
+
+    a, b, c, d, fc, fd = jax.lax.fori_loop(0, iters, body, (lo, hi, c, d, fun(c), fun(d)))
+    return jnp.where(fc >= fd, c, d)
 
 
 class _Curve(NamedTuple):
@@ -121,7 +141,7 @@ class _Curve(NamedTuple):
     lam: jax.Array  # (N_GRID + MAX_EXTREMA,) sorted nodes [-]
     T: jax.Array  # T(lam) at the nodes [K]
     grid_lam: jax.Array  # (N_GRID,) the plain log grid [-]
-    grid_dT: jax.Array  # dT/dlam on it [K]
+    grid_T: jax.Array  # T(lam) on it [K]
     ext_lam: jax.Array  # (MAX_EXTREMA,) refined extrema (padding: grid_lam[0]) [-]
     ext_kind: jax.Array  # +1 local max, -1 local min, 0 padding
     ok: jax.Array  # dg/dT > 0 on the whole grid, all finite, extrema not truncated
@@ -129,25 +149,28 @@ class _Curve(NamedTuple):
 
 def _build_curve(pH, p, mixing, n_grid, lam_max) -> _Curve:
     T_of = lambda l: curve_temperature(l, pH, p, mixing)  # noqa: E731
-    dT_of = jax.grad(T_of)
     lam = jnp.exp(jnp.linspace(jnp.log(lower_stretch(p)), jnp.log(lam_max), n_grid))
     lam = jax.lax.stop_gradient(lam)
     _, slope = _residual_and_slope_in_T(lam, pH, p, mixing)
     T = T_of(lam)
-    dT = jax.vmap(dT_of)(lam)
-    rising = dT > 0.0
-    change = rising[:-1] != rising[1:]
-    n_change = jnp.sum(change)
-    idx = jnp.nonzero(change, size=MAX_EXTREMA, fill_value=0)[0]
-    valid = jnp.arange(MAX_EXTREMA) < n_change
-    ext = jax.vmap(lambda a, b: _bracketed_root(dT_of, a, b))(lam[idx], lam[idx + 1])
+    rising = T[1:] > T[:-1]  # per cell
+    turn = rising[:-1] != rising[1:]  # node i + 1 is a grid extremum
+    n_turn = jnp.sum(turn)
+    idx = jnp.nonzero(turn, size=MAX_EXTREMA, fill_value=0)[0] + 1
+    valid = jnp.arange(MAX_EXTREMA) < n_turn
+    sign = jnp.where(rising[idx - 1], 1.0, -1.0)  # +1: local max of T
+
+    def refine(i, sgn):
+        return _golden_max(lambda l: sgn * T_of(l), lam[i - 1], lam[i + 1])
+
+    ext = jax.vmap(refine)(idx, sign)
     ext = jax.lax.stop_gradient(jnp.where(valid, ext, lam[0]))
-    kind = jnp.where(valid, jnp.where(rising[idx], 1, -1), 0)
+    kind = jnp.where(valid, sign.astype(int), 0)
     nodes = jnp.concatenate([lam, ext])
     order = jnp.argsort(nodes)
     T_nodes = jnp.concatenate([T, T_of(ext)])[order]
-    ok = jnp.all(slope > 0.0) & jnp.all(jnp.isfinite(T)) & (n_change <= MAX_EXTREMA)
-    return _Curve(nodes[order], T_nodes, lam, dT, ext, kind, ok)
+    ok = jnp.all(slope > 0.0) & jnp.all(jnp.isfinite(T)) & (n_turn <= MAX_EXTREMA)
+    return _Curve(nodes[order], T_nodes, lam, T, ext, kind, ok)
 
 
 def _root_on_curve(curve: _Curve, T, pH, p, mixing, branch) -> SwellingSolution:
@@ -160,7 +183,7 @@ def _root_on_curve(curve: _Curve, T, pH, p, mixing, branch) -> SwellingSolution:
     else:
         k = jnp.argmax(brackets)
     g = lambda l: free_swelling_residual(l, T, pH, p, mixing)  # noqa: E731
-    root = jax.lax.stop_gradient(_bracketed_root(g, lam[k], lam[k + 1]))
+    root = jax.lax.stop_gradient(_bisect(g, lam[k], lam[k + 1]))
     res = g(root)
     ok = curve.ok & jnp.any(brackets) & (jnp.abs(res) <= RESIDUAL_TOL)
     return SwellingSolution(root, res, ok)
@@ -178,11 +201,16 @@ def _implicit_stretch_jvp(mixing, primals, tangents):
     lam, T, pH, p = primals
     _, dT, dpH, dp = tangents
     lam = _implicit_stretch(mixing, lam, T, pH, p)
+    return lam, _ift_tangent(mixing, lam, T, pH, p, dT, dpH, dp)
+
+
+@partial(jax.jit, static_argnums=0)  # jitted: eager gradients would dispatch op by op
+def _ift_tangent(mixing, lam, T, pH, p, dT, dpH, dp):
     _, dg_dlam = jax.jvp(lambda l: free_swelling_residual(l, T, pH, p, mixing), (lam,),
                          (jnp.ones_like(lam),))
     _, dg = jax.jvp(lambda t, h, q: free_swelling_residual(lam, t, h, q, mixing),
                     (T, pH, p), (dT, dpH, dp))
-    return lam, -dg / dg_dlam
+    return -dg / dg_dlam
 
 
 def _check_branch(branch):
@@ -190,30 +218,47 @@ def _check_branch(branch):
         raise ValueError(f"branch = {branch!r} is not allowed; allowed: {list(BRANCHES)}")
 
 
-@partial(jax.jit, static_argnames=("mixing", "branch", "n_grid", "lam_max"))
+# Separately jitted pieces: the curve (the costly compile) is shared by every temperature
+# array shape, by both branches and by `transition_temperatures`.
+_curve_jit = jax.jit(_build_curve, static_argnums=(2, 3, 4))
+
+
+@partial(jax.jit, static_argnums=(4, 5))
+def _roots_on_curve(curve, T, pH, p, mixing, branch):
+    """Roots at temperatures T (n,) on one curve (scalar pH)."""
+    return jax.vmap(lambda t: _root_on_curve(curve, t, pH, p, mixing, branch))(T)
+
+
+@partial(jax.jit, static_argnums=(3, 4, 5, 6))
+def _roots_paired(T, pH, p, mixing, branch, n_grid, lam_max):
+    """Roots at (T_i, pH_i) pairs, (n,) each, one curve per pair."""
+    def one(t, h):
+        return _root_on_curve(_build_curve(h, p, mixing, n_grid, lam_max), t, h, p, mixing,
+                              branch)
+    return jax.vmap(one)(T, pH)
+
+
 def solve_free_swelling(T, pH, p: GelParams, mixing: str, branch: str = "heating", *,
                         n_grid: int = N_GRID, lam_max: float = LAM_MAX) -> SwellingSolution:
     """Free-swelling stretch on `branch` at temperatures T [K] and pH (broadcast together).
 
-    jit/vmap-able; failures are `ok == False` values (no exception). lam is differentiable
-    w.r.t. T, pH and params (implicit), residual and ok are not.
+    jit/vmap/grad-able; failures are `ok == False` values (no exception). lam is
+    differentiable w.r.t. T, pH and params (implicit); residual and ok are not.
     """
     gel.check_mixing(mixing)
     _check_branch(branch)
+    sg = jax.lax.stop_gradient
     T = jnp.asarray(T, dtype=float)
     pH = jnp.asarray(pH, dtype=float)
     Tb, pHb = jnp.broadcast_arrays(T, pH)
-    Ts = jax.lax.stop_gradient(Tb).ravel()
     if pH.ndim == 0:  # one curve for all temperatures
-        curve = _build_curve(jax.lax.stop_gradient(pH), p, mixing, n_grid, lam_max)
-        sol = jax.vmap(lambda t: _root_on_curve(curve, t, pH, p, mixing, branch))(Ts)
+        curve = _curve_jit(sg(pH), sg(p), mixing, n_grid, lam_max)
+        sol = _roots_on_curve(curve, sg(Tb).ravel(), sg(pH), sg(p), mixing, branch)
     else:
-        def one(t, h):
-            return _root_on_curve(_build_curve(h, p, mixing, n_grid, lam_max), t, h, p,
-                                  mixing, branch)
-        sol = jax.vmap(one)(Ts, jax.lax.stop_gradient(pHb).ravel())
+        sol = _roots_paired(sg(Tb).ravel(), sg(pHb).ravel(), sg(p), mixing, branch, n_grid,
+                            lam_max)
     sol = jax.tree_util.tree_map(lambda x: x.reshape(Tb.shape), sol)
-    lam = _implicit_stretch(mixing, jax.lax.stop_gradient(sol.lam), Tb, pHb, p)
+    lam = _implicit_stretch(mixing, sg(sol.lam), Tb, pHb, p)
     return SwellingSolution(lam, sol.residual, sol.ok)
 
 
@@ -230,8 +275,8 @@ def _raise_if_failed(sol: SwellingSolution, T, pH, what: str, lam_max: float):
         f"{what}: no free-swelling root found at T = {Tb.ravel()[i]:g} K, pH = "
         f"{pHb.ravel()[i]:g} ({(~ok).sum()} of {ok.size} points failed; residual g = "
         f"{np.asarray(sol.residual).ravel()[i]:.3g}, tolerance {RESIDUAL_TOL:g}); tried: "
-        f"bracketing on a log grid of lam in (lower_stretch, {lam_max:g}] plus safeguarded "
-        f"Newton. The root may lie beyond lam_max or dg/dT may be <= 0 for these params.")
+        f"bracketing on a log grid of lam in (lower_stretch, {lam_max:g}] plus bisection. "
+        f"The root may lie beyond lam_max or dg/dT may be <= 0 for these params.")
 
 
 def _validate(T, pH, p, mixing, branch):
@@ -312,49 +357,53 @@ def _free_energy(lam, T, pH, p, mixing):
     return gel.dry_energy(F, T, pH, p, mixing) / (gel.BOLTZMANN * T / p.v)
 
 
-@partial(jax.jit, static_argnames=("mixing", "n_grid", "lam_max"))
 def transition_temperatures(pH, p: GelParams, mixing: str, *, n_grid: int = N_GRID,
                             lam_max: float = LAM_MAX) -> TransitionArrays:
-    """Transitions at one (scalar) pH as a TransitionArrays; vmap it over pH.
+    """Transitions at one (scalar) pH as a TransitionArrays; jit/vmap-able over pH.
 
-    The jump temperatures are differentiable w.r.t. params (envelope theorem: T'(lam) = 0
-    there); the equal-energy and steepest temperatures are returned without derivatives.
+    Not differentiable (outputs carry no derivative). A jump temperature's derivative is
+    the envelope dT/dtheta at the fixed fold stretch: differentiate
+    curve_temperature(heating_jump_lam[0], pH, params, mixing) w.r.t. params.
     """
     gel.check_mixing(mixing)
-    pH = jnp.asarray(pH, dtype=float)
-    curve = _build_curve(jax.lax.stop_gradient(pH), p, mixing, n_grid, lam_max)
+    sg = jax.lax.stop_gradient
+    pH, p = sg(jnp.asarray(pH, dtype=float)), sg(p)
+    return _transitions_on_curve(_curve_jit(pH, p, mixing, n_grid, lam_max), pH, p, mixing)
+
+
+@partial(jax.jit, static_argnums=(3,))
+def _transitions_on_curve(curve: _Curve, pH, p, mixing) -> TransitionArrays:
     T_of = lambda l: curve_temperature(l, pH, p, mixing)  # noqa: E731
     is_max, is_min = curve.ext_kind == 1, curve.ext_kind == -1
     discontinuous = jnp.any(is_max) & jnp.any(is_min)
+    # one loop is expected; with more, the first fold met on heating / on cooling
     lam_heat = curve.ext_lam[jnp.argmax(jnp.where(is_max, curve.ext_lam, -jnp.inf))]
     lam_cool = curve.ext_lam[jnp.argmin(jnp.where(is_min, curve.ext_lam, jnp.inf))]
     T_heat, T_cool = T_of(lam_heat), T_of(lam_cool)
-    sg = jax.lax.stop_gradient
 
     def root(T, branch):
-        return _root_on_curve(curve, sg(T), sg(pH), sg(p), mixing, branch)
+        return _root_on_curve(curve, T, pH, p, mixing, branch)
 
     after_heat, after_cool = root(T_heat, "cooling"), root(T_cool, "heating")
 
-    def delta_w(T):
-        # the roots carry no derivative, so d/dT is the envelope dW/dT at fixed lam
-        lam_s, lam_c = root(T, "heating").lam, root(T, "cooling").lam
-        return (_free_energy(lam_s, T, sg(pH), sg(p), mixing)
-                - _free_energy(lam_c, T, sg(pH), sg(p), mixing))
+    def delta_w(T):  # swollen minus collapsed free energy, both free-swelling states at T
+        return (_free_energy(root(T, "heating").lam, T, pH, p, mixing)
+                - _free_energy(root(T, "cooling").lam, T, pH, p, mixing))
 
-    lo, hi = sg(T_cool), sg(T_heat)
-    lo, hi = jnp.where(discontinuous, lo, 300.0), jnp.where(discontinuous, hi, 301.0)
-    T_eq = _bracketed_root(delta_w, lo, hi)
+    lo = jnp.where(discontinuous, T_cool, 300.0)
+    hi = jnp.where(discontinuous, T_heat, 301.0)
+    T_eq = _bisect(delta_w, lo, hi)
     eq_ok = (delta_w(lo) <= 0.0) & (delta_w(hi) >= 0.0)
 
-    # steepest point (continuous): the maximum of T'(lam) < 0, a root of T''(lam)
-    dT = curve.grid_dT
-    i = jnp.clip(jnp.argmax(dT[1:-1]) + 1, 1, dT.shape[0] - 2)
-    lam_a, lam_b = curve.grid_lam[i - 1], curve.grid_lam[i + 1]
-    d2T = jax.grad(jax.grad(T_of))
-    lam_s = _bracketed_root(d2T, lam_a, lam_b)
-    steep_ok = (d2T(lam_a) >= 0.0) & (d2T(lam_b) <= 0.0)
-    T_steep = sg(T_of(lam_s))
+    # steepest point (continuous): the maximum of T'(lam) < 0, bracketed by the cell of
+    # steepest sampled slope and its neighbours, then golden section on T' (autodiff)
+    lam_g, T_g = curve.grid_lam, curve.grid_T
+    slope = (T_g[1:] - T_g[:-1]) / (lam_g[1:] - lam_g[:-1])
+    i = jnp.argmax(slope)
+    steep_ok = (i >= 1) & (i <= slope.shape[0] - 2)
+    i = jnp.clip(i, 1, slope.shape[0] - 2)
+    lam_s = _golden_max(jax.grad(T_of), lam_g[i - 1], lam_g[i + 2])
+    T_steep = T_of(lam_s)
 
     nan = jnp.nan
     ok = curve.ok & jnp.where(discontinuous, after_heat.ok & after_cool.ok & eq_ok, steep_ok)
@@ -362,7 +411,7 @@ def transition_temperatures(pH, p: GelParams, mixing: str, *, n_grid: int = N_GR
         discontinuous=discontinuous,
         heating_jump_K=jnp.where(discontinuous, T_heat, nan),
         cooling_jump_K=jnp.where(discontinuous, T_cool, nan),
-        equal_energy_K=jnp.where(discontinuous, sg(T_eq), nan),
+        equal_energy_K=jnp.where(discontinuous, T_eq, nan),
         steepest_K=jnp.where(discontinuous, nan, T_steep),
         heating_jump_lam=jnp.where(discontinuous, jnp.stack([lam_heat, after_heat.lam]), nan),
         cooling_jump_lam=jnp.where(discontinuous, jnp.stack([lam_cool, after_cool.lam]), nan),
@@ -384,7 +433,7 @@ def transitions(pH, p: GelParams, mixing: str, *, n_grid: int = N_GRID,
         raise RuntimeError(
             f"transitions: could not analyse T(lam) at pH = {float(pH):g} (discontinuous = "
             f"{bool(t.discontinuous)}); tried: extrema of T(lam) on a log grid of lam in "
-            f"(lower_stretch, {lam_max:g}], {n_grid} nodes, refined by bracketed Newton.")
+            f"(lower_stretch, {lam_max:g}], {n_grid} nodes, refined by golden section.")
     if bool(t.discontinuous):
         return Transitions("discontinuous", float(t.heating_jump_K), float(t.cooling_jump_K),
                            float(t.equal_energy_K), None,

@@ -6,7 +6,7 @@ Design:
   they are dynamic values (differentiable, never recompile); `mixing` is a static string.
 - The Donnan ratio r(J) is the root of one scalar equation, solved by Newton on u = ln r
   from an upper bound (the residual is convex and increasing in u, so the iterates fall
-  monotonically onto the root). Its derivatives come from the implicit function theorem in
+  monotonically onto the root; a fixed, unrolled number of steps). Its derivatives come from the implicit function theorem in
   a `jax.custom_jvp` whose rule calls the custom-JVP'd root again, so every order of
   derivative is implicit; the iterations are never differentiated.
 - The ionic energy (kT/v) G(J) has its own custom JVP built on the envelope theorem
@@ -166,7 +166,10 @@ def _donnan_residual(u, J, f, pKa, c_salt, pH, v):
     return 2.0 * q * jnp.sinh(u) + q * s * jnp.expm1(2.0 * u) - f / J
 
 
-_DONNAN_MAX_ITER = 100
+# Newton steps, a fixed count (fori_loop). The start is within ln 2 of
+# the root and the iteration contracts like e -> e - (1 - exp(-k e))/k, k in (0, 2]:
+# 0.69 -> 0.3 -> 0.08 -> 6e-3 -> 4e-5 -> 1e-9 -> 1e-18, so 10 steps leave a wide margin.
+_DONNAN_NEWTON_STEPS = 10
 
 
 @jax.custom_jvp
@@ -176,22 +179,14 @@ def _donnan_log_ratio(J, f, pKa, c_salt, pH, v):
     q = _bath(pH, c_salt, v)
     s = jnp.exp(_LN10 * (pKa - pH))
     # Each term of the residual alone bounds the root from above (both are >= 0 for u >= 0);
-    # the smaller bound lies within ln 2 of the root, so Newton needs only a few steps.
-    u0 = jnp.minimum(jnp.arcsinh(f / (2.0 * q * J)), 0.5 * jnp.log1p(f / (q * s * J)))
-
-    def step(carry):
-        u, _, it = carry
+    # the smaller bound lies within ln 2 of the root.
+    u = jnp.minimum(jnp.arcsinh(f / (2.0 * q * J)), 0.5 * jnp.log1p(f / (q * s * J)))
+    def newton(_, u):
         h = _donnan_residual(u, J, f, pKa, c_salt, pH, v)
         dh = 2.0 * q * jnp.cosh(u) + 2.0 * q * s * jnp.exp(2.0 * u)
-        u_new = jnp.maximum(u - h / dh, 0.0)  # r >= 1; convexity keeps the iterates >= root
-        return u_new, jnp.abs(u_new - u), it + 1
+        return jnp.maximum(u - h / dh, 0.0)  # r >= 1; convexity keeps the iterates >= root
 
-    def not_done(carry):
-        u, du, it = carry
-        return jnp.any(du > 4.0 * jnp.finfo(u.dtype).eps * (1.0 + u)) & (it < _DONNAN_MAX_ITER)
-
-    u, _, _ = jax.lax.while_loop(not_done, step, (u0, jnp.full_like(u0, jnp.inf), 0))
-    return u
+    return jax.lax.fori_loop(0, _DONNAN_NEWTON_STEPS, newton, u)
 
 
 @_donnan_log_ratio.defjvp
