@@ -117,6 +117,12 @@ def test_hysteresis_loop_exact_mixing():
     np.testing.assert_allclose(heat[~inside], cool[~inside], rtol=1e-12)
     assert tr.heating_jump_lam[0] > tr.heating_jump_lam[1]  # heating jump collapses
     assert tr.cooling_jump_lam[0] < tr.cooling_jump_lam[1]  # cooling jump swells
+    # heating stays swollen right up to the fold and collapses just past it
+    eps = 1e-6
+    before = float(swelling.reference_stretch(tr.heating_jump_K - eps, 2.0, P, "exact"))
+    after = float(swelling.reference_stretch(tr.heating_jump_K + eps, 2.0, P, "exact"))
+    assert before == pytest.approx(tr.heating_jump_lam[0], rel=1e-2)
+    assert after == pytest.approx(tr.heating_jump_lam[1], rel=1e-4)
     # both branches inside the loop against the reference
     ref = Ref(2.0, "exact")
     i = int(np.flatnonzero(inside)[len(np.flatnonzero(inside)) // 2])

@@ -16,6 +16,9 @@ Design:
   so d lam / d(T, pH, params) never goes through the iterations.
 - Failures are values inside jit (`SwellingSolution.ok`), RuntimeError at the edge (the
   public functions, when called with concrete values). Stretches are from the DRY state.
+- Known model weaknesses (MODEL.md): above the transition the Afroze chi collapses the gel
+  to phi ~ 0.75-0.8, wetter than real gels; the ionic parameters are placeholders, so the
+  pH trends are qualitative.
 """
 from __future__ import annotations
 
