@@ -43,21 +43,31 @@ def solve_linearish(s, part, X, mat, u_p, f_ext, rtol):
     return np.asarray(s.displacement(res.x, u_p))
 
 
-@pytest.mark.parametrize("kappa", [1e3, 1e4])
-def test_incompressible_beam_bends_without_locking(kappa):
-    L, P, mu = 10.0, 1e-6, 1.0
+@pytest.fixture(scope="module")
+def beam():
+    """10 x 1 x 1 beam, 40 x 2 x 2 hex8, clamped at x = 0; one system per formulation
+    (kappa is a dynamic material value, so both kappas share the compiled code)."""
+    L = 10.0
     X, conn = box_mesh(40, 2, 2, (L, 1.0, 1.0))
     mask = np.zeros(X.shape, bool)
     mask[np.isclose(X[:, 0], 0.0)] = True
     part = DofPartition(mask)
+    systems = {form: build_system([group(conn, form)], part, X)
+               for form in ("mean_dilatation", "pointwise")}
+    return L, X, part, systems
+
+
+@pytest.mark.parametrize("kappa", [1e3, 1e4])
+def test_incompressible_beam_bends_without_locking(beam, kappa):
+    L, X, part, systems = beam
+    P, mu = 1e-6, 1.0
     tip = np.isclose(X[:, 0], L)
     f = np.zeros(X.shape)
     f[tip, 2] = P / tip.sum()
     # Timoshenko: E = 3 mu (incompressible), I = 1/12, shear G A k_s = mu * 1 * 5/6
     ref = P * L**3 / (3 * 3 * mu / 12) + P * L / (5 / 6 * mu)
     defl = {}
-    for form in ("mean_dilatation", "pointwise"):
-        s = build_system([group(conn, form)], part, X)
+    for form, s in systems.items():
         u = solve_linearish(s, part, X, {"mu": mu, "kappa": kappa}, jnp.zeros(part.n_prescribed),
                             f.ravel()[part.free], rtol=1e-4)
         defl[form] = u[tip, 2].mean() / ref

@@ -133,7 +133,7 @@ class CubeSolution(NamedTuple):
 
 def solve_cube(cube: Cube, mu: float = 1.0, lam: float = 10.0,
                theta_max: float = math.pi / 2, n_steps: int = 10, rtol: float = 1e-8,
-               predictor: str = "tangent") -> CubeSolution:
+               predictor: str = "quadratic") -> CubeSolution:
     """Rotate the top face to theta_max in n_steps equal increments; returns M."""
     load = cube.load
     if not (mu > 0 and lam > -2.0 / 3.0 * mu):

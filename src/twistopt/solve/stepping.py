@@ -114,6 +114,7 @@ def load_path(problem: EquilibriumProblem, solver, x0, lam0: float, lam1: float,
     prev = None                      # (lam, x) of the converged state before this one
     factor = None
     pred_error = None                # (dlam, x_converged - x_linear) of the last step
+    older_error = None               # the same, one step earlier
     timings: dict = {}
     steps: list = []
     last = None
@@ -141,7 +142,12 @@ def load_path(problem: EquilibriumProblem, solver, x0, lam0: float, lam1: float,
                 x_lin = x - factor.solve(b)
             if predictor == "quadratic" and pred_error is not None:
                 ratio = (lam_new - lam) / pred_error[0]
-                starts.append(("quadratic", x_lin + ratio**2 * pred_error[1]))
+                corr = ratio**2 * pred_error[1]
+                if older_error is not None:
+                    # extrapolate the (dlam^2-normalised) error linearly along the path
+                    r2 = (lam_new - lam) / older_error[0]
+                    corr = corr + (ratio**2 * pred_error[1] - r2**2 * older_error[1])
+                starts.append(("quadratic", x_lin + corr))
             starts.append(("tangent", x_lin))
         elif predictor == "secant" and prev is not None:
             starts.append(("secant", x + (x - prev[1]) * (lam_new - lam) / (lam - prev[0])))
@@ -161,6 +167,7 @@ def load_path(problem: EquilibriumProblem, solver, x0, lam0: float, lam1: float,
                 break
         if res.converged:
             tried, hist = [], []
+            older_error = pred_error
             pred_error = None if x_lin_start is None else (lam_new - lam, res.x - x_lin_start)
             prev = (lam, x)
             x, lam, q, last = res.x, lam_new, q_new, res
@@ -172,7 +179,7 @@ def load_path(problem: EquilibriumProblem, solver, x0, lam0: float, lam1: float,
             if res.iterations <= easy_iterations:
                 dlam = min(dlam * grow, max_step)
         else:
-            factor, pred_error = None, None
+            factor, pred_error, older_error = None, None, None
             dlam *= cut
             if dlam < min_step:
                 raise SolveFailure(
