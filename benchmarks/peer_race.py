@@ -4,7 +4,8 @@
 
 Per n it prints DOFs, the reaction moment M (12 digits), dM/dmu, Newton
 iterations, first-call time (set-up + compile + solve), warm time (a second
-solve), gradient time (warm; the first call incl. compile in brackets),
+solve; cpu = its process CPU time, all threads, a hint of how much
+of the wall time was spent waiting on a loaded machine), gradient time (warm; the first call incl. compile in brackets),
 peak resident memory, the split of the warm time into assembly (residuals
 and tangents), factorisation and the rest, and the warm n=16 ratios against
 the peers' times from the task brief.  It runs the generic core
@@ -14,6 +15,7 @@ twistopt.models.cube, exactly as the actuator does.
 from __future__ import annotations
 
 import argparse
+import os
 import resource
 import time
 
@@ -37,9 +39,9 @@ def race(n: int, backend: str) -> dict:
     cube = build_cube(n, backend)
     sol = solve_cube(cube)
     first = time.perf_counter() - t0
-    t1 = time.perf_counter()
+    t1, c1 = time.perf_counter(), time.process_time()
     sol = solve_cube(cube)
-    warm = time.perf_counter() - t1
+    warm, cpu = time.perf_counter() - t1, time.process_time() - c1
     t2 = time.perf_counter()
     M, g = moment_gradient(cube, sol)
     float(g[0]["mu"])
@@ -52,7 +54,7 @@ def race(n: int, backend: str) -> dict:
     asm = tm.get("assembly", 0.0) + tm.get("residual", 0.0)
     fac = tm.get("factor", 0.0)
     return dict(n=n, dofs=3 * (n + 1) ** 3, M=sol.M, dM=dM,
-                its=sum(s.iterations for s in sol.path.steps), first=first, warm=warm,
+                its=sum(s.iterations for s in sol.path.steps), first=first, warm=warm, cpu=cpu,
                 grad=grad_warm, grad_first=grad_first, mem=peak_mb(), asm=asm, fac=fac,
                 rest=warm - asm - fac, backend=cube.solver.backend)
 
@@ -63,14 +65,15 @@ def main(argv=None):
     ap.add_argument("--solver", default="auto", choices=["auto", "pardiso", "scipy"])
     a = ap.parse_args(argv)
     print(f"{'n':>3} {'DOFs':>7} {'M':>16} {'dM/dmu':>14} {'its':>4} {'first[s]':>9} "
-          f"{'warm[s]':>8} {'grad[s]':>14} {'peakMB':>7} | warm split: {'asm':>6} {'factor':>7} "
+          f"{'warm[s]':>8} {'cpu[s]':>7} {'grad[s]':>14} {'peakMB':>7} | warm split: {'asm':>6} {'factor':>7} "
           f"{'rest':>6}  solver")
     rows = []
+    print(f"load average at start: {os.getloadavg()[0]:.1f} (this machine has {os.cpu_count()} cores)")
     for n in a.sizes:
         r = race(n, a.solver)
         rows.append(r)
         print(f"{r['n']:3d} {r['dofs']:7d} {r['M']:16.12f} {r['dM']:14.10f} {r['its']:4d} "
-              f"{r['first']:9.2f} {r['warm']:8.2f} {r['grad']:6.2f} ({r['grad_first']:5.2f}) "
+              f"{r['first']:9.2f} {r['warm']:8.2f} {r['cpu']:7.2f} {r['grad']:6.2f} ({r['grad_first']:5.2f}) "
               f"{r['mem']:7.0f} | {'':12}{r['asm']:6.2f} {r['fac']:7.2f} {r['rest']:6.2f}  "
               f"{r['backend']}", flush=True)
     for r in rows:

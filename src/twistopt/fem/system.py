@@ -54,6 +54,10 @@ class FESystem:
         """Total stored energy (J)."""
         return self._fns["energy"](self.arrays, u_f, u_p, X, mats)
 
+    def total_energy(self, u, X, mats):
+        """Total stored energy (J) of a full displacement u [nnodes, 3] (m)."""
+        return self._fns["total_energy"](self.arrays, u, X, mats)
+
     def full_residual(self, u, X, mats):
         """dE/du at every DOF [nnodes, 3] (N): out-of-balance force, = reaction at prescribed DOFs."""
         return self._fns["full_residual"](self.arrays, u, X, mats)
@@ -152,7 +156,7 @@ def build_system(groups: Sequence[ElementGroup], partition: DofPartition, X) -> 
         Ke = element_matrices(arr, u_f, u_p, X, mats)
         return kff(arr, Ke), assemble(Ke, arr["fp_select"], arr["fp_target"], fp.nnz)
 
-    fns = dict(scatter=jax.jit(_u), energy=jax.jit(energy),
+    fns = dict(scatter=jax.jit(_u), energy=jax.jit(energy), total_energy=jax.jit(energy_full),
                full_residual=jax.jit(full_residual), residual=jax.jit(residual),
                tangent=jax.jit(tangent), residual_and_tangent=jax.jit(residual_and_tangent),
                tangent_blocks=jax.jit(tangent_blocks),
