@@ -1,0 +1,107 @@
+"""Design objectives: an evaluator maps a unit design vector z to values and z-gradients.
+
+Design: the optimiser needs, at each z, the objective (twist at T_end, twist rate or
+strip moment, signed by the chirality so that larger is better), the strip moment (for
+the minimum-moment constraint) and their gradients in z.  `ReducedEvaluator` uses the
+reduced model (fast inner model): the first evaluation of a polygon count walks the
+temperature ramp once (bifurcation seeding picks the twisted branch); every later
+evaluation is one Newton solve at T_end from the previous equilibrium (continuation in
+the design, a nearby design has a nearby state) plus one adjoint solve -- falling back
+to a full ramp if that Newton fails.  The warm state is part of the evaluator's
+checkpoint (`state` / `restore`), so a resumed optimisation reproduces the same
+evaluations.  Any object with `evaluate(z) -> Evaluation`, `state()`, `restore(blob)`
+can replace it (tests use synthetic evaluators).
+"""
+from __future__ import annotations
+
+from typing import NamedTuple, Optional
+
+import jax
+import numpy as np
+
+from twistopt.design.space import DesignSpace
+from twistopt.models import reduced as R
+
+OBJECTIVES = ("final_twist", "twist_rate", "strip_moment")
+_KEY = dict(final_twist="twist", twist_rate="twist_rate", strip_moment="strip_moment")
+
+
+class Evaluation(NamedTuple):
+    """objective (to maximise) and its z-gradient [k]; twist [rad], twist_rate [rad/m] and
+    strip_moment [N m] (signed as computed); moment_magnitude |M| [N m] and its z-gradient;
+    design: physical design vector [5] (a, b/c, c/a, offset, L in m)."""
+    objective: float
+    objective_grad: np.ndarray
+    moment_magnitude: float
+    moment_grad: np.ndarray
+    twist: float
+    twist_rate: float
+    strip_moment: float
+    design: np.ndarray
+
+
+class ReducedEvaluator:
+    """Reduced-model evaluator of one polygon count n over a DesignSpace."""
+    model_kind = "reduced"
+
+    def __init__(self, n: int, space: DesignSpace, *, objective: str = "final_twist",
+                 material=R.MaterialVector(), pH: float = 2.0, T_end: float = 320.0,
+                 ramp_temperatures=None, refinement: int = 1, chirality: int = 1,
+                 settings: R.Settings = R.Settings()):
+        from twistopt.mesh import actuator
+
+        if objective not in OBJECTIVES:
+            raise ValueError(f"objective = {objective!r} is not available (allowed: {', '.join(OBJECTIVES)})")
+        if not 290.0 < T_end <= 400.0:
+            raise ValueError(f"T_end = {T_end!r} K is outside the allowed range 290 < T_end <= 400")
+        self.n, self.space, self.objective = int(n), space, objective
+        self.material, self.pH, self.T_end = R.as_material_vector(material), float(pH), float(T_end)
+        self.chirality = int(chirality)
+        topo = actuator.build_section_topology(self.n, refinement, chirality=chirality,
+                                               has_offset=space.has_offset, has_free_face=True)
+        sample = R.as_design(space.design_vector(self.n, space.centre()))
+        self.am = R.make_reduced_model(topo, settings, sample_design=sample)
+        T0 = settings.T0
+        self.temperatures = (np.asarray(ramp_temperatures, float) if ramp_temperatures is not None
+                             else np.array([T0, T_end]))
+        self.warm: Optional[np.ndarray] = None
+        self.ramps = 0
+
+    def state(self) -> dict:
+        return dict(warm=None if self.warm is None else self.warm.tolist(), ramps=self.ramps)
+
+    def restore(self, blob: dict) -> None:
+        self.warm = None if blob.get("warm") is None else np.asarray(blob["warm"], dtype=np.float64)
+        self.ramps = int(blob.get("ramps", 0))
+
+    def _ramp(self, d):
+        res = R.solve_ramp(self.am, R.as_design(d), R.as_material(self.material), self.pH, self.temperatures)
+        self.ramps += 1
+        return res.x
+
+    def evaluate(self, z, update_warm: bool = True) -> Evaluation:
+        from twistopt.design.gradients import state_sensitivities
+
+        z = np.asarray(z, dtype=np.float64)
+        d_of_z = lambda zz: self.space.design_vector(self.n, zz)    # noqa: E731 (linear in z)
+        d = d_of_z(z)
+        J = np.asarray(jax.jacfwd(d_of_z)(jax.numpy.asarray(z))).reshape(5, z.size)
+        warm = self.warm if self.warm is not None else self._ramp(d)
+        held: dict = {}
+        try:
+            s = state_sensitivities(self.am, d, self.material, self.T_end, self.pH, warm, state=held)
+        except RuntimeError:          # Newton from the neighbour failed: walk the ramp instead
+            warm = self._ramp(d)
+            s = state_sensitivities(self.am, d, self.material, self.T_end, self.pH, warm, state=held)
+        if update_warm:
+            self.warm = np.asarray(held["x"], dtype=np.float64)
+        sm = s.values["strip_moment"]
+        sgn_m = np.sign(sm) if sm != 0 else 1.0
+        m_grad = sgn_m * (s.design["strip_moment"] @ J)
+        if self.objective == "strip_moment":        # a strip must deliver torque: maximise |M|
+            obj, obj_grad = abs(sm), m_grad
+        else:                                       # the twist sign is the chirality's (convention)
+            key = _KEY[self.objective]
+            obj, obj_grad = self.chirality * s.values[key], self.chirality * (s.design[key] @ J)
+        return Evaluation(float(obj), np.asarray(obj_grad), abs(sm), np.asarray(m_grad), s.values["twist"],
+                          s.values["twist_rate"], sm, np.asarray(d))
