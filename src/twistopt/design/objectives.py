@@ -40,6 +40,24 @@ class Evaluation(NamedTuple):
     design: np.ndarray
 
 
+def twisted_state(am, d, material, T: float, pH: float) -> np.ndarray:
+    """Equilibrium on the twisted branch at T: energy minimisation from the reference state,
+    then, if the (symmetric) minimiser is unstable, the reduced model's bifurcation seeding
+    along the softest mode (sign = chirality, a convention).  Much cheaper than the ramp
+    (which crawls through the gel's steep transition); where the energy landscape has a
+    single stable twisted state at T this is the ramp's state (paper square, level-1
+    section, 320 K: 3.176536 rad both ways, checked by hand).  Raises RuntimeError on failure."""
+    q = R.section_load(am, R.as_design(d), R.as_material(material), T, pH)
+    res = R.solve_at(am, q, None, max_iter=600, indefinite="positive")
+    if R._negative_eigenvalues(am, res.x, q):
+        x, _, neg = R._leave_unstable_state(am, res.x, q, dict(R.NEWTON_OPTIONS))
+        if neg:
+            raise RuntimeError(f"reduced model: no stable state found at T = {T:.6g} K ({neg} negative "
+                               "eigenvalues after seeding)")
+        return np.asarray(x)
+    return np.asarray(res.x)
+
+
 class ReducedEvaluator:
     """Reduced-model evaluator of one polygon count n over a DesignSpace."""
     model_kind = "reduced"
@@ -75,8 +93,14 @@ class ReducedEvaluator:
         self.ramps = int(blob.get("ramps", 0))
 
     def _ramp(self, d):
-        res = R.solve_ramp(self.am, R.as_design(d), R.as_material(self.material), self.pH, self.temperatures)
+        """A state on the twisted branch at T_end for design d (no warm start available)."""
         self.ramps += 1
+        if self.temperatures.size == 2:
+            try:
+                return twisted_state(self.am, d, self.material, self.T_end, self.pH)
+            except RuntimeError:
+                pass        # fall back to walking the ramp
+        res = R.solve_ramp(self.am, R.as_design(d), R.as_material(self.material), self.pH, self.temperatures)
         return res.x
 
     def evaluate(self, z, update_warm: bool = True) -> Evaluation:
