@@ -1,30 +1,4 @@
-"""Closed-form 3x3 determinant, cofactor and inverse (batched over leading axes).
+"""Closed-form 3x3 kinematics for the element kernels (see twistopt.tensor)."""
+from twistopt.tensor import cofactor3, det3, inv3
 
-Why: jnp.linalg.det/inv go through an LU factorisation, which on CPU is
-~25x slower for 3x3 blocks and makes the autodiff Hessian of an energy
-slow.  These polynomials are exact, differentiable to any order, and vmap
-cleanly.  Energy callables should use `det3` for J = det F.
-"""
-from __future__ import annotations
-
-import jax.numpy as jnp
-
-
-def det3(F):
-    """det of [..., 3, 3] -> [...]."""
-    return (F[..., 0, 0] * (F[..., 1, 1] * F[..., 2, 2] - F[..., 1, 2] * F[..., 2, 1])
-            - F[..., 0, 1] * (F[..., 1, 0] * F[..., 2, 2] - F[..., 1, 2] * F[..., 2, 0])
-            + F[..., 0, 2] * (F[..., 1, 0] * F[..., 2, 1] - F[..., 1, 1] * F[..., 2, 0]))
-
-
-def cofactor3(F):
-    """Cofactor matrix cof F = det(F) F^{-T} of [..., 3, 3] (also d det / dF)."""
-    c = [[F[..., (i + 1) % 3, (j + 1) % 3] * F[..., (i + 2) % 3, (j + 2) % 3]
-          - F[..., (i + 1) % 3, (j + 2) % 3] * F[..., (i + 2) % 3, (j + 1) % 3]
-          for j in range(3)] for i in range(3)]
-    return jnp.stack([jnp.stack(row, axis=-1) for row in c], axis=-2)
-
-
-def inv3(F):
-    """Inverse of [..., 3, 3] (no singularity check: callers validate the mesh)."""
-    return jnp.swapaxes(cofactor3(F), -1, -2) / det3(F)[..., None, None]
+__all__ = ["det3", "cofactor3", "inv3"]

@@ -19,6 +19,8 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from twistopt.tensor import det3
+
 default_bulk_ratio = 1.0e3  # kappa / mu; MODEL.md asks for >= 1e3
 
 
@@ -30,7 +32,7 @@ def _safe_jacobian(J):
 def isochoric_energy(F, mu):
     """mu/2 (J^(-2/3) I1 - 3) [Pa]; F (3, 3). +inf for det F <= 0."""
     F = jnp.asarray(F, dtype=float)
-    ok, J = _safe_jacobian(jnp.linalg.det(F))
+    ok, J = _safe_jacobian(det3(F))
     W = 0.5 * mu * (jnp.exp(-2.0 / 3.0 * jnp.log(J)) * jnp.sum(F * F) - 3.0)
     return jnp.where(ok, W, jnp.inf)
 
@@ -45,13 +47,13 @@ def volumetric_energy(J, kappa):
 def energy(F, mu, kappa):
     """W_iso(F) + U(det F) [Pa], the pointwise (locking-prone) total; F (3, 3)."""
     F = jnp.asarray(F, dtype=float)
-    return isochoric_energy(F, mu) + volumetric_energy(jnp.linalg.det(F), kappa)
+    return isochoric_energy(F, mu) + volumetric_energy(det3(F), kappa)
 
 
 def cauchy_stress(F, mu, kappa):
     """sigma = (1/J) dW/dF F^T [Pa], (3, 3), by autodiff of `energy`."""
     F = jnp.asarray(F, dtype=float)
-    return jax.grad(energy)(F, mu, kappa) @ F.T / jnp.linalg.det(F)
+    return jax.grad(energy)(F, mu, kappa) @ F.T / det3(F)
 
 
 class ElastomerParams(NamedTuple):

@@ -26,6 +26,8 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+
+from twistopt.tensor import det3
 import numpy as np
 
 BOLTZMANN = 1.380649e-23  # J/K
@@ -275,7 +277,7 @@ def dry_energy(F, T, pH, p: GelParams, mixing: str):
     """
     J_min = admissible_jacobian_bound(mixing)
     F = jnp.asarray(F, dtype=float)
-    J = jnp.linalg.det(F)
+    J = det3(F)
     ok = J > J_min
     J_safe = jnp.where(ok, J, J_min + 1.0)  # kernels never see an inadmissible J
     NkT = p.Nv * BOLTZMANN * T / p.v
@@ -311,14 +313,14 @@ def first_piola(Fp, state: GelState, mixing: str):
 def cauchy_stress(Fp, state: GelState, mixing: str):
     """Cauchy stress sigma = P Fp^T / det Fp [Pa], (3, 3), by autodiff."""
     Fp = jnp.asarray(Fp, dtype=float)
-    return first_piola(Fp, state, mixing) @ Fp.T / jnp.linalg.det(Fp)
+    return first_piola(Fp, state, mixing) @ Fp.T / det3(Fp)
 
 
 def cauchy_stress_closed_form(F, T, pH, p: GelParams, mixing: str):
     """MODEL.md: sigma = (NkT/J)(b - I) - Pi_osm I, Pi_osm = -(kT/v) mu_mix + Pi_ion [Pa];
     F (3, 3) from the dry state. For the tests."""
     F = jnp.asarray(F, dtype=float)
-    J = jnp.linalg.det(F)
+    J = det3(F)
     kT_v = BOLTZMANN * T / p.v
     pi_osm = -kT_v * mixing_chemical_potential(1.0 / J, T, p, mixing) + ionic_pressure(J, T, pH, p)
     eye = jnp.eye(3)

@@ -25,6 +25,8 @@ import numpy as np
 import jax
 import jax.numpy as jnp
 
+from twistopt.tensor import det3
+
 #: Reference quad corners (counter-clockwise) [4, 2], 2x2 Gauss points and weights.
 QUAD_CORNERS = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]], dtype=np.float64)
 QUAD_GAUSS = QUAD_CORNERS / np.sqrt(3.0)
@@ -108,7 +110,7 @@ def pointwise_energy(Fq, dA, W, mat):
 def mean_dilatation_energy(Fq, dA, W_iso, U, mu, kappa):
     """sum_q dA_q W_iso(F_q) + A_e U(theta_e), theta_e = (1/A_e) sum_q dA_q J_q (J/m)."""
     area = jnp.sum(dA)
-    theta = jnp.sum(dA * jnp.linalg.det(Fq)) / area
+    theta = jnp.sum(dA * det3(Fq)) / area
     return jnp.sum(dA * jax.vmap(W_iso, in_axes=(0, None))(Fq, mu)) + area * U(theta, kappa)
 
 
