@@ -49,6 +49,31 @@ def build_parser() -> argparse.ArgumentParser:
     _add_config_args(sim)
     sim.add_argument("--out", required=True, metavar="DIR", help="result folder")
     sim.set_defaults(handler="twistopt.commands.simulate:run")
+
+    cal = sub.add_parser("calibrate", help="fit mu_e/NkT to the paper's 4.837 rad maximum twist (3-D ramps)")
+    _add_config_args(cal)
+    cal.add_argument("--out", required=True, metavar="DIR", help="result folder")
+    cal.add_argument("--target", type=float, default=4.837, help="maximum twist to match [rad]")
+    cal.add_argument("--rtol", type=float, default=2e-3, help="relative tolerance on the twist")
+    cal.add_argument("--max-evaluations", type=int, default=6, help="budget of 3-D ramps")
+    cal.add_argument("--resume", default=None, metavar="EVALUATIONS.json",
+                     help="reuse the evaluations of an interrupted run of the same config")
+    cal.add_argument("--no-package-data", action="store_true",
+                     help="do not write src/twistopt/data/calibration.json")
+    cal.set_defaults(handler="twistopt.commands.calibrate:run")
+
+    study = sub.add_parser("study", help="a STUDIES.md study, a verification problem, or the report")
+    study.add_argument("name", help="cross-section, size, strip-aspect, length, environment, blocked-end, "
+                                    "verify-swelling, verify-pillar or report")
+    study.add_argument("--config", default=None, metavar="TOML",
+                       help="study config (default: configs/studies/NAME.toml)")
+    study.add_argument("--base", default=None, metavar="TOML", help="base config (default: configs/default.toml)")
+    study.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                       help="override for every case (study.KEY overrides the [study] table)")
+    study.add_argument("--out", required=True, metavar="DIR", help="result folder (report: where the .md goes)")
+    study.add_argument("--results", default=None, metavar="DIR",
+                       help="report only: folder holding one sub-folder per study (default: the --out folder)")
+    study.set_defaults(handler="twistopt.commands.study:run")
     return parser
 
 

@@ -1,0 +1,104 @@
+"""Calibration of the one free stiffness, mu_e/NkT, to the paper's square actuator.
+
+Design: the target is the maximum |twist| of the full 3-D ramp 290 -> 320 K of the config's
+actuator (STUDIES.md: a = 200 um, b = c = a/2, L = 1 mm, pH 2, truncated mixing), 4.837 rad.
+The unknown is x = log(mu_e/NkT); g(x) = max twist(x) - target is found by a secant
+iteration that switches to regula falsi (Illinois) once a sign change brackets the root.
+Every evaluation is one full 3-D ramp (`models.full3d.simulate`), so the evaluation count is
+the budget; each is recorded (ratio, max twist, runtime, DOFs, snaps). The sensitivity
+d(max twist)/d log(mu ratio) is the secant slope of the two evaluations closest to the root.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from typing import Callable, Optional
+
+import numpy as np
+
+PAPER_MAX_TWIST_RAD = 4.837
+
+
+def max_twist(cfg, shear_ratio: float, progress: Optional[Callable] = None) -> dict:
+    """One 3-D ramp of cfg's actuator with mu_e/NkT = shear_ratio; returns a plain record."""
+    from twistopt.models.full3d import simulate, spec_from_config
+
+    spec = dataclasses.replace(spec_from_config(cfg), elastomer_shear_ratio=float(shear_ratio))
+    s = cfg.solver
+    t0 = time.perf_counter()
+    res = simulate(spec, cfg.load.T_start_K, cfg.load.T_end_K, linear=s.linear, progress=progress,
+                   step=s.step_K, min_step=s.min_step_K, max_step=s.max_step_K, rtol=s.rtol,
+                   max_newton=s.max_newton)
+    tw = np.array([h["twist"] for h in res["history"]])
+    k = int(np.argmax(np.abs(tw)))
+    return dict(shear_ratio=float(shear_ratio), log_shear_ratio=math.log(shear_ratio),
+                max_twist_rad=float(abs(tw[k])), T_at_max_K=float(res["history"][k]["T"]),
+                final_twist_rad=float(tw[-1]), runtime_s=time.perf_counter() - t0,
+                dofs=res["model"].dofs, elements=res["model"].elements,
+                snaps=res["snaps"], steps=len(res["history"]))
+
+
+def calibrate(cfg, *, target: float = PAPER_MAX_TWIST_RAD, x0: Optional[float] = None, dx: float = 0.25,
+              rtol: float = 2e-3, max_evaluations: int = 6, evaluate: Callable = None,
+              on_evaluation: Optional[Callable] = None, previous=(), progress: Optional[Callable] = None) -> dict:
+    """Find mu_e/NkT with max twist = target [rad] (relative tolerance rtol on the twist).
+
+    x0: starting log ratio (default: the config's); dx: first secant step in log ratio.
+    evaluate(cfg, ratio) -> record (default `max_twist`; injectable for tests).
+    previous: records of an interrupted run of the same config (evaluations.json); an
+    evaluation at one of their ratios is taken from them instead of re-run (marked reused).
+    Returns a dict with the value, the sensitivity, every evaluation and whether it converged.
+    """
+    if not target > 0:
+        raise ValueError(f"target = {target!r} is out of range; allowed: > 0 rad")
+    if not (max_evaluations >= 2):
+        raise ValueError(f"max_evaluations = {max_evaluations!r} is out of range; allowed: >= 2")
+    evaluate = evaluate or max_twist
+    x0 = math.log(cfg.material.elastomer_shear_ratio) if x0 is None else float(x0)
+    evals: list = []
+
+    memo = {round(float(r["log_shear_ratio"]), 12): r for r in previous}
+
+    def g(x):
+        old = memo.get(round(x, 12))
+        rec = dict(old, reused=True) if old is not None else evaluate(cfg, math.exp(x), progress)
+        rec = dict(rec, residual_rad=rec["max_twist_rad"] - target)
+        evals.append(rec)
+        if on_evaluation is not None:
+            on_evaluation(rec, evals)
+        return rec["residual_rad"]
+
+    pts = [(x0, g(x0))]
+    # the first step goes the way that should reduce |g| if twist rises with mu_e (the slope
+    # measured by the second evaluation corrects it if not)
+    pts.append((x0 + (dx if pts[0][1] < 0 else -dx), None))
+    pts[-1] = (pts[-1][0], g(pts[-1][0]))
+    while abs(evals[-1]["residual_rad"]) > rtol * target and len(evals) < max_evaluations:
+        pos = [p for p in pts if p[1] > 0]
+        neg = [p for p in pts if p[1] < 0]
+        if pos and neg:     # bracketed: regula falsi on the closest pair, kept off the ends
+            (xp, gp), (xq, gq) = min(pos, key=lambda p: p[1]), max(neg, key=lambda p: p[1])
+            xn = xp - gp * (xp - xq) / (gp - gq)
+            lo, hi = min(xp, xq), max(xp, xq)
+            xn = min(max(xn, lo + 0.1 * (hi - lo)), hi - 0.1 * (hi - lo))
+        else:               # secant on the last two, extrapolation capped at 4 steps
+            (xa, ga), (xb, gb) = pts[-2], pts[-1]
+            if gb == ga:
+                break
+            xn = xb - gb * (xb - xa) / (gb - ga)
+            xn = min(max(xn, xb - 4 * abs(xb - xa)), xb + 4 * abs(xb - xa))
+        pts.append((xn, g(xn)))
+    best = min(evals, key=lambda e: abs(e["residual_rad"]))
+    by_distance = sorted(evals, key=lambda e: abs(e["log_shear_ratio"] - best["log_shear_ratio"]))
+    e1, e2 = by_distance[0], by_distance[1]
+    sens = (e1["max_twist_rad"] - e2["max_twist_rad"]) / (e1["log_shear_ratio"] - e2["log_shear_ratio"])
+    # linear interpolation of the two closest evaluations gives the value if not converged exactly
+    x_star = e1["log_shear_ratio"] - e1["residual_rad"] / sens if sens != 0 else e1["log_shear_ratio"]
+    converged = abs(best["residual_rad"]) <= rtol * target
+    return dict(elastomer_shear_ratio=math.exp(x_star) if not converged else best["shear_ratio"],
+                best_evaluated_ratio=best["shear_ratio"], best_evaluated_twist_rad=best["max_twist_rad"],
+                converged=converged, target_max_twist_rad=target, rtol=rtol,
+                sensitivity_rad_per_log_ratio=sens,
+                sensitivity_note="d(max twist)/d log(mu_e/NkT), secant of the two evaluations closest "
+                                 "to the root", evaluations=evals)

@@ -1,0 +1,327 @@
+"""docs/reproduction.md, generated from the study, verification and calibration files on disk.
+
+Design: every number in the report is read back from the CSV/JSON files the commands wrote
+(`twistopt study NAME --out DIR`, `twistopt study verify-*`, `twistopt calibrate`), never
+recomputed here. Each of the paper's qualitative findings (STUDIES.md) is a small judge
+function of those tables returning (verdict, evidence); a study that was not run, or ran only
+partly, says so instead of guessing. Nothing here imports JAX.
+"""
+from __future__ import annotations
+
+import csv
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from twistopt.io.files import write_text_atomic
+
+PACKAGE_CALIBRATION = Path(__file__).resolve().parents[1] / "data" / "calibration.json"
+ONSET_FRACTION = 0.1   # twist onset: first T where |twist| exceeds this fraction of its maximum
+
+
+def _read_csv(path: Path) -> list[dict]:
+    with open(path, newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def _f(x):
+    try:
+        return float(x)
+    except (TypeError, ValueError):
+        return float("nan")
+
+
+def load_study_results(folder: Path) -> dict | None:
+    """Summary rows and per-case histories of one study folder, or None if absent."""
+    summary = folder / "summary.csv"
+    if not summary.exists():
+        return None
+    rows = _read_csv(summary)
+    for r in rows:
+        hist = folder / "cases" / r["case"] / "history.csv"
+        h = _read_csv(hist) if hist.exists() else []
+        r["T"] = np.array([_f(x["temperature_K"]) for x in h])
+        r["twist"] = np.array([_f(x["twist_rad"]) for x in h])
+        r["moment"] = np.array([_f(x["strip_moment_Nm"]) for x in h])
+        for k in ("max_twist_rad", "max_strip_moment_Nm", "max_reaction_moment_Nm", "runtime_s", "dofs"):
+            r[k] = _f(r[k])
+    meta = folder / "study.json"
+    complete = meta.exists()
+    planned = None
+    if complete:
+        planned = len(json.loads(meta.read_text())["cases"])
+    return dict(rows=rows, complete=complete, planned=planned)
+
+
+def onset_temperature(T, twist, fraction: float = ONSET_FRACTION) -> float:
+    """First temperature at which |twist| exceeds fraction * max abs twist [K]."""
+    a = np.abs(np.asarray(twist))
+    if a.size == 0 or a.max() == 0:
+        return float("nan")
+    return float(np.asarray(T)[np.argmax(a >= fraction * a.max())])
+
+
+def steepest_temperature(T, twist) -> float:
+    """Midpoint of the step with the largest |d twist / dT| [K]."""
+    T, tw = np.asarray(T), np.asarray(twist)
+    dT = np.diff(T)
+    ok = dT > 1e-9
+    if not ok.any():
+        return float("nan")
+    rate = np.where(ok, np.abs(np.diff(tw)) / np.where(ok, dT, 1.0), -1.0)
+    k = int(np.argmax(rate))
+    return float(0.5 * (T[k] + T[k + 1]))
+
+
+def _monotone(values, increasing=True) -> bool:
+    d = np.diff(np.asarray(values, dtype=float))
+    return bool(np.all(d > 0)) if increasing else bool(np.all(d < 0))
+
+
+def _table(rows, key="max_twist_rad"):
+    return ", ".join(f"{r['value']}: {r[key]:.4g}" for r in rows)
+
+
+def _verdict(ok: bool) -> str:
+    return "agree" if ok else "disagree"
+
+
+# -------------------------------------------------------------------------- the findings
+def judge_shape(s):
+    rows = {int(float(r["value"])): r for r in s["rows"]}
+    if not {3, 4, 5, 6} <= set(rows):
+        return None
+    tw = {n: abs(rows[n]["max_twist_rad"]) for n in rows}
+    ok = max(tw, key=tw.get) == 4 and tw[3] < min(tw[5], tw[6]) and max(tw[5], tw[6]) < tw[4]
+    return _verdict(ok), "max abs twist [rad] by n: " + ", ".join(f"{n}: {tw[n]:.4g}" for n in sorted(tw))
+
+
+def judge_transition(all_rows):
+    # only ramps that went through the transition region (up to at least 310 K) can show it
+    temps = [steepest_temperature(r["T"], r["twist"]) for r in all_rows
+             if r["T"].size > 2 and r["T"].max() >= 310.0]
+    temps = [t for t in temps if math.isfinite(t)]
+    if not temps:
+        return None
+    ok = all(300.0 <= t <= 310.0 for t in temps)
+    return (_verdict(ok), f"steepest twist change at {min(temps):.1f}-{max(temps):.1f} K over {len(temps)} runs "
+            f"(median {np.median(temps):.1f} K)")
+
+
+def judge_size(s):
+    rows = sorted(s["rows"], key=lambda r: _f(r["value"]))
+    if len(rows) < 2:
+        return None
+    tw = [abs(r["max_twist_rad"]) for r in rows]
+    m = [abs(r["max_strip_moment_Nm"]) for r in rows]
+    ok = _monotone(tw, increasing=False) and _monotone(m)
+    a = np.array([_f(r["value"]) for r in rows])
+    slope = np.polyfit(np.log(a), np.log(m), 1)[0] if len(rows) > 1 else float("nan")
+    return (_verdict(ok), f"max abs twist by a [um]: {', '.join(f'{x:g}: {t:.4g}' for x, t in zip(a, tw))}; "
+            f"max abs moment [N m]: {', '.join(f'{x:g}: {v:.3e}' for x, v in zip(a, m))} "
+            f"(moment ~ a^{slope:.2f})")
+
+
+def judge_length(s):
+    rows = sorted(s["rows"], key=lambda r: _f(r["value"]))
+    if len(rows) < 2:
+        return None
+    L = np.array([_f(r["value"]) for r in rows])
+    tw = np.array([abs(r["max_twist_rad"]) for r in rows])
+    m = np.array([abs(r["max_strip_moment_Nm"]) for r in rows])
+    per_L = tw / L
+    spread_tw = float(np.ptp(per_L) / np.mean(per_L))
+    spread_m = float(np.ptp(m) / np.mean(m))
+    ok = spread_tw < 0.25 and spread_m < 0.25
+    return (_verdict(ok), f"max abs twist/L [rad/mm]: {', '.join(f'{x:g}: {t:.4g}' for x, t in zip(L, per_L))} "
+            f"(spread {100 * spread_tw:.0f} %); max abs moment spread {100 * spread_m:.0f} % "
+            f"(criterion: both < 25 %)")
+
+
+def judge_aspect(s):
+    rows = {float(r["value"]): r for r in s["rows"]}
+    if not {0.5, 1.0, 1.5} <= set(rows):
+        return None
+    on = {k: onset_temperature(r["T"], r["twist"]) for k, r in rows.items()}
+    tw = {k: abs(r["max_twist_rad"]) for k, r in rows.items()}
+    m = [abs(rows[k]["max_strip_moment_Nm"]) for k in sorted(rows)]
+    checks = dict(onset=on[0.5] < 305.0 < on[1.5], peak=max(tw, key=tw.get) == 1.0, moment=_monotone(m))
+    ev = (f"onset T ({int(100 * ONSET_FRACTION)} % of max) by b/c: {', '.join(f'{k:g}: {on[k]:.1f} K' for k in sorted(on))}; "
+          f"max abs twist: {', '.join(f'{k:g}: {tw[k]:.4g}' for k in sorted(tw))}; "
+          f"max abs moment [N m]: {', '.join(f'{v:.3e}' for v in m)}; "
+          + ", ".join(f"{k} {'yes' if v else 'no'}" for k, v in checks.items()))
+    return _verdict(all(checks.values())), ev
+
+
+def judge_ph(s):
+    rows = sorted(s["rows"], key=lambda r: _f(r["value"]))
+    if len(rows) < 2:
+        return None
+    ph = [_f(r["value"]) for r in rows]
+    on = [onset_temperature(r["T"], r["twist"]) for r in rows]
+    tw = [abs(r["max_twist_rad"]) for r in rows]
+    ok = _monotone(on) and _monotone(tw)
+    return (_verdict(ok), f"onset T by pH: {', '.join(f'{p:g}: {t:.1f} K' for p, t in zip(ph, on))}; "
+            f"max abs twist: {', '.join(f'{p:g}: {t:.4g}' for p, t in zip(ph, tw))}")
+
+
+def judge_blocked(s):
+    free = [r for r in s["rows"] if r["value"] == "free"]
+    blocked = [r for r in s["rows"] if r["value"] != "free"]
+    if not free or not blocked:
+        return None
+    mf, mb = abs(free[0]["max_strip_moment_Nm"]), abs(blocked[0]["max_reaction_moment_Nm"])
+    mbs = abs(blocked[0]["max_strip_moment_Nm"])
+    ok = mbs > mf
+    return (_verdict(ok), f"max abs strip moment free {mf:.3e} N m, blocked {mbs:.3e} N m; blocked end reaction "
+            f"moment {mb:.3e} N m. Waviness of the strips: not judged automatically (see the VTU snapshots)")
+
+
+FINDINGS = [
+    ("Shape: the square twists most, the triangle much less, pentagon and hexagon in between",
+     "cross-section", judge_shape),
+    ("Transition: the twist rate jumps near 305 K", "*", judge_transition),
+    ("Size: smaller a twists more at fixed L; the moment grows with a", "size", judge_size),
+    ("Length: twist grows about linearly with L; the moment hardly depends on L", "length", judge_length),
+    ("Strip aspect: b/c = 0.5 starts below 305 K, 1.5 above; max twist near b/c = 1; moment grows with b/c",
+     "strip-aspect", judge_aspect),
+    ("pH: higher pH responds later and twists more", "environment", judge_ph),
+    ("Blocked end: blocking raises the end moment (and the strips turn wavy)", "blocked-end", judge_blocked),
+]
+
+
+# -------------------------------------------------------------------------- the document
+def _load_json(path: Path):
+    return json.loads(path.read_text()) if path.exists() else None
+
+
+def build_report(results: Path) -> str:
+    results = Path(results)
+    studies = {name: load_study_results(results / name) for name in
+               ("cross-section", "size", "strip-aspect", "length", "environment", "blocked-end")}
+    all_rows = [r for s in studies.values() if s for r in s["rows"]]
+    L = ["# Reproduction of Bayat et al. (2019) with twistopt", "",
+         "Generated by `twistopt study report` from the result files under "
+         f"`{results}`; every number below is read from those files. Regenerate with the commands in "
+         "the last section.", ""]
+    L += ["## The paper's findings beside twistopt", "",
+          "| finding (STUDIES.md) | verdict | twistopt computed |", "|---|---|---|"]
+    for text, name, judge in FINDINGS:
+        if name == "*":
+            res = judge(all_rows)
+            note = ""
+        else:
+            s = studies.get(name)
+            res = judge(s) if s else None
+            note = "" if not s or s["complete"] else " (partial run: only the finished cases)"
+        if res is None:
+            why = "no ramp up to 310 K on disk" if name == "*" else f"study `{name}` has no (or too few) results on disk"
+            L.append(f"| {text} | not run | {why} |")
+        else:
+            L.append(f"| {text} | {res[0]}{note} | {res[1]} |")
+    L += ["", "A verdict is a strict test of the stated trend on the computed maxima; 'disagree' "
+          "means the coarse-mesh numbers do not show that trend, not that the paper is wrong.", ""]
+    L += ["## Study tables", ""]
+    for name, s in studies.items():
+        if not s:
+            L += [f"### {name}", "", "Not run.", ""]
+            continue
+        status = "complete" if s["complete"] else "PARTIAL (run interrupted or still running)"
+        L += [f"### {name} ({status})", "",
+              "| case | value | max twist [rad] | T at max [K] | max strip moment [N m] | max reaction moment [N m] "
+              "| DOFs | snaps | wall time [s] |", "|---|---|---|---|---|---|---|---|---|"]
+        for r in s["rows"]:
+            L.append(f"| {r['case']} | {r['value']} | {r['max_twist_rad']:.4g} | {_f(r['T_at_max_twist_K']):.2f} | "
+                     f"{r['max_strip_moment_Nm']:.3e} | {r['max_reaction_moment_Nm']:.3e} | {int(r['dofs'])} | "
+                     f"{r['snaps']} | {r['runtime_s']:.0f} |")
+        L += ["", f"Plot: `{name}/twist_moment.png`; per-case curves `{name}/cases/*/history.csv`; Hencky strain "
+              f"fields `{name}/cases/*/hencky_*K.vtu`.", ""]
+    L += _calibration_section(results) + _verification_section(results)
+    L += ["## Assumed parameters and their effect", "",
+          "| parameter | value | source | effect |", "|---|---|---|---|",
+          "| N v | 0.01 | assumed (MODEL.md) | sets NkT ~ 0.4 MPa, the gel's stiffness against the strips |",
+          "| v | 1e-28 m^3 | assumed | sets kT/v ~ 40 MPa, the mixing and ionic pressure scale |",
+          "| f (acid groups) | 0.05 | assumed | size of the ionic swelling: the pH shift of the transition |",
+          "| pKa | 4.3 | assumed | the pH at which the ionic swelling switches on (between pH 2 and 5 here) |",
+          "| c_salt | 1e-3 mol/L | assumed | screens the Donnan pressure; pH trends are qualitative |",
+          "| mu_e/NkT | see calibration | calibrated to 4.837 rad | the one fitted number; its sensitivity is above |",
+          "", "Known weaknesses (MODEL.md): above the transition the Afroze chi collapses the gel to phi ~ "
+          "0.75-0.8, wetter than real gels; the ionic parameters are placeholders, so the pH trends are "
+          "qualitative. Moments are in N m; at fixed shape ratios and L/a they scale as a^3 "
+          "(GEOMETRY.md); the paper's own moment table is not comparable in absolute terms.", ""]
+    L += _mesh_section(studies)
+    L += ["## Commands", "", "```",
+          "twistopt study verify-swelling --out RESULTS",
+          "twistopt study verify-pillar --out RESULTS",
+          "twistopt calibrate --set mesh.refinement=1 --out RESULTS/calibration",
+          "for s in cross-section size strip-aspect length environment blocked-end; do",
+          "  twistopt study $s --set mesh.refinement=1 --out RESULTS; done",
+          "twistopt study report --results RESULTS --out docs", "```", ""]
+    return "\n".join(L)
+
+
+def _calibration_section(results: Path) -> list:
+    cal = _load_json(results / "calibration" / "calibration.json") or _load_json(PACKAGE_CALIBRATION)
+    L = ["## Calibration of mu_e/NkT", ""]
+    if not cal:
+        return L + ["Not run.", ""]
+    L += [f"- value: **mu_e/NkT = {cal['elastomer_shear_ratio']:.4g}** (converged to the twist tolerance: "
+          f"{cal['converged']}; best evaluated ratio {cal['best_evaluated_ratio']:.4g} gave "
+          f"{cal['best_evaluated_twist_rad']:.4g} rad against the target {cal['target_max_twist_rad']} rad)",
+          f"- sensitivity d(max twist)/d log(mu_e/NkT) = {cal['sensitivity_rad_per_log_ratio']:.3g} rad",
+          f"- mesh: refinement {cal['mesh']['refinement']}, {cal['mesh']['dofs']} DOFs; mesh converged: "
+          f"{cal['mesh']['mesh_converged']} ({cal['mesh']['note']})", "",
+          "| mu_e/NkT | max twist [rad] | at T [K] | snaps | wall time [s] |", "|---|---|---|---|---|"]
+    for e in cal["evaluations"]:
+        L.append(f"| {e['shear_ratio']:.4g} | {e['max_twist_rad']:.4g} | {e['T_at_max_K']:.2f} | {len(e['snaps'])} "
+                 f"| {e['runtime_s']:.0f} |")
+    return L + [""]
+
+
+def _verification_section(results: Path) -> list:
+    L = ["## Verification", ""]
+    sw = _load_json(results / "verify-swelling" / "verify_swelling.json")
+    if sw:
+        for c in sw["cases"]:
+            L.append(f"- free-swelling hex block, {c['mixing']} mixing, pH {sw['ph']:g}: max abs error of lambda/lambda0 "
+                     f"against the scalar curve {c['max_abs_error']:.2e} over {c['steps']} steps (down to "
+                     f"lambda/lambda0 = {c['min_ratio']:.3f}, across the transition)")
+    else:
+        L.append("- free-swelling block: not run here (it is a test: tests/test_full3d.py)")
+    pi = _load_json(results / "verify-pillar" / "verify_pillar.json")
+    if pi:
+        for c in pi["cases"]:
+            if "n" in c:
+                L.append(f"- pillar shell, pH {c['ph']:g}, {c['n']}x{c['n']} hex slice ({c['dofs']} DOFs): max outer-radius "
+                         f"error {c['max_outer_error']:.2e}, max hoop-stress relative error "
+                         f"{(c['max_hoop_rel_error'] or float('nan')):.2e}, compared up to {c['compared_up_to_K']:g} K; "
+                         f"FE final r_o/R_o {c['final_outer_ratio']:.4f}, {len(c['snaps'])} snaps")
+            else:
+                L.append(f"- pillar 1-D reference, pH {c['ph']:g}: {c['reference_message'][:160]}")
+    else:
+        L.append("- pillar shell: not run here (tests/test_pillar.py covers coarse slices up to 305 K)")
+    return L + [""]
+
+
+def _mesh_section(studies) -> list:
+    dofs = sorted({int(r["dofs"]) for s in studies.values() if s for r in s["rows"]})
+    wall = sum(r["runtime_s"] for s in studies.values() if s for r in s["rows"])
+    return ["## Mesh and what is not converged", "",
+            f"- Study runs used {', '.join(map(str, dofs)) if dofs else 'no'} DOFs (linear hexahedra, refinement "
+            f"as given in each case's result.json); total wall time of the study cases {wall:.0f} s on 2 shared cores.",
+            "- None of the study numbers is mesh converged. NUMERICS.md 3: with linear hexahedra the twist converges "
+            "slowly from below (an independent model was still 6-12 % low at 10k-33k DOFs); a refinement-1 mesh is far "
+            "coarser, so absolute twists are low and the calibrated mu_e/NkT compensates part of that error for the "
+            "square only.",
+            "- Past about 307 K the gel's mixing energy is non-convex where the strips or the clamp hold it swollen "
+            "(NUMERICS.md 2; the pillar reference loses ellipticity there too): paths past the snap may depend on the "
+            "mesh and are not verified.", ""]
+
+
+def write_report(results, out) -> Path:
+    """Write reproduction.md into folder ``out`` from the results folder; returns its path."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    return write_text_atomic(out / "reproduction.md", build_report(Path(results)) + "\n")

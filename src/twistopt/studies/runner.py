@@ -1,0 +1,206 @@
+"""The paper's parametric studies (STUDIES.md): config -> cases -> 3-D ramps -> files.
+
+Design: a study config (configs/studies/NAME.toml) holds a [study] table (title, parameter
+"section.key", values, snapshots_K, optional equal_core_area_um2) and [base.*] sections that
+are merged over the base run config (configs/default.toml). `load_study` turns it into a
+`Study` of validated `Config`s, one per value, with the `--set` overrides applied to every
+case (a "study.KEY=VALUE" override edits the [study] table itself). `run_study` runs each
+case with `models.full3d.simulate` and writes, under the output folder:
+
+    NAME/summary.csv, NAME/study.json, NAME/twist_moment.png,
+    NAME/cases/<label>/{history.csv, result.json, hencky_<T>K.vtu ...}
+
+VTU snapshots are written from `simulate`'s on_step the first time T reaches each snapshot
+temperature (at the converged step that crosses it; its exact T is in the file name list).
+"""
+from __future__ import annotations
+
+import math
+import time
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Optional
+
+import numpy as np
+
+from twistopt.config import DEFAULT_CONFIG, Config, ConfigError, apply_overrides, from_dict
+
+STUDY_DIR = Path(__file__).resolve().parents[3] / "configs" / "studies"
+STUDIES = ("cross-section", "size", "strip-aspect", "length", "environment", "blocked-end")
+SUMMARY_COLUMNS = ("case", "value", "max_twist_rad", "T_at_max_twist_K", "final_twist_rad",
+                   "max_strip_moment_Nm", "max_reaction_moment_Nm", "edge_um", "dofs", "steps", "snaps",
+                   "runtime_s", "message")
+
+
+@dataclass(frozen=True)
+class Case:
+    label: str            # file-system safe name, e.g. "polygon_4"
+    value: object         # the study parameter's value (as in the config; "free" allowed)
+    config: Config
+
+
+@dataclass(frozen=True)
+class Study:
+    name: str
+    title: str
+    parameter: str
+    snapshots_K: tuple
+    cases: tuple
+    table: dict           # the [study] table after overrides (saved with the results)
+
+
+def polygon_edge_for_area(n: int, area: float) -> float:
+    """Edge a of the regular n-gon of the given area: A = n a^2 / (4 tan(pi/n))."""
+    if not (isinstance(n, int) and 3 <= n <= 8):
+        raise ValueError(f"n = {n!r} is out of range; allowed: integer 3..8")
+    if not area > 0:
+        raise ValueError(f"area = {area!r} is out of range; allowed: > 0")
+    return math.sqrt(4.0 * area * math.tan(math.pi / n) / n)
+
+
+def study_path(name: str) -> Path:
+    if name not in STUDIES:
+        raise ConfigError(f"study: {name!r} is not a study (allowed: {', '.join(STUDIES)})")
+    return STUDY_DIR / f"{name.replace('-', '_')}.toml"
+
+
+def _read_toml(path: Path) -> dict:
+    try:
+        return tomllib.loads(Path(path).read_text())
+    except FileNotFoundError:
+        raise ConfigError(f"config: file {str(path)!r} does not exist") from None
+    except tomllib.TOMLDecodeError as err:
+        raise ConfigError(f"config: {path}: invalid TOML: {err}") from None
+
+
+def _label(parameter: str, value) -> str:
+    key = parameter.split(".")[-1]
+    text = value if isinstance(value, str) else f"{value:g}"
+    return f"{key}_{text}".replace(".", "p").replace("-", "m")
+
+
+def load_study(name: str, *, config_path=None, base_path=None, overrides=()) -> Study:
+    """Cases of one study; raises ConfigError naming the bad key or value."""
+    path = Path(config_path) if config_path is not None else study_path(name)
+    data = _read_toml(path)
+    unknown = set(data) - {"study", "base"}
+    if unknown:
+        raise ConfigError(f"config: {path}: unknown table(s) {sorted(unknown)} (allowed: [study], [base.*])")
+    study_over = [o[len("study."):] for o in overrides if o.startswith("study.")]
+    case_over = [o for o in overrides if not o.startswith("study.")]
+    table = apply_overrides({"study": dict(data.get("study", {}))}, [f"study.{o}" for o in study_over])["study"]
+    for key in ("parameter", "values"):
+        if key not in table:
+            raise ConfigError(f"config: {path}: [study] needs '{key}'")
+    allowed = {"title", "parameter", "values", "snapshots_K", "equal_core_area_um2"}
+    if set(table) - allowed:
+        raise ConfigError(f"config: {path}: unknown [study] key(s) {sorted(set(table) - allowed)} "
+                          f"(allowed: {', '.join(sorted(allowed))})")
+    parameter = table["parameter"]
+    if not isinstance(parameter, str) or parameter.count(".") != 1:
+        raise ConfigError(f"config: study.parameter = {parameter!r} must look like section.key")
+    values = table["values"] if isinstance(table["values"], list) else [table["values"]]
+    if not values:
+        raise ConfigError("config: study.values must list at least one value")
+    snaps = tuple(float(t) for t in table.get("snapshots_K", ()))
+    base = _read_toml(Path(base_path) if base_path is not None else DEFAULT_CONFIG)
+    for section, vals in data.get("base", {}).items():
+        base.setdefault(section, {})
+        base[section] = dict(base[section], **vals)
+    section, key = parameter.split(".")
+    cases = []
+    for value in values:
+        d = {k: dict(v) for k, v in base.items()}
+        d.setdefault(section, {})
+        d[section][key] = None if value == "free" else value
+        if "equal_core_area_um2" in table:
+            n = int(d[section][key]) if parameter == "geometry.polygon" else int(d["geometry"].get("polygon", 4))
+            d["geometry"]["edge_um"] = polygon_edge_for_area(n, float(table["equal_core_area_um2"]))
+        d = apply_overrides(d, case_over)
+        if d[section].get(key, 0) is None:
+            del d[section][key]
+        cases.append(Case(_label(parameter, value), value, from_dict(d)))
+    return Study(name, str(table.get("title", name)), parameter, snaps, tuple(cases), table)
+
+
+def _snapshot_writer(case_dir: Path, spec, snapshots):
+    """on_step callback writing hencky_<T>K.vtu the first time T reaches each snapshot."""
+    from twistopt.mesh.actuator import node_coordinates
+    from twistopt.mesh.export import actuator_fields, write_vtu
+    from twistopt.models.full3d import actuator_topology
+
+    top = actuator_topology(spec)
+    X = np.asarray(node_coordinates(top, spec.design))
+    cells, phase = np.asarray(top.cells), np.asarray(top.phase)
+    pending = sorted(snapshots)
+    written = []
+
+    def on_step(T, u, o):
+        while pending and float(T) >= pending[0] - 1e-9:
+            target = pending.pop(0)
+            pd, cd = actuator_fields(X, X + np.asarray(u), cells, phase)
+            path = case_dir / f"hencky_{target:g}K.vtu"
+            write_vtu(path, X, cells, pd, cd)
+            written.append(dict(snapshot_K=target, T_K=float(T), file=path.name))
+
+    return on_step, written
+
+
+def run_case(case: Case, case_dir: Path, snapshots=(), progress: Optional[Callable] = None) -> dict:
+    """One 3-D ramp; writes history.csv, result.json and the VTU snapshots; returns the summary."""
+    from twistopt.commands.simulate import summarise, write_history
+    from twistopt.models.full3d import simulate, spec_from_config
+
+    cfg = case.config
+    spec = spec_from_config(cfg)
+    spec.design
+    case_dir.mkdir(parents=True, exist_ok=True)
+    on_step, written = _snapshot_writer(case_dir, spec, snapshots)
+    s = cfg.solver
+    t0 = time.perf_counter()
+    res = simulate(spec, cfg.load.T_start_K, cfg.load.T_end_K, block_at=cfg.load.block_at_rad,
+                   linear=s.linear, progress=progress, on_step=on_step, step=s.step_K,
+                   min_step=s.min_step_K, max_step=s.max_step_K, rtol=s.rtol, max_newton=s.max_newton)
+    model = res["model"]
+    result = summarise(cfg, res["history"], model_kind="full3d", dofs=model.dofs, elements=model.elements,
+                       runtime_s=time.perf_counter() - t0, newton_iterations=res["newton_iterations"],
+                       converged=True, message=res["message"], snaps=res["snaps"], blocked_at=res["blocked_at"],
+                       extra=dict(case=case.label, value=case.value, snapshots=written))
+    from twistopt.io.files import write_json_atomic
+
+    write_history(case_dir / "history.csv", res["history"])
+    write_json_atomic(case_dir / "result.json", result)
+    return result
+
+
+def _summary_row(case: Case, r: dict) -> list:
+    tw = np.asarray(r["twist_rad"], dtype=float)
+    k = int(np.argmax(np.abs(tw)))
+    return [case.label, case.value, r["max_twist_rad"], r["temperature_K"][k], r["final_twist_rad"],
+            r["max_strip_moment_Nm"], r["max_reaction_moment_Nm"], case.config.geometry.edge_um, r["dofs"],
+            len(tw), len(r["snaps"]), r["runtime_s"], r["message"]]
+
+
+def run_study(study: Study, out, progress: Optional[Callable] = None) -> dict:
+    """Run every case; write the study's summary CSV, JSON and plot. Returns the study record."""
+    from twistopt.io.files import prepare_output_dir, write_csv_atomic, write_json_atomic
+    from twistopt.io.plots import plot_twist_and_moment
+
+    folder = prepare_output_dir(Path(out) / study.name)
+    t0 = time.perf_counter()
+    rows, curves, cases = [], [], []
+    for case in study.cases:
+        if progress is not None:
+            progress(f"[{study.name}] case {case.label}")
+        r = run_case(case, folder / "cases" / case.label, study.snapshots_K, progress=None)
+        rows.append(_summary_row(case, r))
+        curves.append(dict(x=r["temperature_K"], twist_rad=r["twist_rad"], strip_moment_Nm=r["strip_moment_Nm"],
+                           label=f"{study.parameter.split('.')[-1]} = {case.value}"))
+        cases.append(dict(label=case.label, value=case.value, config=case.config.to_dict()))
+        write_csv_atomic(folder / "summary.csv", SUMMARY_COLUMNS, rows)   # partial results survive a kill
+    plot_twist_and_moment(folder / "twist_moment.png", curves, title=study.title)
+    record = dict(name=study.name, title=study.title, parameter=study.parameter, study=study.table,
+                  cases=cases, runtime_s=time.perf_counter() - t0)
+    write_json_atomic(folder / "study.json", record)
+    return record

@@ -1,0 +1,131 @@
+"""Study configs, case building, calibration logic and the report's judges (no 3-D solves)."""
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from twistopt.config import ConfigError, load_config
+from twistopt.models.full3d import actuator_topology, spec_from_config
+from twistopt.studies import calibration, report
+from twistopt.studies.runner import STUDIES, STUDY_DIR, load_study, polygon_edge_for_area
+
+
+def test_every_study_config_parses_and_builds_its_cases():
+    files = sorted(p.stem.replace("_", "-") for p in STUDY_DIR.glob("*.toml"))
+    assert files == sorted(STUDIES)
+    for name in STUDIES:
+        study = load_study(name, overrides=["mesh.refinement=1"])
+        assert len(study.cases) >= 2 and len({c.label for c in study.cases}) == len(study.cases)
+        section, key = study.parameter.split(".")
+        for case in study.cases:
+            spec = spec_from_config(case.config)
+            spec.design                                   # validates the geometry
+            top = actuator_topology(spec)
+            assert int(top.n) == case.config.geometry.polygon
+            got = getattr(getattr(case.config, section), key)
+            assert got == (None if case.value == "free" else pytest.approx(case.value))
+            assert case.config.mesh.refinement == 1
+
+
+def test_cross_section_cases_have_equal_core_area():
+    study = load_study("cross-section")
+    areas = [c.config.geometry.polygon * c.config.geometry.edge_um ** 2 / (4 * math.tan(math.pi / c.config.geometry.polygon))
+             for c in study.cases]
+    np.testing.assert_allclose(areas, 322.0 ** 2, rtol=1e-12)
+    assert [c.config.geometry.polygon for c in study.cases] == [3, 4, 5, 6]
+
+
+def test_polygon_edge_closed_forms_and_bad_input():
+    assert polygon_edge_for_area(4, 9.0) == pytest.approx(3.0)
+    assert polygon_edge_for_area(3, math.sqrt(3) / 4) == pytest.approx(1.0)      # unit equilateral triangle
+    assert polygon_edge_for_area(6, 1.5 * math.sqrt(3)) == pytest.approx(1.0)    # unit regular hexagon
+    with pytest.raises(ValueError, match="n = 2"):
+        polygon_edge_for_area(2, 1.0)
+    with pytest.raises(ValueError, match="area"):
+        polygon_edge_for_area(4, -1.0)
+
+
+def test_overrides_reach_the_study_table_and_every_case():
+    study = load_study("environment", overrides=["study.values=[2.0, 11.0]", "load.T_end_K=300"])
+    assert [c.value for c in study.cases] == [2.0, 11.0]
+    assert all(c.config.load.T_end_K == 300.0 for c in study.cases)
+    assert [c.config.load.ph for c in study.cases] == [2.0, 11.0]
+    blocked = load_study("blocked-end")
+    assert [c.config.load.block_at_rad for c in blocked.cases] == [None, pytest.approx(math.pi / 2)]
+
+
+@pytest.mark.parametrize("overrides, match", [
+    (["study.values=[]"], "at least one"),
+    (["geometry.polygon=9"], "geometry.polygon"),
+    (["study.bogus=1"], "bogus"),
+])
+def test_bad_study_input_names_the_key(overrides, match):
+    with pytest.raises(ConfigError, match=match):
+        load_study("cross-section", overrides=overrides)
+
+
+def test_unknown_study_name():
+    with pytest.raises(ConfigError, match="not a study"):
+        load_study("nonsense")
+
+
+def _fake_twist(slope_point=0.3):
+    """max twist(x) = 4 + 2 tanh(x - 0.3): smooth, increasing, root known in closed form."""
+    def evaluate(cfg, ratio, progress=None):
+        x = math.log(ratio)
+        return dict(shear_ratio=ratio, log_shear_ratio=x, max_twist_rad=4.0 + 2.0 * math.tanh(x - slope_point),
+                    T_at_max_K=320.0, final_twist_rad=0.0, runtime_s=0.0, dofs=1, elements=1, snaps=[], steps=1)
+    return evaluate
+
+
+def test_calibration_finds_the_root_of_a_known_curve():
+    cfg = load_config()
+    target = 4.837
+    x_star = 0.3 + math.atanh((target - 4.0) / 2.0)
+    res = calibration.calibrate(cfg, target=target, rtol=1e-6, max_evaluations=12, evaluate=_fake_twist())
+    assert res["converged"]
+    assert math.log(res["elastomer_shear_ratio"]) == pytest.approx(x_star, abs=1e-5)
+    exact_slope = 2.0 / math.cosh(x_star - 0.3) ** 2
+    assert res["sensitivity_rad_per_log_ratio"] == pytest.approx(exact_slope, rel=1e-2)
+    # resuming from the recorded evaluations repeats none of them
+    calls = []
+    ev = _fake_twist()
+    again = calibration.calibrate(cfg, target=target, rtol=1e-6, max_evaluations=12,
+                                  evaluate=lambda c, r, p=None: calls.append(r) or ev(c, r),
+                                  previous=res["evaluations"])
+    assert calls == [] and again["elastomer_shear_ratio"] == pytest.approx(res["elastomer_shear_ratio"])
+
+
+def test_calibration_out_of_budget_reports_not_converged():
+    res = calibration.calibrate(load_config(), target=4.837, rtol=1e-12, max_evaluations=3, evaluate=_fake_twist())
+    assert not res["converged"] and len(res["evaluations"]) == 3
+    with pytest.raises(ValueError, match="target"):
+        calibration.calibrate(load_config(), target=-1.0, evaluate=_fake_twist())
+
+
+def _rows(values, twists, moments, T=None):
+    T = np.linspace(290, 320, 31) if T is None else T
+    return dict(complete=True, planned=len(values), rows=[
+        dict(case=str(v), value=str(v), max_twist_rad=t, max_strip_moment_Nm=m, max_reaction_moment_Nm=0.0,
+             T=T, twist=t * np.clip((T - 300.0) / 10.0, 0, 1), moment=np.zeros_like(T))
+        for v, t, m in zip(values, twists, moments)])
+
+
+def test_report_judges_follow_the_stated_trends():
+    assert report.judge_shape(_rows([3, 4, 5, 6], [1.0, 5.0, 3.0, 2.0], [1, 1, 1, 1]))[0] == "agree"
+    assert report.judge_shape(_rows([3, 4, 5, 6], [6.0, 5.0, 3.0, 2.0], [1, 1, 1, 1]))[0] == "disagree"
+    assert report.judge_size(_rows([100, 200], [5.0, 3.0], [1e-10, 8e-10]))[0] == "agree"
+    assert report.judge_size(_rows([100, 200], [3.0, 5.0], [1e-10, 8e-10]))[0] == "disagree"
+    assert report.judge_length(_rows([0.5, 1.0, 2.0], [1.0, 2.0, 4.0], [1.0, 1.0, 1.05]))[0] == "agree"
+    assert report.judge_length(_rows([0.5, 1.0, 2.0], [1.0, 1.0, 1.0], [1.0, 1.0, 1.0]))[0] == "disagree"
+    T = np.linspace(290, 320, 31)
+    assert report.onset_temperature(T, np.clip(T - 300.0, 0, None)) == pytest.approx(302.0)  # 10 % of 20
+    assert report.steepest_temperature(T, np.where(T > 305.0, 1.0, 0.0)) == pytest.approx(305.5)
+
+
+def test_report_without_results_says_not_run(tmp_path):
+    path = report.write_report(tmp_path / "none", tmp_path / "docs")
+    text = Path(path).read_text()
+    assert text.count("| not run |") == len(report.FINDINGS)
+    assert "## Calibration" in text and "## Mesh and what is not converged" in text
