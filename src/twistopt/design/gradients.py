@@ -35,14 +35,12 @@ def state_sensitivities(am, d, m, T: float, pH: float, warm_start, names=OBSERVA
 
     def f(dd, mm):
         o = R.reduced_outputs(am, dd, mm, T, pH, warm_start)
-        if state is not None:
-            state["x"] = o["x"]
         out = dict(twist=o["theta"], twist_rate=o["tau"], strip_moment=o["strip_moment"])
-        return jnp.stack([out[k] for k in names])
+        return jnp.stack([out[k] for k in names]), o["x"]
 
-    vals, vjp = jax.vjp(f, d, m)
+    vals, vjp, x = jax.vjp(f, d, m, has_aux=True)
     if state is not None:
-        state["x"] = np.asarray(jax.lax.stop_gradient(state["x"]))
+        state["x"] = np.asarray(x)
     t1 = time.perf_counter()
     gd, gm = {}, {}
     for i, k in enumerate(names):
