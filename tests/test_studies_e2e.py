@@ -1,0 +1,81 @@
+"""One study end to end through the CLI on the coarsest mesh and a short ramp, then the report.
+
+Two cases of the length study (L = 0.5 and 1 mm), refinement 1, 290 -> 292 K (one step):
+checks the files and that the CSVs say what the histories say, plus physics that must hold
+in every converged state of free twisting (zero net section moment; strips and core carry
+opposite moments) and the VTU snapshot's Hencky field.
+"""
+import csv
+import json
+
+import meshio
+import numpy as np
+import pytest
+
+from twistopt.cli import main
+
+
+def _csv(path):
+    with open(path, newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+@pytest.fixture(scope="module")
+def length_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("studies")
+    rc = main(["study", "length", "--set", "mesh.refinement=1", "--set", "load.T_end_K=292",
+               "--set", "solver.step_K=2.0", "--set", "study.values=[0.5, 1.0]",
+               "--set", "study.snapshots_K=[292.0]", "--out", str(out)])
+    assert rc == 0
+    return out
+
+
+def test_study_writes_its_files(length_run):
+    folder = length_run / "length"
+    for name in ("summary.csv", "study.json", "twist_moment.png"):
+        assert (folder / name).stat().st_size > 0
+    rows = _csv(folder / "summary.csv")
+    assert [r["case"] for r in rows] == ["length_mm_0p5", "length_mm_1"]
+    assert [float(r["value"]) for r in rows] == [0.5, 1.0]
+    study = json.loads((folder / "study.json").read_text())
+    assert [c["config"]["geometry"]["length_mm"] for c in study["cases"]] == [0.5, 1.0]
+    for r in rows:
+        case = folder / "cases" / r["case"]
+        hist = _csv(case / "history.csv")
+        T = np.array([float(h["temperature_K"]) for h in hist])
+        tw = np.array([float(h["twist_rad"]) for h in hist])
+        assert T[0] == 290.0 and T[-1] == pytest.approx(292.0)
+        k = int(np.argmax(np.abs(tw)))
+        assert float(r["max_twist_rad"]) == tw[k] and float(r["T_at_max_twist_K"]) == T[k]
+        assert tw[-1] > 0.0                                  # the paper's pinwheel twists +z on heating
+        strip = np.array([float(h["strip_moment_Nm"]) for h in hist[1:]])
+        core = np.array([float(h["core_moment_Nm"]) for h in hist[1:]])
+        section = np.array([float(h["section_moment_Nm"]) for h in hist[1:]])
+        assert np.all(strip * core < 0)
+        # net section moment = moment of the out-of-balance forces, which Newton leaves below
+        # rtol * NkT a^2 (2-norm, N); over sqrt(dofs) components at lever arms <= a:
+        NkT = 0.01 * 1.380649e-23 * 290.0 / 1e-28
+        a = 200e-6
+        bound = np.sqrt(float(r["dofs"])) * 1e-8 * NkT * a**3
+        assert np.all(np.abs(section) <= bound)
+        assert np.all(np.abs(section) <= 1e-2 * np.abs(core))   # free twisting: no net torque
+        result = json.loads((case / "result.json").read_text())
+        assert result["config"]["geometry"]["length_mm"] == float(r["value"])
+        assert [s["snapshot_K"] for s in result["snapshots"]] == [292.0]
+        mesh = meshio.read(case / "hencky_292K.vtu")
+        hencky = mesh.cell_data["hencky_max_principal"][0]
+        assert np.all(np.isfinite(hencky)) and np.abs(hencky).max() > 0
+        assert mesh.points.max(axis=0)[2] == pytest.approx(float(r["value"]) * 1e-3)
+
+
+def test_report_regenerates_from_the_files(length_run, tmp_path):
+    rc = main(["study", "report", "--results", str(length_run), "--out", str(tmp_path)])
+    assert rc == 0
+    text = (tmp_path / "reproduction.md").read_text()
+    assert "### length (complete)" in text and "| length_mm_0p5 | 0.5 |" in text
+    assert "| Length: twist grows about linearly with L; the moment hardly depends on L |" in text
+
+
+def test_unknown_study_is_a_usage_error(tmp_path, capsys):
+    assert main(["study", "nonsense", "--out", str(tmp_path)]) == 2
+    assert "nonsense" in capsys.readouterr().err
