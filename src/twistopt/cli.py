@@ -48,7 +48,20 @@ def build_parser() -> argparse.ArgumentParser:
     sim = sub.add_parser("simulate", help="the actuator through the temperature ramp (3-D FE)")
     _add_config_args(sim)
     sim.add_argument("--out", required=True, metavar="DIR", help="result folder")
+    sim.add_argument("--gradient", action="store_true",
+                     help="add d(max twist)/d(design) to result.json (implicit, one adjoint solve)")
     sim.set_defaults(handler="twistopt.commands.simulate:run")
+
+    for name in ("optimise", "optimize"):
+        opt = sub.add_parser(name, help="maximise the twist over the geometry and n (reduced model, 3-D check)")
+        _add_config_args(opt)
+        opt.add_argument("--out", required=True, metavar="DIR", help="result folder (resumes a checkpoint there)")
+        opt.set_defaults(handler="twistopt.commands.optimise:run")
+
+    sw = sub.add_parser("sweep", help="grid sweep of geometry values ([sweep] section or --set sweep.*)")
+    _add_config_args(sw)
+    sw.add_argument("--out", required=True, metavar="DIR", help="result folder")
+    sw.set_defaults(handler="twistopt.commands.sweep:run")
 
     cal = sub.add_parser("calibrate", help="fit mu_e/NkT to the paper's 4.837 rad maximum twist (3-D ramps)")
     _add_config_args(cal)

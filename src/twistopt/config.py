@@ -105,6 +105,40 @@ class Swell:
 
 
 @dataclass(frozen=True)
+class Design:
+    """[design]: the optimiser (twistopt optimise); bounds as ratios, edge by equal core area."""
+    objective: str = _spec("final_twist", choices=("final_twist", "twist_rate", "strip_moment"))
+    method: str = _spec("lbfgsb", choices=("lbfgsb", "adam"))
+    polygons: tuple[float, ...] = _spec((3.0, 4.0, 5.0, 6.0), doc="polygon counts n to enumerate (3..8)")
+    core_area_um2: float = _spec(40000.0, lo=0.0, lo_open=True, hi=1e10, doc="equal core area [um^2]")
+    strip_aspect_min: float = _spec(0.5, lo=0.0, lo_open=True, hi=10.0)
+    strip_aspect_max: float = _spec(1.5, lo=0.0, lo_open=True, hi=10.0)
+    strip_fraction_min: float = _spec(0.3, lo=0.0, lo_open=True, hi=1.0)
+    strip_fraction_max: float = _spec(0.7, lo=0.0, lo_open=True, hi=1.0)
+    offset_ratio_min: float = _spec(0.0, lo=0.0, hi=1.0, doc="offset / a")
+    offset_ratio_max: float = _spec(0.0, lo=0.0, hi=1.0)
+    length_ratio_min: float = _spec(5.0, lo=0.0, lo_open=True, hi=1e4, doc="L / a")
+    length_ratio_max: float = _spec(5.0, lo=0.0, lo_open=True, hi=1e4)
+    min_strip_moment_Nm: float = _spec(0.0, lo=0.0, hi=1.0, doc="0: no moment constraint")
+    max_iterations: int = _spec(6, lo=1, hi=10000)
+    outer_iterations: int = _spec(3, lo=1, hi=100)
+    learning_rate: float = _spec(0.05, lo=0.0, lo_open=True, hi=10.0, doc="adam")
+    section_refinement: int = _spec(1, lo=1, hi=8, doc="reduced-model section level")
+    verify_full3d: bool = _spec(True, doc="re-run the best design with the 3-D model")
+    verify_refinement: int = _spec(1, lo=1, hi=12, doc="3-D mesh level of the verification")
+
+
+@dataclass(frozen=True)
+class Sweep:
+    """[sweep]: grids of config values (empty = not swept); the product is evaluated."""
+    polygon: tuple[float, ...] = _spec((), doc="n values")
+    edge_um: tuple[float, ...] = _spec(())
+    strip_aspect: tuple[float, ...] = _spec(())
+    strip_fraction: tuple[float, ...] = _spec(())
+    length_mm: tuple[float, ...] = _spec(())
+
+
+@dataclass(frozen=True)
 class Config:
     geometry: Geometry = field(default_factory=Geometry)
     material: Material = field(default_factory=Material)
@@ -114,6 +148,8 @@ class Config:
     solver: Solver = field(default_factory=Solver)
     output: Output = field(default_factory=Output)
     swell: Swell = field(default_factory=Swell)
+    design: Design = field(default_factory=Design)
+    sweep: Sweep = field(default_factory=Sweep)
 
     def to_dict(self) -> dict:
         return {s.name: {f.name: _plain(getattr(getattr(self, s.name), f.name))

@@ -118,6 +118,9 @@ def run(args) -> int:
     from twistopt.models.scene import choose_model
 
     choice = choose_model(cfg)
+    gradient = getattr(args, "gradient", False)
+    if gradient and (choice.kind == "reduced" or cfg.load.block_at_rad is not None):
+        raise ConfigError("--gradient needs the free 3-D model (model.kind = 'full3d', no load.block_at_rad)")
     if choice.kind == "reduced":
         return _run_reduced(cfg, out, choice)
     from twistopt.models.full3d import simulate, spec_from_config
@@ -130,6 +133,11 @@ def run(args) -> int:
     on_step, writer = None, None
     if cfg.output.fields:
         writer, on_step = _field_writer(out, spec)
+    tracker = None
+    if gradient:   # keep the state of the maximum twist for the adjoint (models.full3d_gradient)
+        from twistopt.models.full3d_gradient import StateTracker
+
+        on_step = tracker = StateTracker(on_step)
     try:
         res = simulate(spec, cfg.load.T_start_K, cfg.load.T_end_K, block_at=cfg.load.block_at_rad,
                        linear=s.linear, progress=progress, on_step=on_step, step=s.step_K,
@@ -148,6 +156,10 @@ def run(args) -> int:
                        runtime_s=time.perf_counter() - t0, newton_iterations=res["newton_iterations"],
                        converged=True, message=res["message"], snaps=res["snaps"],
                        blocked_at=res["blocked_at"], extra=dict(model_choice=choice.reason))
+    if tracker is not None:
+        from twistopt.models.full3d_gradient import max_twist_gradient_report
+
+        result["gradient"] = max_twist_gradient_report(model, tracker)
     if cfg.output.fields:
         from twistopt.mesh.export import actuator_fields, write_vtu
 

@@ -279,3 +279,23 @@ def gradient_in_config_units(sens: Sensitivity, name: str = "twist", has_offset:
     g = sens.design[name]
     return dict(edge_um=float(g[0]) * 1e-6, strip_aspect=float(g[1]), strip_fraction=float(g[2]),
                 offset_um=float(g[3]) * 1e-6 if has_offset else None, length_mm=float(g[4]) * 1e-3)
+
+
+def max_twist_gradient_report(model, tracker: StateTracker) -> dict:
+    """The result.json `gradient` object: d max_twist_rad / d each continuous design variable
+    in config units, at the T of the maximum (envelope), by one adjoint solve."""
+    import time
+
+    if tracker.maximum is None:
+        raise RuntimeError("gradient: the ramp recorded no converged step")
+    t0 = time.perf_counter()
+    mx = tracker.maximum
+    s = sensitivities(model, mx["u"], mx["T"], mx["twist"], names=("twist",))
+    out = gradient_in_config_units(s, "twist", has_offset=bool(model.topology.has_offset))
+    return dict(quantity="max_twist_rad", at_temperature_K=mx["T"], value=s.values["twist"],
+                units=dict(edge_um="rad/um", strip_aspect="rad", strip_fraction="rad", offset_um="rad/um",
+                           length_mm="rad/mm"),
+                method="implicit (adjoint) differentiation of the 3-D equilibrium at the T of the maximum",
+                note=None if model.topology.has_offset else
+                "offset_um: null, the mesh has no gap at offset = 0 (a topology boundary; one-sided only)",
+                runtime_s=time.perf_counter() - t0, **{"d_" + k: v for k, v in out.items()})

@@ -1,0 +1,115 @@
+"""``twistopt sweep CONFIG --out DIR``: a grid sweep of geometry values (reduced model).
+
+The [sweep] section (or --set sweep.KEY=[...]) lists grids for polygon, edge_um,
+strip_aspect, strip_fraction, length_mm; their product is evaluated at load.T_end_K on
+the twisted branch (`design.objectives.twisted_state` for the first point of each n,
+then Newton from the previous point).  Writes sweep.csv and, for two swept keys, a
+heat map of the twist (sweep.png); for one key a line plot.
+"""
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+
+from twistopt.commands.common import config_from_args, progress
+from twistopt.config import ConfigError
+from twistopt.io.files import prepare_output_dir, write_csv_atomic, write_json_atomic
+
+KEYS = ("polygon", "edge_um", "strip_aspect", "strip_fraction", "length_mm")
+COLUMNS = KEYS + ("twist_rad", "twist_rate_rad_per_m", "strip_moment_Nm")
+
+
+def grid(cfg):
+    """(swept keys, list of points as dicts of all KEYS) of a config."""
+    sw, g = cfg.sweep, cfg.geometry
+    swept = [k for k in KEYS if getattr(sw, k)]
+    if not swept:
+        raise ConfigError("config: [sweep] lists no grid (set e.g. --set 'sweep.strip_aspect=[0.5, 1.0]')")
+    for p in sw.polygon:
+        if not float(p).is_integer() or not 3 <= p <= 8:
+            raise ConfigError(f"config: sweep.polygon = {list(sw.polygon)!r} is out of range (allowed: integers 3..8)")
+    for k in swept:
+        if any(v <= 0 for v in getattr(sw, k)):
+            raise ConfigError(f"config: sweep.{k} = {list(getattr(sw, k))!r} is out of range (allowed: > 0)")
+    values = [getattr(sw, k) if k in swept else (getattr(g, k),) for k in KEYS]
+    pts = [dict(zip(KEYS, v)) for v in itertools.product(*values)]
+    for p in pts:
+        p["polygon"] = int(p["polygon"])
+        if p["strip_fraction"] + g.offset_um / p["edge_um"] >= 1.0:
+            raise ConfigError(f"config: sweep point strip_fraction = {p['strip_fraction']!r} is out of range "
+                              f"(allowed: < 1 - offset_um/edge_um)")
+    return swept, pts
+
+
+def run(args) -> int:
+    cfg = config_from_args(args)
+    swept, pts = grid(cfg)
+    out = prepare_output_dir(args.out)
+    from twistopt.commands.optimise import reduced_inputs
+    from twistopt.design.objectives import twisted_state
+    from twistopt.mesh import actuator
+    from twistopt.models import reduced as R
+
+    material, rs = reduced_inputs(cfg)
+    g, T, pH = cfg.geometry, cfg.load.T_end_K, cfg.load.ph
+    off = g.offset_um * 1e-6
+    models, warm, rows = {}, {}, []
+    for p in pts:
+        n = p["polygon"]
+        if n not in models:
+            topo = actuator.build_section_topology(n, cfg.design.section_refinement, chirality=g.chirality,
+                                                   has_offset=off > 0)
+            models[n] = R.make_reduced_model(topo, rs)
+        am = models[n]
+        a = p["edge_um"] * 1e-6
+        d = np.array([a, p["strip_aspect"], p["strip_fraction"], off, p["length_mm"] * 1e-3])
+        q = R.section_load(am, R.as_design(d), material, T, pH)
+        x = None
+        if n in warm:
+            try:
+                x = R.solve_at(am, q, warm[n]).x
+            except RuntimeError:
+                x = None
+        if x is None:
+            x = twisted_state(am, d, material, T, pH)
+        warm[n] = np.asarray(x)
+        s = R.observe(am, x, q)
+        row = [p[k] for k in KEYS] + [float(R.twist_angle(am, s.tau, d)), float(s.tau), float(s.strip_moment[0])]
+        rows.append(row)
+        progress("  ".join(f"{k} = {v:g}" for k, v in zip(COLUMNS, row)))
+        write_csv_atomic(out / "sweep.csv", COLUMNS, rows)          # rewritten as it goes
+    write_json_atomic(out / "sweep.json", dict(model="reduced", T_K=T, ph=pH, swept=swept, columns=COLUMNS,
+                                               rows=rows, config=cfg.to_dict()))
+    if cfg.output.plot:
+        plot_sweep(out / "sweep.png", swept, rows)
+    print(f"{len(rows)} designs (reduced model, T = {T:g} K) -> {out / 'sweep.csv'}")
+    return 0
+
+
+def plot_sweep(path, swept, rows):
+    from twistopt.io.files import save_figure_atomic
+    from twistopt.io.plots import _pyplot
+
+    plt = _pyplot()
+    arr = np.asarray(rows, dtype=float)
+    tw = arr[:, COLUMNS.index("twist_rad")]
+    fig, ax = plt.subplots(figsize=(4.5, 3.4))
+    if len(swept) == 2:
+        i, j = KEYS.index(swept[0]), KEYS.index(swept[1])
+        xs, ys = np.unique(arr[:, i]), np.unique(arr[:, j])
+        Z = np.full((ys.size, xs.size), np.nan)
+        for r, t in zip(arr, tw):
+            Z[np.searchsorted(ys, r[j]), np.searchsorted(xs, r[i])] = t
+        im = ax.pcolormesh(xs, ys, Z, shading="nearest")
+        fig.colorbar(im, ax=ax, label="twist [rad]")
+        ax.set_xlabel(swept[0])
+        ax.set_ylabel(swept[1])
+    else:
+        i = KEYS.index(swept[0])
+        ax.plot(arr[:, i], tw, marker="o")
+        ax.set_xlabel(swept[0])
+        ax.set_ylabel("twist [rad]")
+    fig.tight_layout()
+    save_figure_atomic(fig, path)
+    plt.close(fig)

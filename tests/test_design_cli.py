@@ -1,0 +1,50 @@
+"""The design commands: bad input (one line on stderr, exit 2) and a tiny optimise run
+(reduced model, n = 4, one iteration, no 3-D verification) writing its files."""
+import json
+
+import pytest
+
+import twistopt  # noqa: F401
+from twistopt.cli import main
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["optimise", "--out", "{tmp}", "--set", "design.polygons=[2, 4]"], ["design.polygons", "3..8"]),
+    (["optimize", "--out", "{tmp}", "--set", "design.method=bfgs"], ["design.method", "bfgs"]),
+    (["optimise", "--out", "{tmp}", "--set", "design.strip_fraction_max=1.0"], ["strip_fraction", "< 1"]),
+    (["optimise", "--out", "{tmp}", "--set", "design.offset_ratio_max=0.1"], ["offset_ratio", "> 0"]),
+    (["optimise", "--out", "{tmp}", "--set", "design.strip_aspect_min=2.0"], ["strip_aspect", "lower <= upper"]),
+    (["optimise", "--out", "{tmp}", "--set", "design.max_iterations=0"], ["design.max_iterations", ">= 1"]),
+    (["optimise", "--out", "{tmp}", "--set", "design.core_area_um2=-1"], ["design.core_area_um2"]),
+    (["optimise"], ["--out"]),
+    (["sweep", "--out", "{tmp}"], ["[sweep]", "no grid"]),
+    (["sweep", "--out", "{tmp}", "--set", "sweep.polygon=[9]"], ["sweep.polygon", "3..8"]),
+    (["sweep", "--out", "{tmp}", "--set", "sweep.strip_fraction=[1.0]"], ["strip_fraction"]),
+    (["sweep", "--out", "{tmp}", "--set", "sweep.edge_um=[-5]"], ["sweep.edge_um", "> 0"]),
+    (["simulate", "--out", "{tmp}", "--gradient", "--set", "load.block_at_rad=1.0"], ["--gradient"]),
+])
+def test_bad_input_one_line_exit_2(argv, words, tmp_path, capsys):
+    argv = [a.replace("{tmp}", str(tmp_path / "out")) for a in argv]
+    code = main(argv)
+    err = capsys.readouterr().err.strip()
+    assert code == 2, err
+    assert len(err.splitlines()) == 1 and "Traceback" not in err, err
+    for w in words:
+        assert w in err, (w, err)
+
+
+def test_optimise_tiny_run_writes_results(tmp_path):
+    out = tmp_path / "opt"
+    argv = ["optimise", "--out", str(out), "--set", "design.polygons=[4]", "--set", "design.max_iterations=1",
+            "--set", "design.verify_full3d=false", "--set", "design.length_ratio_max=6.0"]
+    assert main(argv) == 0
+    best = json.loads((out / "best.json").read_text())
+    assert best["polygon"] == 4 and best["constraint"]["satisfied"]
+    assert best["objective"] >= best["paper_design"]["objective"]        # never worse than its start
+    assert best["design"]["edge_um"] == pytest.approx(200.0, rel=1e-12)    # equal core area 200 um x 200 um
+    assert 5.0 <= best["design"]["length_mm"] / best["design"]["edge_um"] * 1e3 <= 6.0
+    assert (out / "history.csv").read_text().count("\n") == 2              # header + 1 iteration
+    assert (out / "convergence.png").stat().st_size > 0
+    # a rerun on the same folder resumes from the checkpoint: nothing is recomputed
+    assert main(argv) == 0
+    assert json.loads((out / "best.json").read_text())["objective"] == best["objective"]
