@@ -91,11 +91,16 @@ def _verdict(ok: bool) -> str:
 # -------------------------------------------------------------------------- the findings
 def judge_shape(s):
     rows = {int(float(r["value"])): r for r in s["rows"]}
-    if not {3, 4, 5, 6} <= set(rows):
+    if not {3, 4} <= set(rows):
         return None
     tw = {n: abs(rows[n]["max_twist_rad"]) for n in rows}
-    ok = max(tw, key=tw.get) == 4 and tw[3] < min(tw[5], tw[6]) and max(tw[5], tw[6]) < tw[4]
-    return _verdict(ok), "max abs twist [rad] by n: " + ", ".join(f"{n}: {tw[n]:.4g}" for n in sorted(tw))
+    checks = {"square most": max(tw, key=tw.get) == 4, "triangle much less (< 1/2 square)": tw[3] < 0.5 * tw[4]}
+    if {5, 6} <= set(rows):
+        checks["5, 6 in between"] = tw[3] < min(tw[5], tw[6]) and max(tw[5], tw[6]) < tw[4]
+    ev = ("max abs twist [rad] by n: " + ", ".join(f"{n}: {tw[n]:.4g}" for n in sorted(tw)) + "; "
+          + ", ".join(f"{k} {'yes' if v else 'no'}" for k, v in checks.items())
+          + ("" if {5, 6} <= set(rows) else "; pentagon/hexagon not both computed"))
+    return _verdict(all(checks.values())), ev
 
 
 def judge_transition(all_rows):
@@ -107,7 +112,7 @@ def judge_transition(all_rows):
         return None
     ok = all(300.0 <= t <= 310.0 for t in temps)
     return (_verdict(ok), f"steepest twist change at {min(temps):.1f}-{max(temps):.1f} K over {len(temps)} runs "
-            f"(median {np.median(temps):.1f} K)")
+            f"(median {np.median(temps):.1f} K; criterion 300-310 K)")
 
 
 def judge_size(s):
