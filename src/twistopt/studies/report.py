@@ -47,6 +47,10 @@ def load_study_results(folder: Path) -> dict | None:
         r["moment"] = np.array([_f(x["strip_moment_Nm"]) for x in h])
         for k in ("max_twist_rad", "max_strip_moment_Nm", "max_reaction_moment_Nm", "runtime_s", "dofs"):
             r[k] = _f(r[k])
+        res = folder / "cases" / r["case"] / "result.json"
+        cfg = json.loads(res.read_text())["config"] if res.exists() else {}
+        r["shear_ratio"] = cfg.get("material", {}).get("elastomer_shear_ratio")
+        r["refinement"] = cfg.get("mesh", {}).get("refinement")
     meta = folder / "study.json"
     complete = meta.exists()
     planned = None
@@ -312,10 +316,15 @@ def _verification_section(results: Path) -> list:
 
 def _mesh_section(studies) -> list:
     dofs = sorted({int(r["dofs"]) for s in studies.values() if s for r in s["rows"]})
+    ratios = sorted({r["shear_ratio"] for s in studies.values() if s for r in s["rows"]} - {None})
+    levels = sorted({r["refinement"] for s in studies.values() if s for r in s["rows"]} - {None})
     wall = sum(r["runtime_s"] for s in studies.values() if s for r in s["rows"])
     return ["## Mesh and what is not converged", "",
             f"- Study runs used {', '.join(map(str, dofs)) if dofs else 'no'} DOFs (linear hexahedra, refinement "
-            f"as given in each case's result.json); total wall time of the study cases {wall:.0f} s on 2 shared cores.",
+            f"level(s) {', '.join(map(str, levels))}); total wall time of the study cases {wall:.0f} s on 2 shared, "
+            f"heavily loaded cores.",
+            f"- The study runs used mu_e/NkT = {', '.join(f'{x:g}' for x in ratios) or 'n/a'} (the config default at run "
+            "time), not the calibrated value above; rerun them once the default is updated.",
             "- None of the study numbers is mesh converged. NUMERICS.md 3: with linear hexahedra the twist converges "
             "slowly from below (an independent model was still 6-12 % low at 10k-33k DOFs); a refinement-1 mesh is far "
             "coarser, so absolute twists are low and the calibrated mu_e/NkT compensates part of that error for the "
