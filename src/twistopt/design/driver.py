@@ -100,6 +100,8 @@ class _Problem:
     def __init__(self, evaluator, scale, m_min, lam, rho):   # attributes are set per inner run
         self.ev, self.scale, self.m_min, self.lam, self.rho = evaluator, scale, m_min, lam, rho
         self.cache: dict = {}
+        self.failures: list = []
+        self.last_merit = 0.0
 
     def constraint(self, e):
         return 1.0 - e.moment_magnitude / self.m_min if self.m_min > 0 else -1.0
@@ -115,9 +117,18 @@ class _Problem:
         return f, g
 
     def __call__(self, z):
-        e = self.ev.evaluate(z)
+        try:
+            e = self.ev.evaluate(z)
+        except RuntimeError as err:
+            # A trial point where the model finds no equilibrium (e.g. a line-search step far
+            # from the warm state): a merit far above any reached value and no slope, so the
+            # line search rejects it and backtracks.  Recorded, never silent.
+            self.failures.append(f"z = {np.asarray(z).tolist()}: {str(err).splitlines()[0]}")
+            return 1e6 + abs(self.last_merit), np.zeros(np.size(z))
         self.cache[np.asarray(z, np.float64).tobytes()] = e
-        return self.merit(e)
+        f, g = self.merit(e)
+        self.last_merit = float(f)
+        return f, g
 
     def at(self, z):
         """The evaluation at an accepted z (cached; else evaluated without moving the warm state)."""
@@ -194,6 +205,7 @@ def _optimise_one(n, evaluator, space, settings, ck, save, progress, on_iteratio
     rho = settings.penalty
     while True:
         prob.ev, prob.scale, prob.lam, prob.rho, prob.cache = evaluator, scale, lam, rho, {}
+        prob.failures, prob.last_merit = [], 0.0
         opt.counter["evaluations"] = 0
         if blob is None:
             z, state = opt.init(z0)
@@ -230,6 +242,7 @@ def _optimise_one(n, evaluator, space, settings, ck, save, progress, on_iteratio
                       constraint_satisfied=bool(m_min <= 0 or g <= settings.constraint_tol),
                       min_strip_moment_Nm=m_min, multiplier=lam, outer_iterations=outer + 1,
                       iterations=it, converged=bool(converged), start=start,
+                      failed_evaluations=list(prob.failures),
                       model=getattr(evaluator, "model_kind", "custom"))
         if m_min <= 0 or outer + 1 >= settings.outer_iterations or (g <= settings.constraint_tol and
                                                                        (lam == 0.0 or converged)):
