@@ -68,3 +68,15 @@ def test_free_swelling_block_follows_scalar_curve(mixing):
     np.testing.assert_allclose(res.stretch_ratio, ref, rtol=1e-7)
     assert res.max_deviation.max() < 1e-6          # homogeneous to round-off of the Newton tolerance
     assert ref.min() < 0.5 and ref.max() == pytest.approx(1.0)  # the ramp really crossed the transition
+
+
+def test_path_warnings_flag_twist_reversal_and_coexistence():
+    from twistopt.models.full3d import path_warnings
+
+    calm = [dict(T=290.0 + i, twist=0.01 * i, gel_J_min=0.9, gel_J_max=1.0) for i in range(5)]
+    assert path_warnings(calm) == []
+    flipped = calm + [dict(T=296.0, twist=-0.2, gel_J_min=0.2, gel_J_max=0.9)]
+    msgs = path_warnings(flipped)
+    assert len(msgs) == 2
+    assert "reversed" in msgs[0] and "296.0000" in msgs[0]
+    assert "coexist" in msgs[1] and "4.50" in msgs[1]

@@ -5,6 +5,7 @@ partial history) and then exits with code 1 and one line on stderr.
 """
 from __future__ import annotations
 
+import sys
 import time
 
 import numpy as np
@@ -15,10 +16,10 @@ from twistopt.io.files import prepare_output_dir, write_csv_atomic, write_json_a
 
 HISTORY_COLUMNS = ("T", "twist", "twist_rate", "strip_moment", "core_moment", "section_moment",
                    "reaction_moment", "axial_stretch", "core_volume_ratio", "max_hencky",
-                   "newton_iterations", "negative_eigenvalues")
+                   "gel_J_min", "gel_J_max", "newton_iterations", "negative_eigenvalues")
 CSV_NAMES = ("temperature_K", "twist_rad", "twist_rate_rad_per_m", "strip_moment_Nm", "core_moment_Nm",
              "section_moment_Nm", "reaction_moment_Nm", "axial_stretch", "core_volume_ratio",
-             "max_hencky_strain", "newton_iterations", "negative_eigenvalues")
+             "max_hencky_strain", "gel_J_min", "gel_J_max", "newton_iterations", "negative_eigenvalues")
 
 
 def _signed_max(values):
@@ -83,6 +84,8 @@ def _finish(cfg, out, result, history):
                               title=f"n = {cfg.geometry.polygon}, a = {cfg.geometry.edge_um:g} um, "
                                     f"L = {cfg.geometry.length_mm:g} mm, pH {cfg.load.ph:g} ({result['model']})")
     write_json_atomic(out / "result.json", result)
+    for w in result.get("warnings") or ():
+        print(f"warning: {w}", file=sys.stderr)
     print(f"twist {result['final_twist_rad']:+.5f} rad at {result['temperature_K'][-1]:.2f} K "
           f"(max {result['max_twist_rad']:+.5f} rad), max strip moment {result['max_strip_moment_Nm']:+.4e} N m; "
           f"{result['model']}, {result['dofs']} DOFs, {result['runtime_s']:.1f} s -> {out / 'result.json'}")
@@ -155,7 +158,8 @@ def run(args) -> int:
     result = summarise(cfg, res["history"], model_kind="full3d", dofs=model.dofs, elements=model.elements,
                        runtime_s=time.perf_counter() - t0, newton_iterations=res["newton_iterations"],
                        converged=True, message=res["message"], snaps=res["snaps"],
-                       blocked_at=res["blocked_at"], extra=dict(model_choice=choice.reason))
+                       blocked_at=res["blocked_at"],
+                       extra=dict(model_choice=choice.reason, warnings=res["warnings"]))
     if tracker is not None:
         from twistopt.models.full3d_gradient import max_twist_gradient_report
 

@@ -34,6 +34,7 @@ from twistopt.mesh.export import cell_deformation_gradient
 from twistopt.models import observables as obs
 from twistopt.solve import analyse, continuation, equilibrium_problem
 from twistopt.swelling import reference_stretch
+from twistopt.tensor import det3
 
 
 class Materials(NamedTuple):
@@ -216,6 +217,7 @@ def observe(model: Full3D, u, mats, previous_twist: float) -> dict:
     gel_mask = np.asarray(top.phase) == GEL
     axial = float(1.0 + jnp.mean(u[fe, 2]) / model.spec.length)
     F = cell_deformation_gradient(X, x, cells)
+    Jc = det3(F)
     reaction = 0.0
     if model.blocked:
         r = model.system.full_residual(u, X, model.mats(mats))[fe]
@@ -224,7 +226,10 @@ def observe(model: Full3D, u, mats, previous_twist: float) -> dict:
                 strip_moments=m[:n], core_moment=float(m[n]), section_moment=float(np.sum(m)),
                 axial_stretch=axial,
                 core_volume_ratio=float(obs.volume_ratio(X, x, cells, gel_mask)),
-                max_hencky=float(obs.max_hencky(F)))
+                max_hencky=float(obs.max_hencky(F)),
+                # Spread of the gel's volume ratio: a swollen/collapsed coexistence (NUMERICS.md 2)
+                # shows as gel_J_max / gel_J_min >> 1 in one section.
+                gel_J_min=float(jnp.min(Jc[gel_mask])), gel_J_max=float(jnp.max(Jc[gel_mask])))
 
 
 class RampResult(NamedTuple):
@@ -352,4 +357,26 @@ def simulate(spec: ActuatorSpec, T_start: float, T_end: float, *, block_at: Opti
     else:
         final_u = first.u
     return dict(model=model, history=history, snaps=snaps, newton_iterations=its, message=message,
-                blocked_at=blocked_at, u=final_u, runtime_s=time.perf_counter() - t0)
+                blocked_at=blocked_at, u=final_u, runtime_s=time.perf_counter() - t0,
+                warnings=path_warnings(history))
+
+
+def path_warnings(history: list) -> list:
+    """Signs that the computed path may depend on the mesh (NUMERICS.md 2): a twist that
+    reverses its initial direction, or gel that coexists swollen and collapsed."""
+    out = []
+    twist = np.array([h["twist"] for h in history])
+    big = np.flatnonzero(np.abs(twist) > 1e-3)
+    if big.size:
+        s0 = np.sign(twist[big[0]])
+        flips = np.flatnonzero(np.sign(twist[big]) == -s0)
+        if flips.size:
+            h = history[big[flips[0]]]
+            out.append(f"twist reversed its initial direction at T = {h['T']:.4f} K (twist {h['twist']:+.4f} rad): "
+                       "the path may depend on the mesh; refine and compare (NUMERICS.md 2)")
+    ratio = [h["gel_J_max"] / h["gel_J_min"] for h in history if h.get("gel_J_min")]
+    if ratio and max(ratio) > 2.0:
+        i = int(np.argmax(ratio))
+        out.append(f"gel volume ratio spans a factor {max(ratio):.2f} at T = {history[i]['T']:.4f} K: swollen and "
+                   "collapsed gel coexist; check the J field and refine (NUMERICS.md 2)")
+    return out
