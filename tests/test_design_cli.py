@@ -33,6 +33,7 @@ def test_bad_input_one_line_exit_2(argv, words, tmp_path, capsys):
         assert w in err, (w, err)
 
 
+@pytest.mark.slow
 def test_optimise_tiny_run_writes_results(tmp_path):
     out = tmp_path / "opt"
     argv = ["optimise", "--out", str(out), "--set", "design.polygons=[4]", "--set", "design.max_iterations=1",

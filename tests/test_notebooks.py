@@ -15,6 +15,7 @@ def test_notebooks_exist_and_have_no_outputs():
         assert all(not c.get("outputs") for c in nb.cells if c.cell_type == "code"), p.name
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.stem)
 def test_notebook_runs(path, monkeypatch, tmp_path):
     from nbclient import NotebookClient
