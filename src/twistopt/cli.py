@@ -87,6 +87,14 @@ def build_parser() -> argparse.ArgumentParser:
     study.add_argument("--results", default=None, metavar="DIR",
                        help="report only: folder holding one sub-folder per study (default: the --out folder)")
     study.set_defaults(handler="twistopt.commands.study:run")
+
+    st = sub.add_parser("stress", help="numerical stress test: sweep inputs to their limits, classify each run")
+    _add_config_args(st)
+    st.add_argument("--out", required=True, metavar="DIR", help="folder for stress.json and stress.csv")
+    st.add_argument("--quick", action="store_true", help="short ramps and tiny meshes")
+    st.add_argument("--only", nargs="+", default=None, metavar="SUBSTRING",
+                    help="run only the cases whose name contains one of these")
+    st.set_defaults(handler="twistopt.commands.stress:run")
     return parser
 
 
