@@ -329,11 +329,11 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
 
 
 def simulate(spec: ActuatorSpec, T_start: float, T_end: float, *, block_at: Optional[float] = None,
-             linear: str = "auto", progress=None, on_step=None, **ramp_options) -> dict:
+             linear: str = "auto", progress=None, on_step=None, resolution=None, **ramp_options) -> dict:
     """The whole 3-D scene: free ramp, or free until the twist reaches ``block_at`` [rad]
     and then the end held fixed up to T_end. Returns plain data (SI)."""
     t0 = time.perf_counter()
-    model = build_full3d(spec, linear=linear)
+    model = build_full3d(spec, linear=linear, resolution=resolution)
     stop = None
     if block_at is not None:
         stop = lambda o: abs(o["twist"]) >= block_at  # noqa: E731
@@ -343,7 +343,7 @@ def simulate(spec: ActuatorSpec, T_start: float, T_end: float, *, block_at: Opti
     message, blocked_at = first.message, None
     if block_at is not None and first.message.startswith("stopped"):
         blocked_at = dict(T=history[-1]["T"], twist=history[-1]["twist"])
-        bmodel = build_full3d(spec, linear=linear, blocked=True)
+        bmodel = build_full3d(spec, linear=linear, resolution=resolution, blocked=True)
         part = bmodel.system.partition
         u_flat = first.u.reshape(-1)
         second = run_ramp(bmodel, history[-1]["T"], T_end, progress=progress, on_step=on_step,
