@@ -25,6 +25,8 @@ Problems:
       face z = 1 moved by (lambda - 1) along z (x, y held), a non-homogeneous state.  The
       gel energy is NOT used on the skfem side (its ionic term needs a Donnan solve per
       Gauss point, impractical to hand-write there); this is the stated substitute.
+Both Newtons stop at ||r|| <= 1e-8 ||r0||; with quadratic convergence the last step takes
+the error from ~1e-6 to round-off, so the answers are compared at round-off level.
 Reported: both answers, their relative difference (must be ~1e-8 or better), the max
 nodal displacement difference, Newton iterations, and run times (twistopt first call
 includes JIT compilation; "warm" is a second solve on the already built system).
@@ -108,7 +110,7 @@ def observable(kind, X, u, reaction, info):
 
 # ----------------------------------------------------------------------------- scikit-fem side
 
-def skfem_solve(mesh, mask, val, mu, lam, rtol=1e-12, max_iter=30):
+def skfem_solve(mesh, mask, val, mu, lam, rtol=1e-8, max_iter=30):
     from skfem import Basis, BilinearForm, ElementHex1, ElementVector, LinearForm, asm
     from skfem.helpers import grad
 
@@ -178,7 +180,7 @@ def twistopt_build(X, cells, mask):
     return system, solver
 
 
-def twistopt_solve(system, solver, X, mask, val, mu, lam, rtol=1e-12):
+def twistopt_solve(system, solver, X, mask, val, mu, lam, rtol=1e-8):
     import jax.numpy as jnp
 
     from twistopt.solve import newton

@@ -1,0 +1,131 @@
+"""The numerical stress test: a tiny subset end to end, the summary format, and the classifier.
+
+The classifier tests feed fabricated runners (NaN, a sanity violation, a diagnosed and an
+undiagnosed failure), so "no case is BAD" below is a check that can fail.
+"""
+import csv
+import json
+import math
+
+import numpy as np
+import pytest
+
+from twistopt import stress
+from twistopt.cli import main
+from twistopt.config import load_config
+from twistopt.solve.stepping import SolveFailure
+
+SUBSET = ["swell-pH14-exact", "3d-mesh-m0", "3d-mesh-m1"]
+
+
+def test_subset_end_to_end(tmp_path, capsys):
+    out = tmp_path / "st"
+    code = main(["stress", "--out", str(out), "--quick", "--only", *SUBSET])
+    printed = capsys.readouterr().out
+    data = json.loads((out / "stress.json").read_text())
+    assert data["complete"] is True and data["quick"] is True
+    names = [c["name"] for c in data["cases"]]
+    assert names == SUBSET
+    assert set(data["counts"]) == set(stress.OUTCOMES) and sum(data["counts"].values()) == len(SUBSET)
+    assert data["counts"]["BAD"] == 0, data["cases"]
+    assert code == 0
+    for c in data["cases"]:
+        assert c["outcome"] in stress.OUTCOMES
+        if c["outcome"] != "ok":
+            assert c["message"], c
+    by = {c["name"]: c for c in data["cases"]}
+    # free swelling: every physical check ran and passed; the exact-mixing jump is hysteretic
+    assert by["swell-pH14-exact"]["outcome"] == "ok"
+    assert {"g = 0", "stable", "heating >= cooling", "jump order"} <= set(by["swell-pH14-exact"]["checks"].split(";"))
+    # one layer in the middle region cannot give a twist rate: a diagnosed failure, not a number
+    assert by["3d-mesh-m0"]["outcome"] == "failed" and "layers" in by["3d-mesh-m0"]["message"]
+    # the coarsest useful mesh converges and passes the section checks
+    m1 = by["3d-mesh-m1"]
+    assert m1["outcome"] == "ok", m1
+    assert {"finite", "moment balance", "strip symmetry"} <= set(m1["checks"].split(";"))
+    assert math.isfinite(m1["twist_last_rad"]) and m1["T_last_K"] == pytest.approx(300.0)
+    with open(out / "stress.csv") as fh:
+        rows = list(csv.reader(fh))
+    assert tuple(rows[0]) == stress.SUMMARY_COLUMNS
+    assert [r[0] for r in rows[1:]] == SUBSET
+    for name in SUBSET:
+        assert name in printed
+    assert "outcomes: ok 2, failed 1, BAD 0" in printed
+
+
+def _fake(runner):
+    return stress.StressCase("fake", "test", "fake"), dict(stress.RUNNERS, fake=runner)
+
+
+@pytest.mark.parametrize("runner, outcome, words", [
+    (lambda cfg, case, cache, checks: dict(message="x", dofs=1, T_last=300.0, twist=float("nan"), moment=0.0),
+     "BAD", ["non-finite", "twist"]),
+    (lambda cfg, case, cache, checks: (_ for _ in ()).throw(stress.SanityError("moment balance violated")),
+     "BAD", ["sanity", "moment balance"]),
+    (lambda cfg, case, cache, checks: (_ for _ in ()).throw(SolveFailure(
+        "load stepping failed at lam=307.4", load=307.4, step=1e-4, residual_history=[], tried=[])),
+     "failed", ["SolveFailure", "307.4"]),
+    (lambda cfg, case, cache, checks: (_ for _ in ()).throw(TypeError("unsupported operand")),
+     "BAD", ["undiagnosed TypeError"]),
+    (lambda cfg, case, cache, checks: (_ for _ in ()).throw(RuntimeError("")),
+     "BAD", ["without a message"]),
+    (lambda cfg, case, cache, checks: dict(message="", dofs=1, T_last=300.0, twist=0.1, moment=0.0, failed=True),
+     "BAD", ["without a message"]),
+    (lambda cfg, case, cache, checks: dict(message="fine", dofs=1, T_last=300.0, twist=0.1, moment=0.0),
+     "ok", []),
+])
+def test_classifier(runner, outcome, words, monkeypatch):
+    case, runners = _fake(runner)
+    monkeypatch.setattr(stress, "RUNNERS", runners)
+    r = stress.run_case(case, load_config())
+    assert r.outcome == outcome, r
+    for w in words:
+        assert w in r.message, (w, r.message)
+
+
+def _row(T, strips, core, stretch=1.0):
+    strips = np.asarray(strips, float)
+    return dict(T=T, twist=0.1, strip_moment=float(strips.mean()), strip_moments=strips, core_moment=core,
+                section_moment=float(strips.sum() + core), axial_stretch=stretch)
+
+
+def test_history_checks_catch_violations():
+    scale = 1e-9
+    good = [_row(300.0, [1e-10] * 4, -4e-10)]
+    checks = []
+    stress.check_history(good, moment_scale=scale, checks=checks)
+    assert "moment balance" in checks
+    for bad, word in (([_row(300.0, [1e-10] * 4, 0.0)], "balance"),
+                      ([_row(300.0, [1e-10, 2e-10, 1e-10, 1e-10], -5e-10)], "symmetry"),
+                      ([_row(300.0, [1e-10] * 4, -4e-10, stretch=-0.1)], "stretch"),
+                      ([dict(_row(300.0, [1e-10] * 4, -4e-10), twist=float("nan"))], "not finite")):
+        with pytest.raises(stress.SanityError, match=word):
+            stress.check_history(bad, moment_scale=scale, checks=[])
+
+
+def _values(cases, key):
+    out = set()
+    for c in cases:
+        for o in c.overrides:
+            k, v = o.split("=", 1)
+            if k == key:
+                out.add(float(v))
+    return out
+
+
+@pytest.mark.parametrize("quick", [True, False])
+def test_sweep_covers_the_issue_ranges(quick):
+    cases = stress.stress_cases(quick)
+    assert len({c.name for c in cases}) == len(cases)
+    assert {0.0, 14.0} <= _values(cases, "load.ph")
+    assert {0.01, 1000.0} <= _values(cases, "material.elastomer_shear_ratio")
+    assert {0.2, 3.0} <= _values(cases, "geometry.strip_aspect")
+    assert {0.1, 1.0} <= _values(cases, "geometry.strip_fraction")
+    assert {3, 4, 5, 6, 7, 8} <= _values(cases, "geometry.polygon")
+    la = {round(v / 0.2, 9) for v in _values(cases, "geometry.length_mm")}   # default a = 200 um
+    assert {1.0, 50.0} <= la
+    swell = [c for c in cases if c.model == "swelling"]
+    assert min(c.temperatures[0] for c in swell) <= 280.0 and max(c.temperatures[1] for c in swell) >= 340.0
+    assert any('material.mixing="exact"' in c.overrides for c in swell)
+    assert any(c.mirror for c in cases)
+    assert any(c.temperatures[-1] < c.temperatures[0] for c in cases if c.model == "full3d")   # cooling
