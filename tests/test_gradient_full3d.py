@@ -87,3 +87,17 @@ def test_config_units():
     s = G.Sensitivity({}, {"twist": np.array([1.0, 2.0, 3.0, 4.0, 5.0])}, {}, 300.0, 0.0, {})
     g = G.gradient_in_config_units(s, has_offset=False)
     assert g == dict(edge_um=1e-6, strip_aspect=2.0, strip_fraction=3.0, offset_um=None, length_mm=5e-3)
+
+
+def test_scale_invariance_of_the_gradient(run):
+    """GEOMETRY.md: theta is invariant under (a, offset, L) -> s (a, offset, L), so its gradient
+    is orthogonal to that direction (Euler): a dtheta/da + offset dtheta/doff + L dtheta/dL = 0;
+    the moment scales as s^3: the same sum for M is 3 M."""
+    model, out = run
+    fin = out["final"]
+    d = np.asarray(G.design_vector(model.spec))
+    idx = [0, 3, 4]
+    gt = fin.design["twist"]
+    assert abs(sum(d[i] * gt[i] for i in idx)) <= 1e-7 * sum(abs(d[i] * gt[i]) for i in idx)
+    gm = fin.design["strip_moment"]
+    assert sum(d[i] * gm[i] for i in idx) == pytest.approx(3.0 * fin.values["strip_moment"], rel=1e-7)
