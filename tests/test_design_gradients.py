@@ -41,7 +41,7 @@ def test_state_is_twisted_and_stable(state):
     assert abs(s.values["twist"]) > 0.5                       # well past the bifurcation
     assert s.values["twist"] * am.topology.chirality > 0       # sign convention: the chirality's
     q = R.section_load(am, R.as_design(jnp.asarray(D0)), R.as_material(jnp.asarray(M0)), T, PH)
-    assert R._negative_eigenvalues(am, x, q) == 0
+    assert R.negative_eigenvalues(am, x, q) == 0
 
 
 @pytest.mark.parametrize("which", ["d", "m"])

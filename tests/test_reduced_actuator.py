@@ -53,7 +53,7 @@ def test_all_polygons_run_and_moments_balance(n):
     res = R.solve_at(am, q)
     s = R.observe(am, res.x, q)
     assert abs(float(s.tau)) * A0 < 1e-12 and 0.9 < float(s.lambda_z) < 1.0
-    assert R._negative_eigenvalues(am, res.x, q) == 0
+    assert R.negative_eigenvalues(am, res.x, q) == 0
     ap = R.make_reduced_model(actuator.build_section_topology(n, 1), prescribe_tau=True)
     qp = R.section_load(ap, d, R.MaterialVector(), T, PH, 0.2 / A0)
     rp = R.solve_at(ap, qp)

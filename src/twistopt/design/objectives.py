@@ -49,8 +49,8 @@ def twisted_state(am, d, material, T: float, pH: float) -> np.ndarray:
     section, 320 K: 3.176536 rad both ways, checked by hand).  Raises RuntimeError on failure."""
     q = R.section_load(am, R.as_design(d), R.as_material(material), T, pH)
     res = R.solve_at(am, q, None, max_iter=600, indefinite="positive")
-    if R._negative_eigenvalues(am, res.x, q):
-        x, _, neg = R._leave_unstable_state(am, res.x, q, dict(R.NEWTON_OPTIONS))
+    if R.negative_eigenvalues(am, res.x, q):
+        x, _, neg = R.leave_unstable_state(am, res.x, q, dict(R.NEWTON_OPTIONS))
         if neg:
             raise RuntimeError(f"reduced model: no stable state found at T = {T:.6g} K ({neg} negative "
                                "eigenvalues after seeding)")

@@ -254,10 +254,10 @@ def solve_ramp(am: ActuatorReduced, design, material=MaterialVector(), pH=2.0, t
         x = path.x
         nsteps += len(path.steps)
         n_it = sum(s.iterations for s in path.steps)
-        neg = _negative_eigenvalues(am, x, prob.load(float(T_b)))
+        neg = negative_eigenvalues(am, x, prob.load(float(T_b)))
         if neg and bifurcation_seed:
             # Unstable symmetric state: leave it along the softest mode (energy minimisation).
-            x, extra, neg = _leave_unstable_state(am, x, prob.load(float(T_b)), opts)
+            x, extra, neg = leave_unstable_state(am, x, prob.load(float(T_b)), opts)
             n_it += extra
             events.append(f"left an unstable state at T = {T_b:.6g} K along its softest mode")
         its.append(n_it)
@@ -287,7 +287,7 @@ def _tangent_matrix(am: ActuatorReduced, x, q):
     return U + sp.triu(U, 1).T
 
 
-def _negative_eigenvalues(am: ActuatorReduced, x, q) -> int:
+def negative_eigenvalues(am: ActuatorReduced, x, q) -> int:
     """Inertia of K(x): PARDISO's count when available, else a dense/sparse eigen check."""
     m = am.model
     _, data = m.fns["residual_and_tangent"](jnp.asarray(x), q, m.args)
@@ -308,7 +308,7 @@ def _softest_mode(K):
     return w[0], v[:, 0]
 
 
-def _leave_unstable_state(am: ActuatorReduced, x, q, opts):
+def leave_unstable_state(am: ActuatorReduced, x, q, opts):
     """Perturb x along the softest mode (|tau ell| ~ 1e-3) and minimise; (x, its, neg)."""
     w, v = _softest_mode(_tangent_matrix(am, x, q))
     itau = int(np.searchsorted(am.model.free, am.model.ndof - 2))
@@ -325,7 +325,7 @@ def _leave_unstable_state(am: ActuatorReduced, x, q, opts):
         raise RuntimeError(f"reduced model: leaving the unstable state at T = "
                            f"{float(q.material.gel.T):.6g} K (lowest eigenvalue {w:.3e}) failed: "
                            f"{res.message}")
-    return res.x, res.iterations, _negative_eigenvalues(am, res.x, q)
+    return res.x, res.iterations, negative_eigenvalues(am, res.x, q)
 
 
 # ------------------------------------------------------------------ implicit differentiation
