@@ -1,0 +1,286 @@
+"""Run time against error for the 3-D and the reduced model (NUMERICS.md 3).
+
+    python benchmarks/error_vs_time.py [--quick] [--out DIR]
+
+For each model, a ladder of meshes (refinement level l, element size h ~ 1/l in every
+direction) and of step controls (solver.max_step_K) is run on the paper's square
+actuator (a = 200 um, b = c = a/2, pH 2, truncated mixing).  Observables:
+  * twist and strip moment at T_obs = 300 K (before the transition: cheap and smooth);
+  * full mode only: the max twist over 290 -> 320 K (through the limit point).
+The reference is a Richardson extrapolation from the three finest levels: the observed
+rate p solves (q1 - q2)/(q2 - q3) = (h1^p - h2^p)/(h2^p - h3^p) (bracketed root in
+p in [0.2, 8]; if there is none -- non-monotone data -- the rate is reported as
+undetermined and p = 2 is ASSUMED, flagged in the output), q_ext = q3 + (q3 - q2)/((h2/h3)^p - 1),
+error bar |q_ext - q3|.  Error of a setting = |q - q_ext| / |q_ext|.  Printed: tables,
+the rates, the Pareto front (time, error) and the cheapest setting reaching 1 % and
+0.1 %; written to DIR: error_vs_time.json (raw numbers) and error_vs_time_*.png.
+
+Quick mode (tiny, for a loaded machine): 3-D rod L = 2a, in-plane counts l = 1, 2, 3
+(one element per strip at l = 1), nz = 4 l, ramp 290 -> 300 K; reduced sections l = 1,
+2, 3.  Times are first-call wall times INCLUDING JIT compilation (quick) or warm second
+runs on the built model (full; still including the per-call re-JIT of the predictor JVP,
+see docs/benchmarks.md).  Full mode: the 3-D model at mesh_resolution(l), l = 1, 2, 3 on
+L = 1 mm, 290 -> 320 K; needs a quiet machine and about an hour.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+import twistopt  # noqa: F401  (float64)
+
+T_OBS = 300.0
+
+
+# ----------------------------------------------------------------------------- Richardson
+
+def observed_rate(q, h, lo=0.2, hi=8.0):
+    """Observed convergence rate p from three values q [3] at sizes h [3] (h1 > h2 > h3); None if
+    the data bracket no rate in [lo, hi]."""
+    q1, q2, q3 = q
+    h1, h2, h3 = h
+    if q2 == q3 or q1 == q2:
+        return None
+    target = (q1 - q2) / (q2 - q3)
+
+    def f(p):
+        return (h1 ** p - h2 ** p) / (h2 ** p - h3 ** p) - target
+
+    a, b = lo, hi
+    fa, fb = f(a), f(b)
+    if not (np.isfinite(fa) and np.isfinite(fb)) or fa * fb > 0:
+        return None
+    for _ in range(200):
+        m = 0.5 * (a + b)
+        fm = f(m)
+        if fa * fm <= 0:
+            b, fb = m, fm
+        else:
+            a, fa = m, fm
+    return 0.5 * (a + b)
+
+
+def richardson(q, h):
+    """dict(value, rate, rate_assumed, error_bar) from the three finest (q, h)."""
+    q, h = np.asarray(q, float)[-3:], np.asarray(h, float)[-3:]
+    p = observed_rate(q, h)
+    assumed = p is None
+    p = 2.0 if assumed else p
+    r = h[1] / h[2]
+    ext = q[2] + (q[2] - q[1]) / (r ** p - 1.0)
+    return dict(value=float(ext), rate=float(p), rate_assumed=assumed, error_bar=float(abs(ext - q[2])))
+
+
+def pareto(points):
+    """Indices of the non-dominated (time, error) points, by increasing time."""
+    order = sorted(range(len(points)), key=lambda i: (points[i][0], points[i][1]))
+    front, best = [], math.inf
+    for i in order:
+        if points[i][1] < best:
+            front.append(i)
+            best = points[i][1]
+    return front
+
+
+# ----------------------------------------------------------------------------- runs
+
+def _spec(quick):
+    from twistopt.config import load_config
+    from twistopt.models.full3d import spec_from_config
+
+    over = ["mesh.refinement=1"] + (["geometry.length_mm=0.4"] if quick else [])
+    return spec_from_config(load_config(None, over))
+
+
+def run_full3d(level, max_step, quick, warm):
+    from twistopt.mesh.actuator import MeshResolution, mesh_resolution
+    from twistopt.models.full3d import build_full3d, run_ramp
+
+    spec = _spec(quick)
+    res = MeshResolution(level, level, 2, level, 4 * level) if quick else mesh_resolution(level)
+    T_end = T_OBS if quick else 320.0
+    t0 = time.perf_counter()
+    model = build_full3d(spec, resolution=res)
+    r = run_ramp(model, 290.0, T_end, step=min(1.0, max_step), max_step=max_step)
+    first = time.perf_counter() - t0
+    seconds = first
+    if warm:
+        t1 = time.perf_counter()
+        r = run_ramp(model, 290.0, T_end, step=min(1.0, max_step), max_step=max_step)
+        seconds = time.perf_counter() - t1
+    hist = r.history
+    T = np.array([h["T"] for h in hist])
+    tw = np.array([h["twist"] for h in hist])
+    sm = np.array([h["strip_moment"] for h in hist])
+    out = dict(model="full3d", level=level, max_step_K=max_step, dofs=model.dofs, seconds=seconds,
+               first_call_s=first, newton=r.newton_iterations,
+               twist_obs=float(np.interp(T_OBS, T, tw)), moment_obs=float(np.interp(T_OBS, T, sm)),
+               obs_interpolated=bool(not np.any(np.isclose(T, T_OBS))))
+    if not quick:
+        out["max_twist"] = float(tw[np.argmax(np.abs(tw))])
+        out["snaps"] = [dict(s) for s in r.snaps]
+    return out
+
+
+def run_reduced(level, max_step, quick, warm):
+    from twistopt.mesh import actuator
+    from twistopt.models import reduced as R
+
+    spec = _spec(quick)
+    d = spec.design
+    T = np.array([290.0, T_OBS]) if quick else np.arange(290.0, 320.0 + 1e-9, 1.0)
+    t0 = time.perf_counter()
+    am = R.make_reduced_model(actuator.build_section_topology(4, level), sample_design=d)
+    res = R.solve_ramp(am, d, temperatures=T, max_step=max_step, on_failure="stop")
+    first = time.perf_counter() - t0
+    seconds = first
+    if warm:
+        t1 = time.perf_counter()
+        res = R.solve_ramp(am, d, temperatures=T, max_step=max_step, on_failure="stop")
+        seconds = time.perf_counter() - t1
+    i = int(np.flatnonzero(np.isclose(res.T, T_OBS))[0])
+    out = dict(model="reduced", level=level, max_step_K=max_step, dofs=int(am.model.nfree), seconds=seconds,
+               first_call_s=first, newton=int(res.newton_iterations.sum()), message=res.message,
+               twist_obs=float(res.theta[i]), moment_obs=float(np.mean(res.strip_moment[i])),
+               stretch_obs=float(res.lambda_z[i]))
+    if not quick:
+        out["max_twist"] = float(res.theta[np.argmax(np.abs(res.theta))])
+    return out
+
+
+def analyse(rows, observables):
+    """Per observable: Richardson reference from the max_step ladder's finest-step levels, errors."""
+    out = {}
+    levels = sorted({r["level"] for r in rows})
+    finest_step = min(r["max_step_K"] for r in rows)
+    for key in observables:
+        base = {r["level"]: r[key] for r in rows if r["max_step_K"] == finest_step}
+        if len(levels) < 3 or any(l not in base for l in levels[-3:]):
+            continue
+        q = [base[l] for l in levels[-3:]]
+        if max(abs(v) for v in q) == 0.0:
+            out[key] = dict(value=0.0, degenerate=True,
+                            note="identically zero on every level (untwisted branch): no error to measure")
+            continue
+        rich = richardson(q, [1.0 / l for l in levels[-3:]])
+        errs = [abs(r[key] - rich["value"]) / abs(rich["value"]) for r in rows]
+        pts = [(r["seconds"], e) for r, e in zip(rows, errs)]
+        front = pareto(pts)
+
+        def cheapest(tol):
+            ok = [i for i, e in enumerate(errs) if e <= tol]
+            if not ok:
+                return None
+            i = min(ok, key=lambda j: rows[j]["seconds"])
+            return dict(level=rows[i]["level"], max_step_K=rows[i]["max_step_K"], seconds=rows[i]["seconds"],
+                        error=errs[i])
+
+        out[key] = dict(rich, errors=errs, pareto=front, cheapest_1pct=cheapest(1e-2), cheapest_01pct=cheapest(1e-3))
+    return out
+
+
+def table(rows, analysis, model):
+    keys = [k for k in ("twist_obs", "moment_obs", "stretch_obs", "max_twist") if k in rows[0]]
+    head = "| level | max_step [K] | DOFs | time [s] | Newton | " + " | ".join(
+        f"{k} | err" for k in keys) + " |"
+    lines = [f"**{model}**", "", head, "|" + "---|" * (5 + 2 * len(keys))]
+    for i, r in enumerate(rows):
+        cells = []
+        for k in keys:
+            a = analysis.get(k)
+            err = "-" if a is None or "errors" not in a else f"{a['errors'][i]:.2e}"
+            cells.append(f"{r[k]:.6e} | {err}")
+        lines.append(f"| {r['level']} | {r['max_step_K']:g} | {r['dofs']} | {r['seconds']:.1f} | {r['newton']} | "
+                     + " | ".join(cells) + " |")
+    lines.append("")
+    for k in keys:
+        a = analysis.get(k)
+        if a is None:
+            continue
+        if a.get("degenerate"):
+            lines.append(f"- {k}: {a['note']}")
+            continue
+        rate = f"{a['rate']:.2f}" + (" (ASSUMED: the data bracket no rate)" if a["rate_assumed"] else " (observed)")
+        c1, c2 = a["cheapest_1pct"], a["cheapest_01pct"]
+        fmt = lambda c: "none" if c is None else f"level {c['level']}, max_step {c['max_step_K']:g} K ({c['seconds']:.1f} s, err {c['error']:.1e})"  # noqa: E731
+        lines.append(f"- {k}: extrapolated {a['value']:.6e} +- {a['error_bar']:.1e}, rate {rate}; "
+                     f"Pareto front: {[(rows[i]['level'], rows[i]['max_step_K']) for i in a['pareto']]}; "
+                     f"cheapest to 1 %: {fmt(c1)}; to 0.1 %: {fmt(c2)}")
+    return "\n".join(lines)
+
+
+def plot(path, rows, analysis, key, title):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    a = analysis.get(key)
+    if a is None or "errors" not in a:
+        return None
+    fig, ax = plt.subplots(figsize=(5, 3.6))
+    t = np.array([r["seconds"] for r in rows])
+    e = np.maximum(np.array(a["errors"]), 1e-16)
+    ax.loglog(t, e, "o")
+    for r, ti, ei in zip(rows, t, e):
+        ax.annotate(f"l{r['level']} s{r['max_step_K']:g}", (ti, ei), fontsize=6)
+    f = a["pareto"]
+    ax.loglog(t[f], e[f], "-", color="k", lw=0.8, label="Pareto front")
+    for tol in (1e-2, 1e-3):
+        ax.axhline(tol, ls=":", color="grey")
+    ax.set_xlabel("run time [s]")
+    ax.set_ylabel(f"relative error of {key}")
+    ax.set_title(title, fontsize=8)
+    ax.legend(fontsize=7)
+    fig.savefig(path, dpi=120, bbox_inches="tight")
+    plt.close(fig)
+    return str(path)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--out", default="benchmarks/out/error_vs_time")
+    ap.add_argument("--models", nargs="+", default=["full3d", "reduced"], choices=["full3d", "reduced"])
+    a = ap.parse_args(argv)
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    levels = [1, 2, 3]
+    steps = [10.0, 5.0, 2.5] if a.quick else [2.0, 1.0, 0.5]
+    warm = not a.quick
+    load0 = os.getloadavg()[0]
+    report = dict(quick=a.quick, load_average_start=load0, T_obs=T_OBS, models={})
+    texts = []
+    for model in a.models:
+        run = run_full3d if model == "full3d" else run_reduced
+        rows = []
+        for lv in levels:                                  # mesh ladder at the finest step
+            rows.append(run(lv, steps[-1], a.quick, warm))
+            print(f"{model} level {lv} step {steps[-1]:g}: {rows[-1]}", flush=True)
+        for st in steps[:-1]:                              # step ladder on the middle level
+            rows.append(run(levels[1], st, a.quick, warm))
+            print(f"{model} level {levels[1]} step {st:g}: {rows[-1]}", flush=True)
+        obs = ["twist_obs", "moment_obs"] + (["stretch_obs"] if model == "reduced" else []) + \
+              ([] if a.quick else ["max_twist"])
+        an = analyse(rows, obs)
+        report["models"][model] = dict(rows=rows, analysis=an)
+        texts.append(table(rows, an, model))
+        for k in obs:
+            plot(out / f"error_vs_time_{model}_{k}.png", rows, an, k, f"{model}: {k} ({'quick' if a.quick else 'full'})")
+    report["load_average_end"] = os.getloadavg()[0]
+    (out / "error_vs_time.json").write_text(json.dumps(report, indent=1, default=float))
+    text = "\n\n".join(texts)
+    (out / "error_vs_time.md").write_text(text + "\n")
+    print(text)
+    return report
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,148 @@
+"""Run the benchmark suite (quick or full) and generate docs/benchmarks.md.
+
+    python benchmarks/run_all.py [--quick] [--out DIR] [--doc docs/benchmarks.md] [--reuse] [--only NAME ...]
+
+Each benchmark runs as its own process (``nice``-friendly, one at a time), its stdout
+and exit code kept in DIR/NAME/{stdout.txt,run.json}.  --reuse skips a benchmark whose
+run.json already exists (an interrupted suite resumes; copy a separate run there to use
+it).  The document records the machine (CPU model from /proc/cpuinfo, core count) and
+the load average at the start and end of the suite and of every benchmark, because on a
+shared machine the load decides the times.  Quick mode = tiny meshes, short ramps; the
+full settings are documented in each script and need a quiet machine.
+"""
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+import platform
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+PY = sys.executable
+
+
+def suite(quick: bool):
+    """(name, argv (OUT = the benchmark's folder), title, markdown file written by it or None)."""
+    q = ["--quick"] if quick else []
+    return [
+        ("error_vs_time", ["benchmarks/error_vs_time.py", *q, "--out", "OUT"], "Run time against error",
+         "error_vs_time.md"),
+        ("scaling", ["benchmarks/scaling.py", *q, "--out", "OUT"], "Scaling against DOFs", "scaling.md"),
+        ("peer_skfem", ["benchmarks/peer_skfem.py", *q, "--json", "OUT/peer_skfem.json"],
+         "Peer comparison: scikit-fem (hand-written tangent, spsolve) vs twistopt", None),
+        ("stress", ["-m", "twistopt", "stress", *q, "--out", "OUT"], "Numerical stress test", None),
+        ("peer_race", ["benchmarks/peer_race.py", "--sizes", *(["8"] if quick else ["8", "16", "24", "32"])],
+         "Peer race (twisted cube, others' script)", None),
+        ("assembly_throughput", ["benchmarks/assembly_throughput.py", "--sizes",
+                                 *(["4", "8"] if quick else ["8", "16", "24"]), "--repeat", "3" if quick else "7"],
+         "Assembly throughput (others' script)", None),
+    ] + ([] if quick else [("reduced_speed", ["benchmarks/reduced_speed.py"], "Reduced-model speed (others' script)",
+                            None)])
+
+
+def machine() -> dict:
+    cpu = "unknown"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.lower().startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    try:
+        mem = next(l for l in Path("/proc/meminfo").read_text().splitlines() if l.startswith("MemTotal"))
+        mem = mem.split(":", 1)[1].strip()
+    except (OSError, StopIteration):
+        mem = "unknown"
+    return dict(cpu=cpu, cores=os.cpu_count(), memory=mem, platform=platform.platform(),
+                python=platform.python_version())
+
+
+def run_one(name, argv, folder: Path, reuse: bool) -> dict:
+    rec_path = folder / "run.json"
+    if reuse and rec_path.exists():
+        return json.loads(rec_path.read_text())
+    folder.mkdir(parents=True, exist_ok=True)
+    cmd = [PY] + [str(folder) + a[3:] if a.startswith("OUT") else a for a in argv]
+    load0 = os.getloadavg()[0]
+    t0 = time.perf_counter()
+    proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
+    rec = dict(name=name, command=" ".join(cmd[1:]), rc=proc.returncode, seconds=time.perf_counter() - t0,
+               load_start=load0, load_end=os.getloadavg()[0])
+    (folder / "stdout.txt").write_text(proc.stdout + ("\n--- stderr (tail) ---\n" + proc.stderr[-3000:]
+                                                      if proc.returncode else ""))
+    rec_path.write_text(json.dumps(rec, indent=1))
+    print(f"{name}: rc {rec['rc']}, {rec['seconds']:.0f} s, load {load0:.1f} -> {rec['load_end']:.1f}", flush=True)
+    return rec
+
+
+def _section(title, rec, folder: Path, md_name):
+    lines = [f"## {title}", "",
+             f"`{rec['command']}` -- exit code {rec['rc']}, {rec['seconds']:.0f} s wall, load average "
+             f"{rec['load_start']:.1f} -> {rec['load_end']:.1f}", ""]
+    md = folder / md_name if md_name else None
+    if md is not None and md.exists():
+        lines += [md.read_text().strip(), ""]
+        pngs = sorted(p.name for p in folder.glob("*.png"))
+        if pngs:
+            lines += ["Plots (in the run folder, not committed): " + ", ".join(pngs), ""]
+    else:
+        text = (folder / "stdout.txt").read_text() if (folder / "stdout.txt").exists() else ""
+        if "| --- |" in text or "|---|" in text:
+            lines += [text.strip(), ""]
+        else:
+            lines += ["```", text.strip()[-12000:], "```", ""]
+    return lines
+
+
+def document(recs, folders, titles, mds, meta, quick) -> str:
+    m = meta["machine"]
+    lines = ["# Benchmarks", "",
+             f"Generated by `benchmarks/run_all.py{' --quick' if quick else ''}` on {meta['date']}.", ""]
+    if quick:
+        lines += ["**This is a QUICK run (tiny meshes, short ramps) on a LOADED shared machine.** The times are "
+                  "inflated and noisy (good to about 2x at best); the error tables use meshes far too coarse for the "
+                  "asymptotic regime, so the fitted rates and the 1 % / 0.1 % settings are illustrations of the "
+                  "method, not results. Re-run `python benchmarks/run_all.py` (full settings) on a quiet machine.", ""]
+    lines += ["## Machine", "",
+              f"- CPU: {m['cpu']}", f"- cores: {m['cores']}", f"- memory: {m['memory']}",
+              f"- platform: {m['platform']}, Python {m['python']}",
+              f"- load average (1 min) at the start of the suite: {meta['load_start']:.2f}; at the end: "
+              f"{meta['load_end']:.2f}", ""]
+    for name, rec in recs.items():
+        lines += _section(titles[name], rec, folders[name], mds[name])
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--out", default=None, help="run folder (default benchmarks/out/quick or benchmarks/out/full)")
+    ap.add_argument("--doc", default=str(ROOT / "docs" / "benchmarks.md"))
+    ap.add_argument("--reuse", action="store_true", help="keep benchmarks that already have a run.json")
+    ap.add_argument("--only", nargs="+", default=None)
+    a = ap.parse_args(argv)
+    out = Path(a.out) if a.out else ROOT / "benchmarks" / "out" / ("quick" if a.quick else "full")
+    meta = dict(machine=machine(), load_start=os.getloadavg()[0],
+                date=datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"))
+    recs, folders, titles, mds = {}, {}, {}, {}
+    for name, argv_, title, md in suite(a.quick):
+        if a.only and name not in a.only:
+            continue
+        folders[name], titles[name], mds[name] = out / name, title, md
+        recs[name] = run_one(name, argv_, out / name, a.reuse)
+    meta["load_end"] = os.getloadavg()[0]
+    doc = Path(a.doc)
+    doc.parent.mkdir(parents=True, exist_ok=True)
+    doc.write_text(document(recs, folders, titles, mds, meta, a.quick))
+    print(f"-> {doc}")
+    return 0 if all(r["rc"] == 0 for r in recs.values()) else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
