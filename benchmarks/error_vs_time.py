@@ -15,9 +15,9 @@ error bar |q_ext - q3|.  Error of a setting = |q - q_ext| / |q_ext|.  Printed: t
 the rates, the Pareto front (time, error) and the cheapest setting reaching 1 % and
 0.1 %; written to DIR: error_vs_time.json (raw numbers) and error_vs_time_*.png.
 
-Quick mode (tiny, for a loaded machine): 3-D rod L = 2a, in-plane counts l = 1, 2, 3
-(one element per strip at l = 1), nz = 4 l, ramp 290 -> 300 K; reduced sections l = 1,
-2, 3.  Times are first-call wall times INCLUDING JIT compilation (quick) or warm second
+Quick mode (tiny, for a loaded machine): 3-D rod L = 2a, in-plane counts l = 2, 3, 4
+(l elements across a strip), nz = 4 l, ramp 290 -> 300 K; reduced sections l = 2, 3, 4.
+The step ladder is run on the middle level.  Times are first-call wall times INCLUDING JIT compilation (quick) or warm second
 runs on the built model (full; still including the per-call re-JIT of the predictor JVP,
 see docs/benchmarks.md).  Full mode: the 3-D model at mesh_resolution(l), l = 1, 2, 3 on
 L = 1 mm, 290 -> 320 K; needs a quiet machine and about an hour.
@@ -252,7 +252,7 @@ def main(argv=None):
     a = ap.parse_args(argv)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    levels = [1, 2, 3]
+    levels = [2, 3, 4] if a.quick else [1, 2, 3]
     steps = [10.0, 5.0, 2.5] if a.quick else [2.0, 1.0, 0.5]
     warm = not a.quick
     load0 = os.getloadavg()[0]

@@ -14,7 +14,9 @@ face turned by 5 degrees) it times, best of --repeat warm calls:
   solve     = one PARDISO back-substitution,
   energy    = one energy evaluation (what a line-search trial costs),
   newton    = one full Newton step = assembly + pardiso + solve + energy,
-and the split of the Newton step (percent).  Exponents: least-squares slope of
+and the split of the Newton step (percent).  Then the profile of a real ramp
+(RampResult.timings of 290 -> 300 K, two calls on one built model): on small meshes
+compilation, not arithmetic, dominates.  Exponents: least-squares slope of
 log(time) on log(DOFs).  Peak memory: resource.getrusage(RUSAGE_SELF).ru_maxrss after
 each size (the process high-water mark, so it only grows; it includes JAX's compile
 caches).  Writes DIR/scaling.json, DIR/scaling.md and DIR/scaling.png.
@@ -126,6 +128,37 @@ def cube_case(n, repeat):
     return out
 
 
+def ramp_profile(level, quick):
+    """Where the time of a real ramp goes: RampResult.timings of 290 -> 300 K, twice on one model."""
+    from twistopt.config import load_config
+    from twistopt.mesh.actuator import MeshResolution, mesh_resolution
+    from twistopt.models.full3d import build_full3d, run_ramp, spec_from_config
+
+    spec = spec_from_config(load_config(None, ["mesh.refinement=1"]))
+    res = MeshResolution(level, level, 2, level, 4 * level) if quick else mesh_resolution(level)
+    model = build_full3d(spec, resolution=res)
+    out = dict(level=level, dofs=model.dofs, calls=[])
+    for _ in range(2):
+        t0 = time.perf_counter()
+        r = run_ramp(model, 290.0, 300.0, step=2.5, max_step=2.5)
+        wall = time.perf_counter() - t0
+        out["calls"].append(dict(wall_s=wall, newton=r.newton_iterations, timings=dict(r.timings),
+                                 other_s=wall - sum(r.timings.values())))
+    return out
+
+
+def profile_table(p):
+    keys = sorted({k for c in p["calls"] for k in c["timings"]})
+    lines = [f"Ramp 290 -> 300 K (4 steps of 2.5 K) on the actuator, level {p['level']} ({p['dofs']} DOFs): "
+             "seconds per phase (Newton timings of solve.stepping / solve.newton; 'other' = observables, "
+             "callbacks, Python)", "",
+             "| call | wall [s] | Newton its | " + " | ".join(keys) + " | other |", "|" + "---|" * (4 + len(keys))]
+    for i, c in enumerate(p["calls"]):
+        lines.append(f"| {'first' if i == 0 else 'second (same model)'} | {c['wall_s']:.2f} | {c['newton']} | "
+                     + " | ".join(f"{c['timings'].get(k, 0.0):.2f}" for k in keys) + f" | {c['other_s']:.2f} |")
+    return "\n".join(lines)
+
+
 KEYS = ("assembly", "residual", "pardiso", "scipy", "solve", "energy", "newton")
 
 
@@ -192,9 +225,10 @@ def main(argv=None):
         groups["cube"].append(cube_case(n, a.repeat))
         print(f"cube {n}: {groups['cube'][-1]}", flush=True)
     exps = {m: exponents(rows) for m, rows in groups.items()}
-    text = "\n\n".join(table(rows, exps[m], m) for m, rows in groups.items())
+    prof = ramp_profile(2, a.quick)
+    text = "\n\n".join([table(rows, exps[m], m) for m, rows in groups.items()] + [profile_table(prof)])
     report = dict(quick=a.quick, load_average_start=load0, load_average_end=os.getloadavg()[0],
-                  groups=groups, exponents=exps)
+                  groups=groups, exponents=exps, ramp_profile=prof)
     (out / "scaling.json").write_text(json.dumps(report, indent=1, default=float))
     (out / "scaling.md").write_text(text + "\n")
     plot(out / "scaling.png", groups)
