@@ -135,12 +135,10 @@ def skfem_solve(mesh, mask, val, mu, lam, rtol=1e-8, max_iter=30):
     def tangent(u, v, w):
         F, Fi, lnJ = kin(w)
         gu, gv = grad(u), grad(v)
-        I = np.eye(3)
         # A_iJkL gv_iJ gu_kL, term by term (never forming the 81-entry tensor per point)
         t1 = mu * np.einsum("ij...,ij...->...", gv, gu)
         t2 = (mu - lam * lnJ) * np.einsum("Li...,Jk...,iJ...,kL...->...", Fi, Fi, gv, gu)
         t3 = lam * np.einsum("Ji...,iJ...->...", Fi, gv) * np.einsum("Lk...,kL...->...", Fi, gu)
-        del I
         return t1 + t2 + t3
 
     D = nd.T[mask]

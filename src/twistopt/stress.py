@@ -269,12 +269,14 @@ def _run_full3d_once(cfg, case, cache, checks, chirality=None):
     s = cfg.solver
     model = _full3d_model(spec, case.resolution, cache, s.linear)
     temps = list(case.temperatures)
-    history, x0, twist0 = [], None, 0.0
+    history, x0, twist0, snaps = [], None, 0.0, []
     for T_a, T_b in zip(temps[:-1], temps[1:]):
         r = run_ramp(model, T_a, T_b, step=s.step_K, min_step=s.min_step_K, max_step=s.max_step_K,
                      rtol=s.rtol, max_newton=s.max_newton, x0=x0, twist0=twist0)
         history += r.history if not history else r.history[1:]
         x0, twist0 = r.x_free, r.history[-1]["twist"]
+        snaps += r.snaps
+    history[0]["snaps"] = snaps   # reported in the message: a snap is a deliberate branch change
     check_history(history, moment_scale=_moment_scale(spec), checks=checks,
                   keys=("twist", "strip_moment", "core_moment", "section_moment", "axial_stretch",
                         "core_volume_ratio", "max_hencky"))
@@ -285,6 +287,13 @@ def _run_full3d(cfg, case, cache, checks):
     model, history = _run_full3d_once(cfg, case, cache, checks)
     last = history[-1]
     msg = f"{len(history) - 1} steps, {sum(h['newton_iterations'] for h in history)} Newton iterations"
+    negs = [h["negative_eigenvalues"] for h in history if h.get("negative_eigenvalues")]
+    if history[0].get("snaps"):
+        sn = history[0]["snaps"]
+        msg += f"; {len(sn)} snap(s), first at {sn[0]['T_before']:.4g} -> {sn[0]['T_after']:.4g} K"
+    if negs:
+        msg += f"; up to {max(negs)} negative tangent eigenvalue(s) on the path"
+    msg += f"; max Hencky strain {max(h['max_hencky'] for h in history):.3g}"
     if case.mirror:
         mchecks: list = []
         _, mh = _run_full3d_once(cfg, case, cache, mchecks, chirality=-cfg.geometry.chirality)
