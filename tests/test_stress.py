@@ -129,3 +129,12 @@ def test_sweep_covers_the_issue_ranges(quick):
     assert any('material.mixing="exact"' in c.overrides for c in swell)
     assert any(c.mirror for c in cases)
     assert any(c.temperatures[-1] < c.temperatures[0] for c in cases if c.model == "full3d")   # cooling
+
+
+def test_edge_ratio_of_a_known_box():
+    from twistopt.models.verification import box_mesh
+
+    X, cells = box_mesh(1, 2, 1, (1.0, 1.0, 10.0))     # cells 1 x 0.5 x 10
+    assert stress.edge_ratio(X, cells) == pytest.approx(20.0)
+    X, cells = box_mesh(2, 2, 2)
+    assert stress.edge_ratio(X, cells) == pytest.approx(1.0)
