@@ -2,12 +2,11 @@
 from __future__ import annotations
 
 import sys
-from pathlib import Path
 
 from twistopt.config import Config, load_config
 
 
-def config_from_args(args, **section_overrides) -> Config:
+def config_from_args(args) -> Config:
     """Load the config named on the command line (or the default) with --set applied."""
     return load_config(args.config, overrides=args.overrides)
 
@@ -26,6 +25,3 @@ def progress(line: str) -> None:
     if sys.stderr.isatty():
         print(line, file=sys.stderr, flush=True)
 
-
-def out_path(folder, name: str) -> Path:
-    return Path(folder) / name

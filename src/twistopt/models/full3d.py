@@ -15,7 +15,6 @@ mid-length section from the half z > L/2 onto the half z < L/2 (N m).
 """
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass, field
 from typing import Callable, NamedTuple, Optional
