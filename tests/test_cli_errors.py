@@ -45,3 +45,21 @@ def test_unwritable_output_folder(tmp_path, capsys):
     assert main(["swell", "--out", str(blocker / "sub")]) == 2
     err = capsys.readouterr().err
     assert "--out" in err and len(err.strip().splitlines()) == 1
+
+
+def test_numerical_failure_is_one_line_exit_1_and_keeps_a_result(tmp_path, capsys, monkeypatch):
+    import json
+
+    import twistopt.models.scene as scene
+
+    def fail(*args, **kwargs):
+        raise RuntimeError("reduced model: leaving the unstable state at T = 309 K failed: test\nsecond line")
+
+    monkeypatch.setattr(scene, "simulate_reduced", fail)
+    code = main(["simulate", "--set", "model.kind=reduced", "--out", str(tmp_path)])
+    err = capsys.readouterr().err.strip()
+    assert code == 1
+    assert err.splitlines() == ["error: numerical failure: reduced model: leaving the unstable state at T = "
+                                "309 K failed: test"]
+    saved = json.loads((tmp_path / "result.json").read_text())
+    assert saved["converged"] is False and "309 K" in saved["message"] and saved["model"] == "reduced"

@@ -131,8 +131,10 @@ def _numerical_failures():
     try:
         from twistopt.solve.stepping import SolveFailure
     except ImportError:  # the FE core may not be installed in a partial checkout
-        return (ArithmeticError,)
-    return (SolveFailure, ArithmeticError)
+        return (ArithmeticError, RuntimeError)
+    # RuntimeError: solver-level failures (a Newton or root solve that did not converge) raised below
+    # the CLI; they are numerical outcomes, so one line and exit code 1, never a traceback.
+    return (SolveFailure, ArithmeticError, RuntimeError)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -104,8 +104,14 @@ def _run_reduced(cfg, out, choice) -> int:
     spec = spec_from_config(cfg)
     spec.design
     s = cfg.solver
-    res = simulate_reduced(spec, cfg.load.T_start_K, cfg.load.T_end_K, step=s.step_K, min_step=s.min_step_K,
-                           max_step=s.max_step_K, linear=s.linear)
+    try:
+        res = simulate_reduced(spec, cfg.load.T_start_K, cfg.load.T_end_K, step=s.step_K, min_step=s.min_step_K,
+                               max_step=s.max_step_K, linear=s.linear)
+    except RuntimeError as fail:  # SolveFailure included: keep the diagnosis, then exit 1
+        write_json_atomic(out / "result.json", dict(converged=False, message=str(fail), model="reduced",
+                                                    model_choice=choice.reason, ph=cfg.load.ph,
+                                                    config=cfg.to_dict(), runtime_s=time.perf_counter() - t0))
+        raise
     result = summarise(cfg, res["history"], model_kind="reduced", dofs=res["dofs"], elements=res["elements"],
                        runtime_s=time.perf_counter() - t0, newton_iterations=res["newton_iterations"],
                        converged=True, message=res["message"],

@@ -317,14 +317,23 @@ def leave_unstable_state(am: ActuatorReduced, x, q, opts):
     if has_tau and v[itau] != 0.0:
         sign *= np.sign(v[itau])
     amp = 1e-3 / max(abs(v[itau]), 1e-3) if has_tau else 1e-2
-    res = newton(lambda z: am.model.fns["energy_with_floor"](z, q, am.model.args),
-                 lambda z: am.model.fns["residual_and_tangent"](z, q, am.model.args),
-                 am.model.solver, x + sign * amp * v, **{**opts, "force_scale": 1.0, "max_iter": 400,
-                                                          "indefinite": "positive"})
-    if not res.converged:
+    opts = {**opts, "force_scale": 1.0, "max_iter": 400, "indefinite": "positive"}
+    energy = lambda z: am.model.fns["energy_with_floor"](z, q, am.model.args)  # noqa: E731
+    tried = []
+    for scale in (1.0, 0.1, 0.01):     # a large push along the mode can invert elements: shrink it
+        x_seed = x + sign * scale * amp * v
+        if not np.isfinite(float(energy(x_seed))):
+            tried.append(f"amplitude {scale * amp:.2e}: inverted elements")
+            continue
+        res = newton(energy, lambda z: am.model.fns["residual_and_tangent"](z, q, am.model.args),
+                     am.model.solver, x_seed, **opts)
+        if res.converged:
+            break
+        tried.append(f"amplitude {scale * amp:.2e}: {res.message}")
+    else:
         raise RuntimeError(f"reduced model: leaving the unstable state at T = "
                            f"{float(q.material.gel.T):.6g} K (lowest eigenvalue {w:.3e}) failed: "
-                           f"{res.message}")
+                           + "; ".join(tried))
     return res.x, res.iterations, negative_eigenvalues(am, res.x, q)
 
 
