@@ -28,6 +28,31 @@ def box_mesh(nx: int, ny: int, nz: int, size=(1.0, 1.0, 1.0)):
     return X, cells
 
 
+class GelProblem(NamedTuple):
+    system: object      # fem.FESystem of the pure-gel mesh
+    solver: object      # analysed linear solver of K_ff
+    problem: object     # solve.EquilibriumProblem over the temperature
+    lam0: float         # free-swelling stretch of the reference state
+    u_p: jnp.ndarray    # prescribed values (zero)
+
+
+def gel_problem(X, cells, mask, params: GelParams, mixing: str, pH: float, T0: float) -> GelProblem:
+    """A pure-gel hex mesh with zero Dirichlet values on ``mask``, as an equilibrium problem in T."""
+    group = ElementGroup(cells, "pointwise", lambda F, st: reference_energy(F, st, mixing), name="gel")
+    system = build_system([group], DofPartition(mask), X)
+    solver = analyse(system.ff.indptr, system.ff.indices)
+    lam0 = float(reference_stretch(T0, pH, params, mixing))
+    Xj = jnp.asarray(X)
+    u_p = jnp.zeros(system.partition.n_prescribed)
+    load = lambda T: (GelState(jnp.float64(T), jnp.float64(pH), jnp.float64(lam0), params),)  # noqa: E731
+    problem = equilibrium_problem(
+        energy=lambda x, q: system.energy(jnp.asarray(x), u_p, Xj, q),
+        residual=lambda x, q: system.residual(x, u_p, Xj, q),
+        residual_and_tangent=lambda x, q: system.residual_and_tangent(jnp.asarray(x), u_p, Xj, q),
+        load=load)
+    return GelProblem(system, solver, problem, lam0, u_p)
+
+
 class SwellingBlockResult(NamedTuple):
     temperatures: np.ndarray   # converged load steps [K]
     stretch_ratio: np.ndarray  # mean edge stretch of the block, lambda/lambda0, per step
@@ -45,18 +70,8 @@ def swelling_block(params: GelParams, mixing: str, pH: float, T_end: float, *, T
     mask[corner((0, 0, 0))] = True
     mask[corner((1, 0, 0)), 1:] = True
     mask[corner((0, 1, 0)), 2] = True
-    group = ElementGroup(cells, "pointwise", lambda F, st: reference_energy(F, st, mixing), name="gel")
-    system = build_system([group], DofPartition(mask), X)
-    solver = analyse(system.ff.indptr, system.ff.indices)
-    lam0 = float(reference_stretch(T0, pH, params, mixing))
-    Xj = jnp.asarray(X)
-    u_p = jnp.zeros(system.partition.n_prescribed)
-    load = lambda T: (GelState(jnp.float64(T), jnp.float64(pH), jnp.float64(lam0), params),)  # noqa: E731
-    problem = equilibrium_problem(
-        energy=lambda x, q: system.energy(jnp.asarray(x), u_p, Xj, q),
-        residual=lambda x, q: system.residual(x, u_p, Xj, q),
-        residual_and_tangent=lambda x, q: system.residual_and_tangent(jnp.asarray(x), u_p, Xj, q),
-        load=load)
+    gp = gel_problem(X, cells, mask, params, mixing, pH, T0)
+    system, solver, problem, lam0, u_p = gp.system, gp.solver, gp.problem, gp.lam0, gp.u_p
     force_scale = params.Nv * BOLTZMANN * T0 / params.v * edge ** 2
     temps, ratios, devs = [T0], [1.0], [0.0]
     far = corner((1, 1, 1))

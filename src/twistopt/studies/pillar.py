@@ -20,12 +20,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from twistopt.fem import DofPartition, ElementGroup, build_system
-from twistopt.materials.gel import BOLTZMANN, GelParams, GelState, cauchy_stress, reference_energy
+from twistopt.materials.gel import BOLTZMANN, GelParams, cauchy_stress
 from twistopt.mesh.export import cell_deformation_gradient
-from twistopt.models.verification import box_mesh
-from twistopt.solve import analyse, continuation, equilibrium_problem
-from twistopt.swelling import reference_stretch
+from twistopt.models.verification import box_mesh, gel_problem
+from twistopt.solve import continuation
 
 
 def annulus_slice(R_i: float, R_o: float, nr: int, ntheta: int, thickness: float):
@@ -78,18 +76,8 @@ def pillar_ramp(params: GelParams, pH: float, T_end: float, *, mixing: str = "tr
     mask[np.abs(P[:, 1]) < 1e-12, 1] = True
     mask[np.abs(P[:, 1] - 0.5 * np.pi) < 1e-12, 0] = True
     mask[:, 2] = True
-    group = ElementGroup(cells, "pointwise", lambda F, st: reference_energy(F, st, mixing), name="gel")
-    system = build_system([group], DofPartition(mask), X)
-    solver = analyse(system.ff.indptr, system.ff.indices)
-    lam0 = float(reference_stretch(T0, pH, params, mixing))
-    Xj = jnp.asarray(X)
-    u_p = jnp.zeros(system.partition.n_prescribed)
-    load = lambda T: (GelState(jnp.float64(T), jnp.float64(pH), jnp.float64(lam0), params),)  # noqa: E731
-    problem = equilibrium_problem(
-        energy=lambda x, q: system.energy(jnp.asarray(x), u_p, Xj, q),
-        residual=lambda x, q: system.residual(x, u_p, Xj, q),
-        residual_and_tangent=lambda x, q: system.residual_and_tangent(jnp.asarray(x), u_p, Xj, q),
-        load=load)
+    gp = gel_problem(X, cells, mask, params, mixing, pH, T0)
+    system, solver, problem, lam0, u_p = gp.system, gp.solver, gp.problem, gp.lam0, gp.u_p
     force_scale = params.Nv * BOLTZMANN * T0 / params.v * R_i * (R_o - R_i) / nr
 
     centres = X[cells].mean(axis=1)
@@ -107,7 +95,7 @@ def pillar_ramp(params: GelParams, pH: float, T_end: float, *, mixing: str = "tr
         out["minJ"].append(float(np.min(np.linalg.det(F))))
         hoops = []
         for ring in rings:
-            sig = np.asarray(stress(jnp.asarray(F[ring]), load(T)[0]))
+            sig = np.asarray(stress(jnp.asarray(F[ring]), problem.load(T)[0]))
             c = (xc[cells[ring]]).mean(axis=1)
             e_t = np.stack([-c[:, 1], c[:, 0], np.zeros(len(ring))], 1) / np.linalg.norm(c[:, :2], axis=1)[:, None]
             hoops.append(float(np.mean(np.einsum("ei,eij,ej->e", e_t, sig, e_t))))
