@@ -11,6 +11,9 @@ jax.hessian of the element energy (n <= 16 only).  Both formulations.
 """
 from __future__ import annotations
 
+import os
+os.environ.setdefault("TWISTOPT_COMPILATION_CACHE", "off")   # reported times include compilation
+
 import argparse
 import time
 

@@ -24,11 +24,13 @@ L = 1 mm, 290 -> 320 K; needs a quiet machine and about an hour.
 """
 from __future__ import annotations
 
+import os
+os.environ.setdefault("TWISTOPT_COMPILATION_CACHE", "off")   # reported times include compilation
+
 import argparse
 import dataclasses
 import json
 import math
-import os
 import time
 from pathlib import Path
 

@@ -14,8 +14,10 @@ twistopt.models.cube, exactly as the actuator does.
 """
 from __future__ import annotations
 
-import argparse
 import os
+os.environ.setdefault("TWISTOPT_COMPILATION_CACHE", "off")   # reported times include compilation
+
+import argparse
 import resource
 import time
 

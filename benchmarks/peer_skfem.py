@@ -33,9 +33,11 @@ includes JIT compilation; "warm" is a second solve on the already built system).
 """
 from __future__ import annotations
 
+import os
+os.environ.setdefault("TWISTOPT_COMPILATION_CACHE", "off")   # reported times include compilation
+
 import argparse
 import json
-import os
 import time
 
 import numpy as np

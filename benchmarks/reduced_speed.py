@@ -5,6 +5,8 @@ sharing the symbolic factorisation; vmap cannot pass through the host solver).
 
     python benchmarks/reduced_speed.py [--levels 1 2 3] [--batches 1 8 64] [--dT 1.0]
 """
+import os
+os.environ.setdefault("TWISTOPT_COMPILATION_CACHE", "off")   # reported times include compilation
 import argparse
 import time
 

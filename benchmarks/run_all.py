@@ -12,10 +12,12 @@ full settings are documented in each script and need a quiet machine.
 """
 from __future__ import annotations
 
+import os
+os.environ.setdefault("TWISTOPT_COMPILATION_CACHE", "off")   # reported times include compilation
+
 import argparse
 import datetime
 import json
-import os
 import platform
 import subprocess
 import sys

@@ -23,9 +23,11 @@ caches).  Writes DIR/scaling.json, DIR/scaling.md and DIR/scaling.png.
 """
 from __future__ import annotations
 
+import os
+os.environ.setdefault("TWISTOPT_COMPILATION_CACHE", "off")   # reported times include compilation
+
 import argparse
 import json
-import os
 import resource
 import time
 from pathlib import Path

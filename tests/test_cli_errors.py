@@ -63,3 +63,13 @@ def test_numerical_failure_is_one_line_exit_1_and_keeps_a_result(tmp_path, capsy
                                 "309 K failed: test"]
     saved = json.loads((tmp_path / "result.json").read_text())
     assert saved["converged"] is False and "309 K" in saved["message"] and saved["model"] == "reduced"
+
+
+def test_simulate_refuses_needle_elements(tmp_path, capsys):
+    # thin, narrow strips: elements of ~0.01 a across the strip under layers of a/2
+    code = main(["simulate", "--out", str(tmp_path / "o"), "--set", "mesh.refinement=1",
+                 "--set", "geometry.strip_fraction=0.1", "--set", "geometry.strip_aspect=0.2"])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and len(err.splitlines()) == 1 and "Traceback" not in err
+    assert "edge ratio" in err and "20" in err
+    assert not (tmp_path / "o" / "result.json").exists()

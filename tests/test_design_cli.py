@@ -1,5 +1,5 @@
 """The design commands: bad input (one line on stderr, exit 2) and a tiny optimise run
-(reduced model, n = 4, one iteration, no 3-D verification) writing its files."""
+(reduced model, n = 4, one iteration, a 3-D verification cut by its budget) writing its files."""
 import json
 
 import pytest
@@ -37,9 +37,14 @@ def test_bad_input_one_line_exit_2(argv, words, tmp_path, capsys):
 def test_optimise_tiny_run_writes_results(tmp_path):
     out = tmp_path / "opt"
     argv = ["optimise", "--out", str(out), "--set", "design.polygons=[4]", "--set", "design.max_iterations=1",
-            "--set", "design.verify_full3d=false", "--set", "design.length_ratio_max=6.0"]
+            "--set", "design.verify_budget_s=1", "--set", "design.length_ratio_max=6.0"]
     assert main(argv) == 0
     best = json.loads((out / "best.json").read_text())
+    # the 3-D verification stops at its (tiny) wall-clock budget and says so, with a state
+    ver = best["verification"]
+    assert ver["model"] == "full3d" and ver["converged"] and not ver["reached_T_end"]
+    assert 290.0 < ver["T_reached_K"] < 320.0 and "verify_budget_s" in ver["message"]
+    assert (out / "best.vtu").stat().st_size > 0
     assert best["polygon"] == 4 and best["constraint"]["satisfied"]
     assert best["objective"] >= best["paper_design"]["objective"]        # never worse than its start
     assert best["design"]["edge_um"] == pytest.approx(200.0, rel=1e-12)    # equal core area 200 um x 200 um

@@ -86,3 +86,20 @@ def test_evaluator_z_gradient_matches_finite_differences():
             assert abs(grad[i] - fd) <= 1e-4 * abs(fd), (i, val, grad[i], fd)
     assert e.objective > 0 and e.moment_magnitude > 0
     np.testing.assert_allclose(e.design[4] / e.design[0], 3.0 + 5.0 * z[2], rtol=1e-14)
+
+
+def test_design_continuation_reaches_the_neighbours_equilibrium(state):
+    # carrying the twisted state of D0 to a design 15 % away by continuation in the design:
+    # an equilibrium there (Newton straight from D0's state inverts elements), stable, on the
+    # same branch, and the path back returns D0's state (a smooth, reversible branch)
+    am, x, s = state
+    d1 = D0 * np.array([1.0, 0.85, 0.85, 1.0, 1.0])
+    xc = R.design_path(am, x, D0, d1, M0, T, PH)
+    q1 = R.section_load(am, R.as_design(jnp.asarray(d1)), R.as_material(jnp.asarray(M0)), T, PH)
+    assert float(np.linalg.norm(np.asarray(am.model.fns["residual"](jnp.asarray(xc), q1, am.model.args)))) < 1e-9
+    with pytest.raises(RuntimeError, match="non-finite energy"):
+        R.solve_at(am, q1, x)
+    back = R.design_path(am, xc, d1, D0, M0, T, PH, step=0.1)
+    np.testing.assert_allclose(back, x, atol=1e-7 * np.abs(x).max())
+    tau_c = float(R.observe(am, xc, q1).tau)
+    assert tau_c * float(s.values["twist_rate"]) > 0 and R.negative_eigenvalues(am, xc, q1) == 0

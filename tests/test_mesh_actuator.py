@@ -286,3 +286,17 @@ def test_design_must_match_topology_variant():
         node_coordinates(build_topology(4, 1), design(fraction=1.0))
     with pytest.raises(ValueError, match="strip_fraction"):
         node_coordinates(build_topology(4, 1, has_free_face=False), design(fraction=0.5))
+
+
+def test_axial_layers_follow_the_length():
+    # layers of a/(2 l) for any L/a; L = 5a keeps the table's nz = 10 l
+    for lv in (1, 2):
+        assert mesh_resolution(lv, length_ratio=5.0).nz == 10 * lv
+        assert mesh_resolution(lv, length_ratio=10.0).nz == 20 * lv
+        assert mesh_resolution(lv, length_ratio=50.0).nz == 100 * lv
+    assert mesh_resolution(1, length_ratio=0.2).nz == 2             # at least one layer per half
+    # a finite-difference step in L or a must not change the topology at the default L/a = 5
+    assert mesh_resolution(1, length_ratio=5.0 * (1 + 1e-6)).nz == mesh_resolution(1, length_ratio=5.0 * (1 - 1e-6)).nz
+    for bad in (0.0, -1.0, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="length_ratio"):
+            mesh_resolution(1, length_ratio=bad)

@@ -115,3 +115,28 @@ def test_load_path_raises_solve_failure_with_history():
     assert all(len(h) == 2 for h in err.residual_history)
     with pytest.raises(ValueError, match="predictor"):
         load_path(prob, analyse(INDPTR, INDICES), np.zeros(N), 0.0, 1.0, step=0.5, predictor="cubic")
+
+
+def test_round_off_floor_is_accepted_only_when_stagnated(solver):
+    # r = x - b + floor(x): a residual with a deterministic noise floor of ~1e-9, as the
+    # assembled residual of a large mesh has; Newton cannot go below it.
+    eps = 1e-9
+    b = np.asarray(B)
+
+    def energy(x):
+        return 1.0 + 0.5 * float(np.sum((x - b) ** 2))     # O(1) energy: its own round-off
+
+    def rt(x):
+        noise = eps * np.sin(1e12 * x)
+        return x - b + noise, np.where(ROWS == COLS, 1.0, 0.0)
+
+    tol = 0.5 * eps                       # just below the floor: unreachable
+    res = newton(energy, rt, solver, np.zeros(N), rtol=tol, force_scale=1.0, max_iter=20, stagnation=1.0)
+    assert not res.converged and "not converged after 20" in res.message
+    res = newton(energy, rt, solver, np.zeros(N), rtol=tol, force_scale=1.0, max_iter=20)
+    assert res.converged and "round-off floor" in res.message, res.message
+    assert res.residual_history[-1] <= 10 * tol
+    np.testing.assert_allclose(res.x, b, atol=10 * eps)
+    # far above the floor nothing changes: a plain converged solve
+    res = newton(energy, rt, solver, np.zeros(N), rtol=1e-6, force_scale=1.0)
+    assert res.converged and "round-off" not in res.message

@@ -2,9 +2,37 @@
 
 float64 is enabled here, once, for the whole package: the FE core, the Donnan
 root and the implicit gradients all need it.
+
+XLA compilation dominates short runs (each topology compiles its energy, residual and
+tangent once, ~10-20 s on 2 cores), so JAX's persistent compilation cache is on by
+default: compiled programs that took over 0.5 s are kept under
+``~/.cache/twistopt/jax-<jax version>`` and reused by later processes (CLI runs, tests).
+``TWISTOPT_COMPILATION_CACHE=off`` disables it (the benchmarks that report times
+"including compilation" do); ``TWISTOPT_COMPILATION_CACHE=DIR`` moves it; a cache
+directory set through JAX's own ``JAX_COMPILATION_CACHE_DIR`` is left alone.
 """
+import os
+from pathlib import Path
+
 import jax
 
 jax.config.update("jax_enable_x64", True)
+
+
+def _compilation_cache() -> None:
+    choice = os.environ.get("TWISTOPT_COMPILATION_CACHE", "")
+    if choice.lower() in ("off", "0", "no", "false") or os.environ.get("JAX_COMPILATION_CACHE_DIR"):
+        return
+    path = Path(choice) if choice else Path.home() / ".cache" / "twistopt" / f"jax-{jax.__version__}"
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError:          # read-only home: run without the cache
+        return
+    jax.config.update("jax_compilation_cache_dir", str(path))
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", -1)
+
+
+_compilation_cache()
 
 __version__ = "0.1.0"

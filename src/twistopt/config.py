@@ -126,6 +126,8 @@ class Design:
     section_refinement: int = _spec(1, lo=1, hi=8, doc="reduced-model section level")
     verify_full3d: bool = _spec(True, doc="re-run the best design with the 3-D model")
     verify_refinement: int = _spec(1, lo=1, hi=12, doc="3-D mesh level of the verification")
+    verify_budget_s: float = _spec(180.0, lo=0.0, hi=1e6,
+                                   doc="wall-clock budget of the 3-D verification [s]; 0 = none")
 
 
 @dataclass(frozen=True)

@@ -31,6 +31,8 @@ from typing import Callable, NamedTuple, Optional
 
 import numpy as np
 
+from twistopt.mesh.quality import MAX_EDGE_RATIO, edge_ratio
+
 OUTCOMES = ("ok", "failed", "BAD")
 #: |strips + core| allowed, relative to NkT a^3 (the residual tolerance is 1e-8 NkT a^2).
 MOMENT_BALANCE_RTOL = 1e-5
@@ -38,10 +40,6 @@ MOMENT_BALANCE_RTOL = 1e-5
 SYMMETRY_RTOL = 1e-5
 #: Mirror twist must be -twist to this relative accuracy.
 MIRROR_RTOL = 1e-6
-#: Largest element edge ratio a 3-D result is trusted on.  Measured: L/a = 50 on nz = 4 layers
-#: (edge ratio ~ 50) gave a twist of -2.18 rad at 300 K where nz = 40 gives +0.036 rad, with
-#: every other check passing -- so such meshes are flagged BAD, not reported as results.
-MAX_EDGE_RATIO = 20.0
 #: |g| at a free-swelling root (the solver accepts 1e-10).
 SWELLING_RESIDUAL_TOL = 1e-9
 SUMMARY_COLUMNS = ("name", "group", "model", "outcome", "seconds", "dofs", "T_last_K", "twist_last_rad",
@@ -196,14 +194,6 @@ def check_history(history, *, moment_scale: float, checks: list, keys=("twist", 
         if cvr is not None and not (np.isfinite(cvr) and cvr > 0.0):
             raise SanityError(f"core volume ratio {cvr!r} is not a positive number at T = {row['T']:.4g} K")
     checks += ["moment balance", "strip symmetry", "stretch > 0"]
-
-
-def edge_ratio(X, cells) -> float:
-    """Max over hex8 cells [ne, 8] (VTK order) of longest / shortest of the 12 edges; X [nnodes, 3] m."""
-    pairs = np.array([(0, 1), (1, 2), (2, 3), (3, 0), (4, 5), (5, 6), (6, 7), (7, 4),
-                      (0, 4), (1, 5), (2, 6), (3, 7)])
-    e = np.linalg.norm(X[cells[:, pairs[:, 0]]] - X[cells[:, pairs[:, 1]]], axis=-1)   # [ne, 12]
-    return float(np.max(e.max(axis=1) / e.min(axis=1)))
 
 
 def _moment_scale(spec) -> float:

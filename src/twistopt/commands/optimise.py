@@ -63,35 +63,50 @@ def design_in_config_units(d) -> dict:
 
 
 def verify_full3d(cfg, n, d, out):
-    """The 3-D model at the optimum: max/final twist and strip moment; best.vtu."""
+    """The 3-D model at the optimum: max/final twist and strip moment; best.vtu.
+
+    The ramp stops after design.verify_budget_s seconds of wall clock (0 = no budget); a
+    stopped verification says so (reached_T_end = false, the temperature it reached and
+    the twist there) instead of holding the optimisation's answer hostage to the 3-D
+    model's slow passage through the gel transition."""
     from twistopt.mesh.export import actuator_fields, write_vtu
-    from twistopt.models.full3d import simulate, spec_from_config
+    from twistopt.mesh.quality import check_edge_ratio
+    from twistopt.models.full3d import build_full3d, path_warnings, run_ramp, spec_from_config
     from twistopt.solve import SolveFailure
 
     d = [float(v) for v in d]
+    ds = cfg.design
     spec = dataclasses.replace(spec_from_config(cfg), polygon=int(n), edge=d[0], strip_aspect=d[1],
-                               strip_fraction=d[2], offset=d[3], length=d[4],
-                               refinement=cfg.design.verify_refinement)
+                               strip_fraction=d[2], offset=d[3], length=d[4], refinement=ds.verify_refinement)
     s = cfg.solver
     t0 = time.perf_counter()
+    budget = float(ds.verify_budget_s)
+    over = (lambda o: time.perf_counter() - t0 > budget) if budget > 0 else None
     try:
-        res = simulate(spec, cfg.load.T_start_K, cfg.load.T_end_K, linear=s.linear, progress=progress,
-                       step=s.step_K, min_step=s.min_step_K, max_step=s.max_step_K, rtol=s.rtol,
-                       max_newton=s.max_newton)
-    except SolveFailure as fail:
-        return dict(model="full3d", converged=False, message=str(fail).splitlines()[0],
-                    runtime_s=time.perf_counter() - t0)
-    tw = np.array([h["twist"] for h in res["history"]])
-    sm = np.array([h["strip_moment"] for h in res["history"]])
-    model = res["model"]
+        model = build_full3d(spec, linear=s.linear)
+        check_edge_ratio(model.X, model.topology.cells, "optimise verification (full3d)")
+        res = run_ramp(model, cfg.load.T_start_K, cfg.load.T_end_K, step=s.step_K, min_step=s.min_step_K,
+                       max_step=s.max_step_K, rtol=s.rtol, max_newton=s.max_newton, progress=progress,
+                       stop_when=over)
+    except (SolveFailure, ValueError) as fail:
+        return dict(model="full3d", converged=False, reached_T_end=False, message=str(fail).splitlines()[0],
+                    refinement=ds.verify_refinement, runtime_s=time.perf_counter() - t0)
+    hist = res.history
+    tw = np.array([h["twist"] for h in hist])
+    sm = np.array([h["strip_moment"] for h in hist])
+    reached = abs(hist[-1]["T"] - cfg.load.T_end_K) < 1e-9
+    message = res.message if reached else (f"stopped at T = {hist[-1]['T']:.4f} K after the verification budget of "
+                                           f"{budget:g} s (design.verify_budget_s)")
     X = np.asarray(model.X)
     cells = np.asarray(model.topology.cells)
-    pd, cd = actuator_fields(X, X + res["u"], cells, np.asarray(model.topology.phase))
+    pd, cd = actuator_fields(X, X + res.u, cells, np.asarray(model.topology.phase))
     write_vtu(out / "best.vtu", X, cells, pd, cd)
-    return dict(model="full3d", converged=True, message=res["message"], refinement=cfg.design.verify_refinement,
-                dofs=model.dofs, final_twist_rad=float(tw[-1]), max_twist_rad=float(tw[np.argmax(np.abs(tw))]),
+    return dict(model="full3d", converged=True, reached_T_end=bool(reached), T_reached_K=float(hist[-1]["T"]),
+                message=message, refinement=ds.verify_refinement, dofs=model.dofs,
+                final_twist_rad=float(tw[-1]), max_twist_rad=float(tw[np.argmax(np.abs(tw))]),
                 final_strip_moment_Nm=float(sm[-1]), max_strip_moment_Nm=float(sm[np.argmax(np.abs(sm))]),
-                snaps=res["snaps"], runtime_s=time.perf_counter() - t0, fields="best.vtu")
+                snaps=res.snaps, warnings=path_warnings(hist), runtime_s=time.perf_counter() - t0,
+                fields="best.vtu")
 
 
 def plot_convergence(path, history):
@@ -128,7 +143,7 @@ def run(args) -> int:
                                 chirality=cfg.geometry.chirality, settings=rsettings)
 
     extra = {k: v for k, v in cfg.to_dict().items() if k not in ("output", "sweep")}
-    extra["design"] = {k: v for k, v in extra["design"].items() if k not in ("verify_full3d", "verify_refinement")}
+    extra["design"] = {k: v for k, v in extra["design"].items() if k not in ("verify_full3d", "verify_refinement", "verify_budget_s")}
     try:
         res = optimise(make, space, settings, out, progress=progress, fingerprint_extra=extra)
     except RuntimeError as err:    # a reduced-model solve failed: a numerical failure (exit 1, one line)
@@ -157,4 +172,13 @@ def run(args) -> int:
           f"b/c = {best['design'][1]:.4f}, c/a = {best['design'][2]:.4f}, L = {best['design'][4] * 1e3:.4g} mm; "
           f"{'constraint satisfied' if best['constraint_satisfied'] else 'CONSTRAINT VIOLATED'} "
           f"-> {out / 'best.json'}")
+    ver = result.get("verification")
+    if ver is not None:
+        if not ver["converged"]:
+            print(f"3-D verification failed: {ver['message']}")
+        else:
+            print(f"3-D verification (refinement {ver['refinement']}, {ver['dofs']} DOFs, {ver['runtime_s']:.0f} s): "
+                  f"twist {ver['final_twist_rad']:+.5g} rad at T = {ver['T_reached_K']:.4g} K"
+                  + ("" if ver["reached_T_end"] else f" -- {ver['message']}")
+                  + "".join(f"; warning: {w}" for w in ver["warnings"]))
     return 0

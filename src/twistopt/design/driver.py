@@ -117,6 +117,11 @@ class _Problem:
         return f, g
 
     def __call__(self, z):
+        key = np.asarray(z, np.float64).tobytes()
+        if key in self.cache:        # e.g. the optimiser's first call at the start point
+            f, g = self.merit(self.cache[key])
+            self.last_merit = float(f)
+            return f, g
         try:
             e = self.ev.evaluate(z)
         except RuntimeError as err:
@@ -188,6 +193,7 @@ def optimise(make_evaluator: Callable[[int], object], space: DesignSpace, settin
 def _optimise_one(n, evaluator, space, settings, ck, save, progress, on_iteration, prob, opt) -> dict:
     m_min = float(settings.min_strip_moment)
     z0 = paper_start(space)
+    start_eval = None                 # (z0 key, Evaluation): reused by the first inner run
     cur = ck.get("current")
     if cur is not None and cur["polygon"] == n:       # resume this n
         evaluator.restore(cur["evaluator"])
@@ -198,6 +204,7 @@ def _optimise_one(n, evaluator, space, settings, ck, save, progress, on_iteratio
         evals0 = int(cur.get("evaluations", 0))
     else:
         e0 = evaluator.evaluate(z0)
+        start_eval = (np.asarray(z0, np.float64).tobytes(), e0)
         start = dict(objective=e0.objective, strip_moment=e0.strip_moment, twist=e0.twist,
                      design=np.asarray(e0.design).tolist())
         scale = max(abs(e0.objective), 1e-300)
@@ -205,6 +212,9 @@ def _optimise_one(n, evaluator, space, settings, ck, save, progress, on_iteratio
     rho = settings.penalty
     while True:
         prob.ev, prob.scale, prob.lam, prob.rho, prob.cache = evaluator, scale, lam, rho, {}
+        if start_eval is not None:
+            prob.cache[start_eval[0]] = start_eval[1]
+            start_eval = None
         prob.failures, prob.last_merit = [], 0.0
         opt.counter["evaluations"] = 0
         if blob is None:

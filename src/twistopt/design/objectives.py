@@ -6,8 +6,9 @@ the minimum-moment constraint) and their gradients in z.  `ReducedEvaluator` use
 reduced model (fast inner model): the first evaluation of a polygon count walks the
 temperature ramp once (bifurcation seeding picks the twisted branch); every later
 evaluation is one Newton solve at T_end from the previous equilibrium (continuation in
-the design, a nearby design has a nearby state) plus one adjoint solve -- falling back
-to a full ramp if that Newton fails.  The warm state is part of the evaluator's
+the design, a nearby design has a nearby state) plus one adjoint solve; if that Newton
+fails (a far trial point) the neighbour's state is carried over by continuation in the
+design (`reduced.design_path`), and only if that fails is the ramp walked again.  The warm state is part of the evaluator's
 checkpoint (`state` / `restore`), so a resumed optimisation reproduces the same
 evaluations.  Any object with `evaluate(z) -> Evaluation`, `state()`, `restore(blob)`
 can replace it (tests use synthetic evaluators).
@@ -83,14 +84,33 @@ class ReducedEvaluator:
         self.temperatures = (np.asarray(ramp_temperatures, float) if ramp_temperatures is not None
                              else np.array([T0, T_end]))
         self.warm: Optional[np.ndarray] = None
+        self.warm_design: Optional[np.ndarray] = None     # the design the warm state belongs to
         self.ramps = 0
+        self.design_paths = 0
 
     def state(self) -> dict:
-        return dict(warm=None if self.warm is None else self.warm.tolist(), ramps=self.ramps)
+        return dict(warm=None if self.warm is None else self.warm.tolist(), ramps=self.ramps,
+                    warm_design=None if self.warm_design is None else self.warm_design.tolist(),
+                    design_paths=self.design_paths)
 
     def restore(self, blob: dict) -> None:
         self.warm = None if blob.get("warm") is None else np.asarray(blob["warm"], dtype=np.float64)
+        wd = blob.get("warm_design")
+        self.warm_design = None if wd is None else np.asarray(wd, dtype=np.float64)
         self.ramps = int(blob.get("ramps", 0))
+        self.design_paths = int(blob.get("design_paths", 0))
+
+    def _from_neighbour(self, d):
+        """A state at design d carried from the warm state by continuation in the design
+        (far cheaper than a new temperature ramp); None if there is no warm state or the
+        path fails."""
+        if self.warm is None or self.warm_design is None:
+            return None
+        self.design_paths += 1
+        try:
+            return R.design_path(self.am, self.warm, self.warm_design, d, self.material, self.T_end, self.pH)
+        except RuntimeError:       # SolveFailure included
+            return None
 
     def _ramp(self, d):
         """A state on the twisted branch at T_end for design d (no warm start available)."""
@@ -114,11 +134,16 @@ class ReducedEvaluator:
         held: dict = {}
         try:
             s = state_sensitivities(self.am, d, self.material, self.T_end, self.pH, warm, state=held)
-        except RuntimeError:          # Newton from the neighbour failed: walk the ramp instead
-            warm = self._ramp(d)
+        except RuntimeError:
+            # Newton from the neighbour failed (a far trial point): continue in the design
+            # from the neighbour, and only if that fails walk the temperature ramp.
+            warm = self._from_neighbour(d)
+            if warm is None:
+                warm = self._ramp(d)
             s = state_sensitivities(self.am, d, self.material, self.T_end, self.pH, warm, state=held)
         if update_warm:
             self.warm = np.asarray(held["x"], dtype=np.float64)
+            self.warm_design = np.asarray(d, dtype=np.float64)
         sm = s.values["strip_moment"]
         sgn_m = np.sign(sm) if sm != 0 else 1.0
         m_grad = sgn_m * (s.design["strip_moment"] @ J)

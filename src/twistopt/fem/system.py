@@ -66,6 +66,11 @@ class FESystem:
         """dE/du_f [n_free] (N)."""
         return self._fns["residual"](self.arrays, u_f, u_p, X, mats)
 
+    def linearised_residual(self, u_f, u_p, X, mats, dmats):
+        """r_f + dr_f/dmats . dmats [n_free] (N): the load-stepping predictor's right-hand
+        side for a change of the material/stimulus PyTree (compiled once per topology)."""
+        return self._fns["linearised_residual"](self.arrays, u_f, u_p, X, mats, dmats)
+
     def residual_and_tangent(self, u_f, u_p, X, mats):
         """(r_f [n_free], K_ff upper-CSR data [ff.nnz]) at one state."""
         return self._fns["residual_and_tangent"](self.arrays, u_f, u_p, X, mats)
@@ -136,6 +141,10 @@ def build_system(groups: Sequence[ElementGroup], partition: DofPartition, X) -> 
     def residual(arr, u_f, u_p, X, mats):
         return jax.grad(energy, argnums=1)(arr, u_f, u_p, X, mats)
 
+    def linearised_residual(arr, u_f, u_p, X, mats, dmats):
+        r, dr = jax.jvp(lambda mm: residual(arr, u_f, u_p, X, mm), (mats,), (dmats,))
+        return r + dr
+
     def element_matrices(arr, u_f, u_p, X, mats):
         _check_mats(mats)
         u = _u(arr, u_f, u_p)
@@ -158,6 +167,7 @@ def build_system(groups: Sequence[ElementGroup], partition: DofPartition, X) -> 
 
     fns = dict(scatter=jax.jit(_u), energy=jax.jit(energy), total_energy=jax.jit(energy_full),
                full_residual=jax.jit(full_residual), residual=jax.jit(residual),
+               linearised_residual=jax.jit(linearised_residual),
                tangent=jax.jit(tangent), residual_and_tangent=jax.jit(residual_and_tangent),
                tangent_blocks=jax.jit(tangent_blocks),
                element_matrices=jax.jit(element_matrices))

@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import NamedTuple
+from typing import NamedTuple, Optional
 
 import jax
 import jax.numpy as jnp
@@ -83,7 +83,7 @@ class MeshResolution(NamedTuple):
 
 
 def mesh_resolution(level: int, *, has_offset: bool = False, interface_ratio: float = 1.0,
-                    z_ratio: float = 1.0) -> MeshResolution:
+                    z_ratio: float = 1.0, length_ratio: Optional[float] = None) -> MeshResolution:
     """Counts of refinement level ``level`` (1, 2, 3, ...).
 
     | level l | m_free               | m_strip | m_thick | m_gap        | nz    |
@@ -97,14 +97,23 @@ def mesh_resolution(level: int, *, has_offset: bool = False, interface_ratio: fl
     Each level refines every direction by the same factor (l), so observables
     can be extrapolated in h ~ 1/l.  With b = c = a/2 the strip and free-face
     elements are square and M_k = P_k.  nz = 10 l gives layers of about the
-    in-plane element size at L = 5a (a = 200 um, L = 1 mm).
+    in-plane element size at L = 5a (a = 200 um, L = 1 mm).  length_ratio = L/a
+    keeps that layer size a/(2 l) for any length: nz = 2 round(l L/a) (= 10 l at
+    L = 5a), so long rods do not get needle elements (stress test: L/a = 50 on 10
+    layers gave a wrong twist).
     """
     if isinstance(level, bool) or int(level) != level or level < 1:
         raise ValueError(f"level must be an integer >= 1, got {level!r}")
     lv = int(level)
     m_gap = 2 * math.ceil(lv / 2)
+    if length_ratio is None:
+        nz = 10 * lv
+    elif not (math.isfinite(length_ratio) and length_ratio > 0):
+        raise ValueError(f"length_ratio = {length_ratio!r} must be finite and > 0 (L/a)")
+    else:
+        nz = 2 * max(1, math.floor(lv * length_ratio + 0.5))   # round: L/a = 5 +- h keeps nz (FD)
     return MeshResolution(m_free=2 * lv + (m_gap if has_offset else 0), m_strip=2 * lv, m_gap=m_gap,
-                          m_thick=2 * lv, nz=10 * lv,
+                          m_thick=2 * lv, nz=nz,
                           interface_ratio=float(interface_ratio), z_ratio=float(z_ratio))
 
 

@@ -30,6 +30,7 @@ from twistopt.materials.gel import BOLTZMANN, GelParams, GelState, reference_ene
 from twistopt.mesh.actuator import (ELASTOMER, GEL, ActuatorTopology, build_topology, make_design,
                                     mesh_resolution, node_coordinates)
 from twistopt.mesh.export import cell_deformation_gradient
+from twistopt.mesh.quality import check_edge_ratio
 from twistopt.models import observables as obs
 from twistopt.solve import analyse, continuation, equilibrium_problem
 from twistopt.swelling import reference_stretch
@@ -89,7 +90,8 @@ def spec_from_config(cfg) -> ActuatorSpec:
 def actuator_topology(spec: ActuatorSpec, resolution=None) -> ActuatorTopology:
     has_offset = spec.offset > 0.0
     has_free_face = spec.offset + spec.strip_fraction * spec.edge < spec.edge * (1 - 1e-12)
-    res = resolution if resolution is not None else mesh_resolution(spec.refinement, has_offset=has_offset)
+    res = resolution if resolution is not None else mesh_resolution(
+        spec.refinement, has_offset=has_offset, length_ratio=spec.length / spec.edge)
     return build_topology(spec.polygon, res, chirality=spec.chirality, has_offset=has_offset,
                           has_free_face=has_free_face)
 
@@ -273,7 +275,8 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
         energy=lambda x, q: system.energy(jnp.asarray(x), u_p, X, q),
         residual=lambda x, q: system.residual(x, u_p, X, q),
         residual_and_tangent=lambda x, q: system.residual_and_tangent(jnp.asarray(x), u_p, X, q),
-        load=load)
+        load=load,
+        linearised_residual=lambda x, q, dq: system.linearised_residual(jnp.asarray(x), u_p, X, q, dq))
 
     class _Stop(Exception):
         pass
@@ -333,6 +336,7 @@ def simulate(spec: ActuatorSpec, T_start: float, T_end: float, *, block_at: Opti
     and then the end held fixed up to T_end. Returns plain data (SI)."""
     t0 = time.perf_counter()
     model = build_full3d(spec, linear=linear, resolution=resolution)
+    check_edge_ratio(model.X, model.topology.cells, "simulate (full3d)")
     stop = None
     if block_at is not None:
         stop = lambda o: abs(o["twist"]) >= block_at  # noqa: E731

@@ -48,6 +48,8 @@ REFERENCE_TEMPERATURE = 290.0
 DESIGN_NAMES = actuator.ActuatorDesign._fields
 MATERIAL_NAMES = ("mu_ratio", "Nv", "f", "pKa")
 NEWTON_OPTIONS = dict(rtol=1e-10, atol=0.0, force_scale=1.0, max_iter=40)
+#: Newton iterations allowed per adaptive step of a ramp before the step is cut.
+RAMP_STEP_ITERATIONS = 12
 
 
 class MaterialVector(NamedTuple):
@@ -170,7 +172,8 @@ def _problem(am: ActuatorReduced, design, material, pH):
         lambda x, q: m.fns["energy_with_floor"](x, q, A),
         lambda x, q: m.fns["residual"](x, q, A),
         lambda x, q: m.fns["residual_and_tangent"](x, q, A),
-        lambda T: section_load(am, design, material, T, pH))
+        lambda T: section_load(am, design, material, T, pH),
+        lambda x, q, dq: m.fns["linearised_residual"](x, q, dq, A))
 
 
 def solve_at(am: ActuatorReduced, q: ra.Load, x0=None, **newton_options):
@@ -235,7 +238,10 @@ def solve_ramp(am: ActuatorReduced, design, material=MaterialVector(), pH=2.0, t
                          f"got {T[:3]}...")
     design = as_design(design)
     prob = _problem(am, design, material, pH)
-    opts = {**NEWTON_OPTIONS, **(newton_options or {})}
+    # A step's Newton gets RAMP_STEP_ITERATIONS: converged steps take 1-5 iterations, while
+    # near the gel transition most failing attempts wander for all of them before the step
+    # is cut (measured: 95 % of a triangle ramp's iterations were such failures at 40).
+    opts = {**NEWTON_OPTIONS, "max_iter": RAMP_STEP_ITERATIONS, **(newton_options or {})}
     opts.pop("force_scale", None)
     x = np.zeros(am.model.nfree)
     rows, its, negs, msg, nsteps, events = [], [], [], "ok", 0, []
@@ -274,6 +280,39 @@ def solve_ramp(am: ActuatorReduced, design, material=MaterialVector(), pH=2.0, t
                          np.array([float(r.core_moment) for r in rows]),
                          np.asarray(twist_angle(am, tau, design)), np.array(its), np.array(negs),
                          conv, x, msg, nsteps)
+
+
+def design_path(am: ActuatorReduced, x0, design0, design1, material, T, pH, *, step: float = 0.25,
+                min_step: float = 1.0 / 32) -> np.ndarray:
+    """Continuation in the design at fixed (T, pH): the equilibrium x0 of design0 carried to
+    design1 along d(s) = design0 + s (design1 - design0), s = 0 -> 1, with adaptive steps
+    (reuses the compiled model and the symbolic factorisation).  No snapping: a fold in the
+    design (the branch ends; another state would be a different, path-dependent answer than
+    heating that design) fails fast (step floor 1/32) so the caller walks the temperature
+    ramp of design1 instead.  A state that ends unstable
+    (the path crossed the twisting bifurcation) is left along its softest mode.  Raises
+    `stepping.SolveFailure` / RuntimeError if the path cannot be followed."""
+    d0 = np.asarray(as_design_vector(design0), dtype=np.float64)
+    d1 = np.asarray(as_design_vector(design1), dtype=np.float64)
+    m, A = am.model, am.model.args
+    prob = stepping.equilibrium_problem(
+        lambda x, q: m.fns["energy_with_floor"](x, q, A),
+        lambda x, q: m.fns["residual"](x, q, A),
+        lambda x, q: m.fns["residual_and_tangent"](x, q, A),
+        lambda s_: section_load(am, d0 + s_ * (d1 - d0), material, T, pH),
+        lambda x, q, dq: m.fns["linearised_residual"](x, q, dq, A))
+    opts = {**NEWTON_OPTIONS, "max_iter": RAMP_STEP_ITERATIONS}
+    opts.pop("force_scale", None)
+    path = stepping.load_path(prob, m.solver, np.asarray(x0, dtype=np.float64), 0.0, 1.0, step=step,
+                              min_step=min_step, max_step=1.0, force_scale=1.0, newton_options=opts)
+    x = path.x
+    q = prob.load(1.0)
+    if negative_eigenvalues(am, x, q):
+        x, _, neg = leave_unstable_state(am, x, q, opts)
+        if neg:
+            raise RuntimeError(f"reduced model: design continuation ended on an unstable state "
+                               f"({neg} negative eigenvalues) at T = {float(T):.6g} K")
+    return np.asarray(x)
 
 
 def _tangent_matrix(am: ActuatorReduced, x, q):

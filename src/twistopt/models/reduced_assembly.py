@@ -247,6 +247,11 @@ def _make_functions(energies, ndof, nn, prescribe_tau, nnz, nstrips, present):
     def residual_and_tangent(x, q, A):
         return residual(x, q, A), tangent_data(x, q, A)
 
+    def linearised_residual(x, q, dq, A):
+        """r(x, q) + dr/dq . dq (the load-stepping predictor's right-hand side)."""
+        r, dr = jax.jvp(lambda qq: residual(x, qq, A), (q,), (dq,))
+        return r + dr
+
     def observables(x, q, A):
         """Physical (u [nn,3] m, tau rad/m, lam, element moments [ne] N m, per-owner moments)."""
         z = full_vector(x, q, A)
@@ -286,6 +291,7 @@ def _make_functions(energies, ndof, nn, prescribe_tau, nnz, nstrips, present):
                 residual=jax.jit(residual),
                 tangent_data=jax.jit(tangent_data),
                 residual_and_tangent=jax.jit(residual_and_tangent),
+                linearised_residual=jax.jit(linearised_residual),
                 observables=jax.jit(observables),
                 element_tau_derivative=jax.jit(element_tau_derivative),
                 full_vector=jax.jit(full_vector))

@@ -61,7 +61,7 @@ def newton(energy: Callable, residual_and_tangent: Callable, solver, x0, *,
            residual: Optional[Callable] = None,
            rtol: float = 1e-8, atol: float = 0.0, force_scale: Optional[float] = None,
            max_iter: int = 30, max_backtracks: int = 30, armijo: float = 1e-4,
-           indefinite: str = "shift", max_shifts: int = 12) -> NewtonResult:
+           indefinite: str = "shift", max_shifts: int = 12, stagnation: float = 10.0) -> NewtonResult:
     """Minimise energy(x) from x0 by Newton's method.
 
     solver: an analysed linear solver (solve.linear.analyse) for K's pattern.
@@ -72,6 +72,11 @@ def newton(energy: Callable, residual_and_tangent: Callable, solver, x0, *,
         "positive" also whenever the factor reports negative eigenvalues (pure
         minimisation, e.g. to leave an unstable branch); "none" never (the step
         then fails if it is not a descent direction).
+    stagnation: round-off floor.  A residual within stagnation x tol that has stopped
+        decreasing (three iterations without halving) is accepted as converged, and the
+        message says so: on large meshes the assembled residual has a round-off floor of
+        ~eps x (sum of |element forces|), which a tight rtol can sit just below (measured:
+        |r| stuck at 3.0e-10 against a tolerance of 1.6e-10, 2,940 DOFs).  1 disables it.
     """
     if indefinite not in INDEFINITE_POLICIES:
         raise ValueError(f"indefinite must be one of {INDEFINITE_POLICIES}, got {indefinite!r}")
@@ -113,6 +118,9 @@ def newton(energy: Callable, residual_and_tangent: Callable, solver, x0, *,
         tol = max(rtol * scale, atol)
         if rn <= tol:
             return result(True, f"converged in {it} iterations: |r| = {rn:.3e} <= {tol:.3e}")
+        if it >= 3 and rn <= stagnation * tol and rn > 0.5 * min(hist[-4:-1]):
+            return result(True, f"converged at the round-off floor in {it} iterations: |r| = {rn:.3e} "
+                                f"stagnated within {rn / tol:.2f} x the tolerance {tol:.3e}")
         if it == max_iter:
             break
         if data is None:

@@ -51,12 +51,20 @@ class EquilibriumProblem(NamedTuple):
     linearised_residual: Callable   # (x, q, dq) -> r(x, q) + dr/dq . dq
 
 
-def equilibrium_problem(energy, residual, residual_and_tangent, load) -> EquilibriumProblem:
-    """Bundle the callables; compiles the JVP used by the tangent predictor once."""
-    def lin(x, q, dq):
-        r, dr = jax.jvp(lambda qq: residual(x, qq), (q,), (dq,))
-        return r + dr
-    return EquilibriumProblem(energy, residual, residual_and_tangent, load, jax.jit(lin))
+def equilibrium_problem(energy, residual, residual_and_tangent, load,
+                        linearised_residual: Optional[Callable] = None) -> EquilibriumProblem:
+    """Bundle the callables.
+
+    linearised_residual(x, q, dq): pass a function compiled once per model (models do) so
+    that a new problem (a new ramp, a new design) does not recompile it; without it the JVP
+    of ``residual`` is jitted here, once per problem.
+    """
+    if linearised_residual is None:
+        def lin(x, q, dq):
+            r, dr = jax.jvp(lambda qq: residual(x, qq), (q,), (dq,))
+            return r + dr
+        linearised_residual = jax.jit(lin)
+    return EquilibriumProblem(energy, residual, residual_and_tangent, load, linearised_residual)
 
 
 class StepRecord(NamedTuple):
