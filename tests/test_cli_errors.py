@@ -73,3 +73,26 @@ def test_simulate_refuses_needle_elements(tmp_path, capsys):
     assert code == 2 and len(err.splitlines()) == 1 and "Traceback" not in err
     assert "edge ratio" in err and "20" in err
     assert not (tmp_path / "o" / "result.json").exists()
+
+
+def test_full3d_failure_keeps_the_path_it_walked(tmp_path, capsys, monkeypatch):
+    import csv
+    import json
+
+    import twistopt.models.full3d as full3d
+    from twistopt.solve import SolveFailure
+
+    def walk_then_fail(spec, T_start, T_end, *, on_step=None, **kwargs):
+        for T, tw in ((291.0, 0.01), (292.5, 0.03)):
+            on_step(T, None, dict(T=T, twist=tw, strip_moment=1e-12))
+        raise SolveFailure("load stepping failed at lam=292.5 -> 292.6: test", load=292.5, step=0.1,
+                           residual_history=[], tried=[])
+
+    monkeypatch.setattr(full3d, "simulate", walk_then_fail)
+    code = main(["simulate", "--set", "mesh.refinement=1", "--out", str(tmp_path)])
+    assert code == 1 and "292.5" in capsys.readouterr().err
+    saved = json.loads((tmp_path / "result.json").read_text())
+    assert saved["converged"] is False and saved["T_reached_K"] == 292.5 and saved["twist_reached_rad"] == 0.03
+    rows = list(csv.DictReader(open(tmp_path / "history.csv")))
+    assert [float(r["temperature_K"]) for r in rows] == [291.0, 292.5]
+    assert [float(r["twist_rad"]) for r in rows] == [0.01, 0.03]

@@ -132,9 +132,20 @@ def test_sweep_covers_the_issue_ranges(quick):
 
 
 def test_edge_ratio_of_a_known_box():
+    from twistopt.mesh.quality import check_edge_ratio, edge_ratio
     from twistopt.models.verification import box_mesh
 
     X, cells = box_mesh(1, 2, 1, (1.0, 1.0, 10.0))     # cells 1 x 0.5 x 10
-    assert stress.edge_ratio(X, cells) == pytest.approx(20.0)
+    assert edge_ratio(X, cells) == pytest.approx(20.0)
+    assert check_edge_ratio(X, cells) == pytest.approx(20.0)          # 20 is still allowed
+    X, cells = box_mesh(1, 2, 1, (1.0, 1.0, 10.5))
+    with pytest.raises(ValueError, match="edge ratio 21"):
+        check_edge_ratio(X, cells)
     X, cells = box_mesh(2, 2, 2)
-    assert stress.edge_ratio(X, cells) == pytest.approx(1.0)
+    assert edge_ratio(X, cells) == pytest.approx(1.0)
+
+
+def test_needle_mesh_case_is_refused_not_bad():
+    cases = {c.name: c for c in stress.stress_cases(quick=True)}
+    assert cases["3d-L50a"].resolution[4] == 40 and cases["3d-L1a"].resolution[4] == 2
+    assert cases["3d-L50a-4-layers"].resolution[4] == 4

@@ -31,7 +31,7 @@ from typing import Callable, NamedTuple, Optional
 
 import numpy as np
 
-from twistopt.mesh.quality import MAX_EDGE_RATIO, edge_ratio
+from twistopt.mesh.quality import check_edge_ratio
 
 OUTCOMES = ("ok", "failed", "BAD")
 #: |strips + core| allowed, relative to NkT a^3 (the residual tolerance is 1e-8 NkT a^2).
@@ -116,8 +116,12 @@ def stress_cases(quick: bool = True) -> list:
     for mu in (0.01, 1000.0):
         cases.append(StressCase(f"3d-mu{mu:g}", "mu_e/NkT", "full3d",
                                 (f"material.elastomer_shear_ratio={mu}",), short, tiny))
-    for la in (1.0, 50.0):
-        cases.append(StressCase(f"3d-L{la:g}a", "L/a", "full3d", (f"geometry.length_mm={la * 0.2}",), short, tiny))
+    for la in (1.0, 50.0):     # layers as long as tiny's at L = 5a (as the product's mesh rule does)
+        res_la = tiny[:4] + (2 * max(1, round(tiny[4] / 2 * la / 5.0)),)
+        cases.append(StressCase(f"3d-L{la:g}a", "L/a", "full3d", (f"geometry.length_mm={la * 0.2}",), short,
+                                res_la))
+    # the needle mesh (L/a = 50 on tiny's 4 layers) gave a silently wrong twist: it must be refused
+    cases.append(StressCase("3d-L50a-4-layers", "L/a", "full3d", ("geometry.length_mm=10.0",), short, tiny))
     if not quick:
         cases.append(StressCase("3d-heat-cool-exact", "pH/T", "full3d", ('material.mixing="exact"',),
                                 (290.0, 320.0, 290.0), tiny))
@@ -270,10 +274,7 @@ def _run_full3d_once(cfg, case, cache, checks, chirality=None):
     spec.design  # validates the geometry
     s = cfg.solver
     model = _full3d_model(spec, case.resolution, cache, s.linear)
-    ratio = edge_ratio(np.asarray(model.X), np.asarray(model.topology.cells))
-    if ratio > MAX_EDGE_RATIO:
-        raise SanityError(f"element edge ratio {ratio:.3g} > {MAX_EDGE_RATIO:g}: a silently wrong twist was "
-                          "measured on such meshes; refine along z (more layers)")
+    check_edge_ratio(model.X, model.topology.cells, "stress (full3d)")   # ValueError: a refusal, as simulate
     checks.append("edge ratio")
     temps = list(case.temperatures)
     history, x0, twist0, snaps = [], None, 0.0, []

@@ -147,6 +147,13 @@ def run(args) -> int:
         from twistopt.models.full3d_gradient import StateTracker
 
         on_step = tracker = StateTracker(on_step)
+    reached: list = []          # every converged step, so that a failure keeps the path it walked
+    inner_step = on_step
+
+    def on_step(T, u, o):
+        reached.append(o)
+        if inner_step is not None:
+            inner_step(T, u, o)
     try:
         res = simulate(spec, cfg.load.T_start_K, cfg.load.T_end_K, block_at=cfg.load.block_at_rad,
                        linear=s.linear, progress=progress, on_step=on_step, step=s.step_K,
@@ -154,8 +161,13 @@ def run(args) -> int:
     except SolveFailure as fail:
         if writer is not None:
             writer.__exit__(RuntimeError, fail, None)
+        if reached:
+            write_history(out / "history.csv", reached)
         write_json_atomic(out / "result.json", dict(converged=False, message=str(fail), model="full3d",
                                                     ph=cfg.load.ph, config=cfg.to_dict(),
+                                                    T_reached_K=reached[-1]["T"] if reached else None,
+                                                    twist_reached_rad=reached[-1]["twist"] if reached else None,
+                                                    history="history.csv" if reached else None,
                                                     runtime_s=time.perf_counter() - t0))
         raise
     if writer is not None:

@@ -66,14 +66,20 @@ def run(args) -> int:
         d = np.array([a, p["strip_aspect"], p["strip_fraction"], off, p["length_mm"] * 1e-3])
         q = R.section_load(am, R.as_design(d), material, T, pH)
         x = None
-        if n in warm:
-            try:
-                x = R.solve_at(am, q, warm[n]).x
-            except RuntimeError:
-                x = None
+        if n in warm:                 # the previous point's state: Newton, else design continuation
+            for attempt in (lambda: R.solve_at(am, q, warm[n][0]).x,
+                            lambda: R.design_path(am, warm[n][0], warm[n][1], d, material, T, pH)):
+                try:
+                    x = attempt()
+                    break
+                except RuntimeError:
+                    x = None
         if x is None:
-            x = twisted_state(am, d, material, T, pH)
-        warm[n] = np.asarray(x)
+            try:
+                x = twisted_state(am, d, material, T, pH)
+            except RuntimeError:      # no direct minimiser: walk the heating ramp of this design
+                x = R.solve_ramp(am, R.as_design(d), material, pH, np.array([cfg.load.T_reference_K, T])).x
+        warm[n] = (np.asarray(x), d)
         s = R.observe(am, x, q)
         row = [p[k] for k in KEYS] + [float(R.twist_angle(am, s.tau, d)), float(s.tau), float(s.strip_moment[0])]
         rows.append(row)

@@ -20,6 +20,10 @@ from .newton import newton
 from .stepping import EquilibriumProblem, SolveFailure, load_path
 
 
+#: Fractions of snap_step tried in turn by a snap (the first minimisation that converges wins).
+SNAP_LADDER = (1.0, 0.2, 0.04)
+
+
 class Snap(NamedTuple):
     load_before: float
     load_after: float
@@ -65,17 +69,24 @@ def ramp(problem: EquilibriumProblem, solver, x0, lam0: float, lam1: float, *, s
                 timings[k] = timings.get(k, 0.0) + v
             last.update(lam=float(path.load), x=np.array(path.x))
         except SolveFailure as fail:
-            lam_new = last["lam"] + sign * min(snap_step, abs(lam1 - last["lam"]))
-            q = problem.load(lam_new)
-            res = newton(lambda z: problem.energy(z, q), lambda z: problem.residual_and_tangent(z, q),
-                         solver, last["x"], rtol=rtol, force_scale=force_scale, max_iter=snap_iterations,
-                         indefinite="positive")
+            # Snap: minimise the energy a little further on.  If the minimisation does not
+            # converge there, try closer to the last equilibrium (snap_step / 5, / 25) before
+            # giving up: a short snap lands in a nearer basin.
+            attempts = []
+            for frac in SNAP_LADDER:
+                lam_new = last["lam"] + sign * min(snap_step * frac, abs(lam1 - last["lam"]))
+                q = problem.load(lam_new)
+                res = newton(lambda z: problem.energy(z, q), lambda z: problem.residual_and_tangent(z, q),
+                             solver, last["x"], rtol=rtol, force_scale=force_scale, max_iter=snap_iterations,
+                             indefinite="positive")
+                attempts.append(f"energy minimisation at load {lam_new:.6g}: {res.message}")
+                if res.converged:
+                    break
             if not res.converged:
                 raise SolveFailure(
-                    f"{fail} | snap: energy minimisation at load {lam_new:.6g} from the last equilibrium "
-                    f"at {last['lam']:.6g}: {res.message}",
+                    f"{fail} | snap from the last equilibrium at {last['lam']:.6g}: " + " | ".join(attempts),
                     load=fail.load, step=fail.step, residual_history=fail.residual_history,
-                    tried=list(fail.tried) + [f"snap by energy minimisation at {lam_new:.6g}"]) from None
+                    tried=list(fail.tried) + [f"snap by {a}" for a in attempts]) from None
             snap = Snap(last["lam"], lam_new, res.iterations, res.negative_eigenvalues)
             snaps.append(snap)
             if on_snap is not None:
