@@ -79,3 +79,31 @@ def test_report_regenerates_from_the_files(length_run, tmp_path):
 def test_unknown_study_is_a_usage_error(tmp_path, capsys):
     assert main(["study", "nonsense", "--out", str(tmp_path)]) == 2
     assert "nonsense" in capsys.readouterr().err
+
+
+def test_a_failed_case_is_kept_and_the_study_goes_on(tmp_path, monkeypatch):
+    import twistopt.models.full3d as full3d
+    from twistopt.solve import SolveFailure
+    from twistopt.studies.report import write_report
+
+    real = full3d.simulate
+
+    def flaky(spec, *args, on_step=None, **kwargs):
+        if spec.length < 0.75e-3:         # the first case walks one step, then fails
+            on_step(291.0, None, dict(T=291.0, twist=0.01, strip_moment=1e-12))
+            raise SolveFailure("load stepping failed at lam=291 -> 292: test", load=291.0, step=1.0,
+                               residual_history=[], tried=[])
+        return real(spec, *args, on_step=on_step, **kwargs)
+
+    monkeypatch.setattr(full3d, "simulate", flaky)
+    rc = main(["study", "length", "--set", "mesh.refinement=1", "--set", "load.T_end_K=292",
+               "--set", "solver.step_K=2.0", "--set", "study.values=[0.5, 1.0]",
+               "--set", "study.snapshots_K=[]", "--out", str(tmp_path)])
+    assert rc == 1                                        # a numerical failure: exit 1, after the files
+    rows = _csv(tmp_path / "length" / "summary.csv")
+    assert [r["converged"] for r in rows] == ["False", "True"]
+    assert rows[0]["message"].startswith("FAILED at T = 291.0000 K")
+    assert json.loads((tmp_path / "length" / "study.json").read_text())["failed"] == ["length_mm_0p5"]
+    assert [float(r["temperature_K"]) for r in _csv(tmp_path / "length" / "cases" / "length_mm_0p5" / "history.csv")] == [291.0]
+    text = write_report(tmp_path, tmp_path).read_text()
+    assert "| length_mm_0p5 | 0.5 | FAILED |" in text

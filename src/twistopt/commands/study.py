@@ -40,4 +40,7 @@ def run(args) -> int:
     study = load_study(name, config_path=args.config, base_path=args.base, overrides=args.overrides)
     rec = run_study(study, args.out, progress=progress)
     print(f"{name}: {len(study.cases)} cases, {rec['runtime_s']:.0f} s -> {Path(args.out) / name / 'summary.csv'}")
+    if rec["failed"]:
+        raise FloatingPointError(f"study {name}: {len(rec['failed'])} of {len(study.cases)} cases failed "
+                                 f"({', '.join(rec['failed'])}); their messages are in summary.csv")
     return 0

@@ -254,10 +254,12 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
              max_step: float = 2.0, rtol: float = 1e-8, max_newton: int = 30,
              progress: Optional[Callable[[str], None]] = None, on_step: Optional[Callable] = None,
              stop_when: Optional[Callable[[dict], bool]] = None, snap_step: float = 0.25,
-             snap_iterations: int = 300, x0=None, twist0: float = 0.0, u_p=None) -> RampResult:
+             snap_iterations: int = 1000, x0=None, twist0: float = 0.0, u_p=None) -> RampResult:
     """Quasi-static temperature ramp T_start -> T_end from the reference state.
 
     stop_when(obs) -> True ends the ramp after that step (scene-aware early stop).
+    snap_iterations: Newton budget of one snap's energy minimisation (the square at L/a = 10,
+    refinement 1, needs 730 at 308.19 K; 300 failed there).
     A SolveFailure from the stepping propagates with its diagnostics.
     """
     system, X = model.system, model.X

@@ -56,7 +56,10 @@ def load_study_results(folder: Path) -> dict | None:
     planned = None
     if complete:
         planned = len(json.loads(meta.read_text())["cases"])
-    return dict(rows=rows, complete=complete, planned=planned)
+    # A case whose ramp failed keeps its path on disk but takes no part in a verdict.
+    failed = [r for r in rows if r.get("converged") == "False"]
+    rows = [r for r in rows if r.get("converged") != "False"]
+    return dict(rows=rows, failed=failed, complete=complete, planned=planned)
 
 
 def onset_temperature(T, twist, fraction: float = ONSET_FRACTION) -> float:
@@ -245,6 +248,10 @@ def build_report(results: Path) -> str:
             L.append(f"| {r['case']} | {r['value']} | {r['max_twist_rad']:.4g} | {_f(r['T_at_max_twist_K']):.2f} | "
                      f"{r['max_strip_moment_Nm']:.3e} | {r['max_reaction_moment_Nm']:.3e} | {int(r['dofs'])} | "
                      f"{r['snaps']} | {r['runtime_s']:.0f} |")
+        for r in s.get("failed", []):
+            L.append(f"| {r['case']} | {r['value']} | FAILED | - | - | - | - | - | {r['runtime_s']:.0f} |")
+        for r in s.get("failed", []):
+            L.append(f"\n{r['case']}: {r['message'][:400]}")
         L += ["", f"Plot: `{name}/twist_moment.png`; per-case curves `{name}/cases/*/history.csv`; Hencky strain "
               f"fields `{name}/cases/*/hencky_*K.vtu`.", ""]
     L += _calibration_section(results) + _verification_section(results)

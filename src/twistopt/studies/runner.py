@@ -25,12 +25,13 @@ from typing import Callable, Optional
 import numpy as np
 
 from twistopt.config import DEFAULT_CONFIG, Config, ConfigError, apply_overrides, from_dict
+from twistopt.solve.stepping import SolveFailure
 
 STUDY_DIR = Path(__file__).resolve().parents[3] / "configs" / "studies"
 STUDIES = ("cross-section", "size", "strip-aspect", "length", "environment", "blocked-end")
 SUMMARY_COLUMNS = ("case", "value", "max_twist_rad", "T_at_max_twist_K", "final_twist_rad",
                    "max_strip_moment_Nm", "max_reaction_moment_Nm", "edge_um", "dofs", "steps", "snaps",
-                   "runtime_s", "message")
+                   "runtime_s", "message", "converged")
 
 
 @dataclass(frozen=True)
@@ -159,9 +160,28 @@ def run_case(case: Case, case_dir: Path, snapshots=(), progress: Optional[Callab
     on_step, written = _snapshot_writer(case_dir, spec, snapshots)
     s = cfg.solver
     t0 = time.perf_counter()
-    res = simulate(spec, cfg.load.T_start_K, cfg.load.T_end_K, block_at=cfg.load.block_at_rad,
-                   linear=s.linear, progress=progress, on_step=on_step, step=s.step_K,
-                   min_step=s.min_step_K, max_step=s.max_step_K, rtol=s.rtol, max_newton=s.max_newton)
+    walked: list = []
+
+    def step(T, u, o):
+        walked.append(o)
+        on_step(T, u, o)
+    try:
+        res = simulate(spec, cfg.load.T_start_K, cfg.load.T_end_K, block_at=cfg.load.block_at_rad,
+                       linear=s.linear, progress=progress, on_step=step, step=s.step_K,
+                       min_step=s.min_step_K, max_step=s.max_step_K, rtol=s.rtol, max_newton=s.max_newton)
+    except SolveFailure as fail:
+        # Keep the path this case walked and say where it stopped; the study goes on.
+        from twistopt.io.files import write_json_atomic
+
+        result = summarise(cfg, walked, model_kind="full3d", dofs=None, elements=None,
+                           runtime_s=time.perf_counter() - t0, newton_iterations=None, converged=False,
+                           message=f"FAILED at T = {walked[-1]['T'] if walked else cfg.load.T_start_K:.4f} K: "
+                                   + str(fail).splitlines()[0],
+                           snaps=[], blocked_at=None, extra=dict(case=case.label, value=case.value, snapshots=written))
+        if walked:
+            write_history(case_dir / "history.csv", walked)
+        write_json_atomic(case_dir / "result.json", result)
+        return result
     model = res["model"]
     result = summarise(cfg, res["history"], model_kind="full3d", dofs=model.dofs, elements=model.elements,
                        runtime_s=time.perf_counter() - t0, newton_iterations=res["newton_iterations"],
@@ -177,9 +197,9 @@ def run_case(case: Case, case_dir: Path, snapshots=(), progress: Optional[Callab
 def _summary_row(case: Case, r: dict) -> list:
     tw = np.asarray(r["twist_rad"], dtype=float)
     k = int(np.argmax(np.abs(tw)))
-    return [case.label, case.value, r["max_twist_rad"], r["temperature_K"][k], r["final_twist_rad"],
+    return [case.label, case.value, r["max_twist_rad"], r["temperature_K"][k] if tw.size else "", r["final_twist_rad"],
             r["max_strip_moment_Nm"], r["max_reaction_moment_Nm"], case.config.geometry.edge_um, r["dofs"],
-            len(tw), len(r["snaps"]), r["runtime_s"], r["message"]]
+            len(tw), len(r["snaps"]), r["runtime_s"], r["message"], bool(r["converged"])]
 
 
 def run_study(study: Study, out, progress: Optional[Callable] = None) -> dict:
@@ -200,7 +220,8 @@ def run_study(study: Study, out, progress: Optional[Callable] = None) -> dict:
         cases.append(dict(label=case.label, value=case.value, config=case.config.to_dict()))
         write_csv_atomic(folder / "summary.csv", SUMMARY_COLUMNS, rows)   # partial results survive a kill
     plot_twist_and_moment(folder / "twist_moment.png", curves, title=study.title)
+    failed = [row[0] for row in rows if not row[-1]]
     record = dict(name=study.name, title=study.title, parameter=study.parameter, study=study.table,
-                  cases=cases, runtime_s=time.perf_counter() - t0)
+                  cases=cases, failed=failed, runtime_s=time.perf_counter() - t0)
     write_json_atomic(folder / "study.json", record)
     return record
