@@ -93,12 +93,15 @@ def main(argv=None):
         if T not in tau_red:
             continue
         tr = abs(tau_red[T])
+        if tr < 1.0:          # [rad/m]: the reduced state is untwisted (below its bifurcation)
+            print(f"{T:6.1f}  reduced state untwisted (|tau| = {tr:.2e} rad/m): no ratio, no l_c")
+            tr = 0.0
         for la, r in runs.items():
             if not r["T"][0] <= T <= r["T"][-1]:
                 continue
             th, tm = at(r, "theta", T), at(r, "tau_mid", T)
             lc = la - abs(th) / (tr * edge) if tr > 0 else float("nan")
-            print(f"{T:6.1f} {la:5.1f} {th:+13.5f} {tm:+17.2f} {tau_red[T]:+14.2f} "
+            print(f"{T:6.1f} {la:5.1f} {th:+13.5f} {tm:+17.2f} {tau_red[T]:+14.4g} "
                   f"{abs(tm) / tr if tr else float('nan'):16.4f} {lc:+7.3f}")
         if len(runs) >= 2:
             (l1, r1), (l2, r2) = list(runs.items())[:2]

@@ -125,7 +125,7 @@ class Design:
     length_ratio_min: float = _spec(5.0, lo=0.0, lo_open=True, hi=1e4, doc="L / a")
     length_ratio_max: float = _spec(5.0, lo=0.0, lo_open=True, hi=1e4)
     min_strip_moment_Nm: float = _spec(0.0, lo=0.0, hi=1.0, doc="0: no moment constraint")
-    max_iterations: int = _spec(6, lo=1, hi=10000)
+    max_iterations: int = _spec(15, lo=1, hi=10000, doc="L-BFGS-B / adam iterations per n (and outer iteration)")
     outer_iterations: int = _spec(3, lo=1, hi=100)
     learning_rate: float = _spec(0.05, lo=0.0, lo_open=True, hi=10.0, doc="adam")
     section_refinement: int = _spec(1, lo=1, hi=8, doc="reduced-model section level")
