@@ -54,3 +54,18 @@ def test_optimise_tiny_run_writes_results(tmp_path):
     # a rerun on the same folder resumes from the checkpoint: nothing is recomputed
     assert main(argv) == 0
     assert json.loads((out / "best.json").read_text())["objective"] == best["objective"]
+
+
+def test_sweep_writes_a_row_per_design(tmp_path):
+    import csv
+
+    out = tmp_path / "sweep"
+    assert main(["sweep", "--out", str(out), "--set", "sweep.strip_aspect=[0.9, 1.0]"]) == 0
+    rows = list(csv.DictReader(open(out / "sweep.csv")))
+    assert [float(r["strip_aspect"]) for r in rows] == [0.9, 1.0]
+    assert all(r["converged"] == "True" and r["message"] == "" for r in rows)
+    tw = [float(r["twist_rad"]) for r in rows]
+    assert all(t > 0.5 for t in tw)                    # past the bifurcation at 320 K, chirality's sign
+    # the paper square's reduced twist at 320 K (the optimiser's start value, same section level)
+    assert tw[1] == pytest.approx(3.176535528586, rel=1e-8)
+    assert json.loads((out / "sweep.json").read_text())["model"] == "reduced"

@@ -17,7 +17,7 @@ from twistopt.config import ConfigError
 from twistopt.io.files import prepare_output_dir, write_csv_atomic, write_json_atomic
 
 KEYS = ("polygon", "edge_um", "strip_aspect", "strip_fraction", "length_mm")
-COLUMNS = KEYS + ("twist_rad", "twist_rate_rad_per_m", "strip_moment_Nm")
+COLUMNS = KEYS + ("twist_rad", "twist_rate_rad_per_m", "strip_moment_Nm", "converged", "message")
 
 
 def grid(cfg):
@@ -54,7 +54,7 @@ def run(args) -> int:
     material, rs = reduced_inputs(cfg)
     g, T, pH = cfg.geometry, cfg.load.T_end_K, cfg.load.ph
     off = g.offset_um * 1e-6
-    models, warm, rows = {}, {}, []
+    models, warm, rows, failed = {}, {}, [], []
     for p in pts:
         n = p["polygon"]
         if n not in models:
@@ -74,22 +74,34 @@ def run(args) -> int:
                     break
                 except RuntimeError:
                     x = None
+        message = ""
         if x is None:
             try:
                 x = twisted_state(am, d, material, T, pH)
             except RuntimeError:      # no direct minimiser: walk the heating ramp of this design
-                x = R.solve_ramp(am, R.as_design(d), material, pH, np.array([cfg.load.T_reference_K, T])).x
-        warm[n] = (np.asarray(x), d)
-        s = R.observe(am, x, q)
-        row = [p[k] for k in KEYS] + [float(R.twist_angle(am, s.tau, d)), float(s.tau), float(s.strip_moment[0])]
+                try:
+                    x = R.solve_ramp(am, R.as_design(d), material, pH, np.array([cfg.load.T_reference_K, T])).x
+                except RuntimeError as err:       # this point failed: say so, keep sweeping
+                    message = str(err).splitlines()[0]
+                    failed.append(p)
+        if x is None:
+            row = [p[k] for k in KEYS] + ["", "", "", False, message]
+        else:
+            warm[n] = (np.asarray(x), d)
+            s = R.observe(am, x, q)
+            row = [p[k] for k in KEYS] + [float(R.twist_angle(am, s.tau, d)), float(s.tau),
+                                          float(s.strip_moment[0]), True, ""]
         rows.append(row)
-        progress("  ".join(f"{k} = {v:g}" for k, v in zip(COLUMNS, row)))
+        progress("  ".join(f"{k} = {v}" for k, v in zip(COLUMNS, row)))
         write_csv_atomic(out / "sweep.csv", COLUMNS, rows)          # rewritten as it goes
     write_json_atomic(out / "sweep.json", dict(model="reduced", T_K=T, ph=pH, swept=swept, columns=COLUMNS,
                                                rows=rows, config=cfg.to_dict()))
     if cfg.output.plot:
         plot_sweep(out / "sweep.png", swept, rows)
     print(f"{len(rows)} designs (reduced model, T = {T:g} K) -> {out / 'sweep.csv'}")
+    if failed:
+        raise FloatingPointError(f"sweep: {len(failed)} of {len(rows)} designs failed (converged = false in "
+                                 f"sweep.csv, with the solver's message)")
     return 0
 
 
@@ -98,7 +110,9 @@ def plot_sweep(path, swept, rows):
     from twistopt.io.plots import _pyplot
 
     plt = _pyplot()
-    arr = np.asarray(rows, dtype=float)
+    arr = np.asarray([r[:len(KEYS) + 3] for r in rows if r[COLUMNS.index("converged")]], dtype=float)
+    if not arr.size:
+        return
     tw = arr[:, COLUMNS.index("twist_rad")]
     fig, ax = plt.subplots(figsize=(4.5, 3.4))
     if len(swept) == 2:

@@ -253,14 +253,21 @@ def solve_ramp(am: ActuatorReduced, design, material=MaterialVector(), pH=2.0, t
     q = section_load(am, design, material, T[0], pH)
     rows.append(observe(am, x, q)), its.append(0), negs.append(0)
     for T_a, T_b in zip(T[:-1], T[1:]):
-        try:
-            path = stepping.load_path(prob, am.model.solver, x, float(T_a), float(T_b),
-                                      step=min(step, abs(T_b - T_a)), min_step=min_step,
-                                      max_step=max_step, force_scale=1.0, newton_options=opts)
-        except stepping.SolveFailure as err:
+        path = None
+        # fast attempt first; a segment that fails is walked again with NEWTON_OPTIONS' full budget
+        for budget in dict.fromkeys((opts["max_iter"], max(opts["max_iter"], NEWTON_OPTIONS["max_iter"]))):
+            try:
+                path = stepping.load_path(prob, am.model.solver, x, float(T_a), float(T_b),
+                                          step=min(step, abs(T_b - T_a)), min_step=min_step,
+                                          max_step=max_step, force_scale=1.0,
+                                          newton_options={**opts, "max_iter": budget})
+                break
+            except stepping.SolveFailure as err:
+                failure = err
+        if path is None:
             if on_failure == "raise":
-                raise
-            msg = str(err)
+                raise failure
+            msg = str(failure)
             break
         x = path.x
         nsteps += len(path.steps)
