@@ -328,8 +328,8 @@ def _mesh_section(studies) -> list:
     wall = sum(r["runtime_s"] for s in studies.values() if s for r in s["rows"])
     return ["## Mesh and what is not converged", "",
             f"- Study runs used {', '.join(map(str, dofs)) if dofs else 'no'} DOFs (linear hexahedra, refinement "
-            f"level(s) {', '.join(map(str, levels))}); total wall time of the study cases {wall:.0f} s on 2 shared, "
-            f"heavily loaded cores.",
+            f"level(s) {', '.join(map(str, levels))}); total wall time of the study cases {wall:.0f} s on 2 cores "
+            f"(other jobs sometimes ran at the same time: the times are upper bounds).",
             f"- The study runs used mu_e/NkT = {', '.join(f'{x:g}' for x in ratios) or 'n/a'} (the config default at run "
             "time), not the calibrated value above; rerun them once the default is updated.",
             "- None of the study numbers is mesh converged. NUMERICS.md 3: with linear hexahedra the twist converges "
