@@ -82,11 +82,10 @@ def test_full3d_failure_keeps_the_path_it_walked(tmp_path, capsys, monkeypatch):
     import twistopt.models.full3d as full3d
     from twistopt.solve import SolveFailure
 
-    def walk_then_fail(spec, T_start, T_end, *, on_step=None, **kwargs):
-        for T, tw in ((291.0, 0.01), (292.5, 0.03)):
-            on_step(T, None, dict(T=T, twist=tw, strip_moment=1e-12))
+    def walk_then_fail(spec, T_start, T_end, **kwargs):     # full3d.simulate's failure: the path it walked
+        path = [dict(T=T, twist=tw, strip_moment=1e-12) for T, tw in ((291.0, 0.01), (292.5, 0.03))]
         raise SolveFailure("load stepping failed at lam=292.5 -> 292.6: test", load=292.5, step=0.1,
-                           residual_history=[], tried=[])
+                           residual_history=[], tried=[], path=path)
 
     monkeypatch.setattr(full3d, "simulate", walk_then_fail)
     code = main(["simulate", "--set", "mesh.refinement=1", "--out", str(tmp_path)])

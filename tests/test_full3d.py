@@ -80,3 +80,36 @@ def test_path_warnings_flag_twist_reversal_and_coexistence():
     assert len(msgs) == 2
     assert "reversed" in msgs[0] and "296.0000" in msgs[0]
     assert "coexist" in msgs[1] and "4.50" in msgs[1]
+
+
+def test_a_failed_ramp_carries_the_path_it_walked(paper_square, monkeypatch):
+    # a failure of the stepping after three converged steps reaches the caller with the
+    # start state and those three steps, as a finished ramp's history would hold them
+    from twistopt.models import full3d
+    from twistopt.solve import SolveFailure, continuation
+
+    real = continuation.ramp
+
+    class Halt(Exception):
+        pass
+
+    def fail_after_three(problem, solver, x0, lam0, lam1, *, callback=None, **kwargs):
+        seen = []
+
+        def record(lam, x, res):
+            callback(lam, x, res)
+            seen.append(lam)
+            if len(seen) == 3:
+                raise Halt
+        try:
+            return real(problem, solver, x0, lam0, lam1, callback=record, **kwargs)
+        except Halt:
+            raise SolveFailure("test failure", load=seen[-1], step=0.1, residual_history=[], tried=[]) from None
+
+    model, res = paper_square
+    monkeypatch.setattr(continuation, "ramp", fail_after_three)
+    with pytest.raises(SolveFailure) as info:
+        full3d.run_ramp(model, 290.0, 300.0, step=2.5, max_step=5.0)
+    path = info.value.path
+    assert len(path) == 4 and [h["T"] for h in path] == [h["T"] for h in res.history[:4]]
+    assert [h["twist"] for h in path] == pytest.approx([h["twist"] for h in res.history[:4]], rel=1e-9, abs=1e-15)

@@ -90,9 +90,8 @@ def test_a_failed_case_is_kept_and_the_study_goes_on(tmp_path, monkeypatch):
 
     def flaky(spec, *args, on_step=None, **kwargs):
         if spec.length < 0.75e-3:         # the first case walks one step, then fails
-            on_step(291.0, None, dict(T=291.0, twist=0.01, strip_moment=1e-12))
             raise SolveFailure("load stepping failed at lam=291 -> 292: test", load=291.0, step=1.0,
-                               residual_history=[], tried=[])
+                               residual_history=[], tried=[], path=[dict(T=291.0, twist=0.01, strip_moment=1e-12)])
         return real(spec, *args, on_step=on_step, **kwargs)
 
     monkeypatch.setattr(full3d, "simulate", flaky)

@@ -147,13 +147,6 @@ def run(args) -> int:
         from twistopt.models.full3d_gradient import StateTracker
 
         on_step = tracker = StateTracker(on_step)
-    reached: list = []          # every converged step, so that a failure keeps the path it walked
-    inner_step = on_step
-
-    def on_step(T, u, o):
-        reached.append(o)
-        if inner_step is not None:
-            inner_step(T, u, o)
     try:
         res = simulate(spec, cfg.load.T_start_K, cfg.load.T_end_K, block_at=cfg.load.block_at_rad,
                        linear=s.linear, progress=progress, on_step=on_step, step=s.step_K,
@@ -161,6 +154,7 @@ def run(args) -> int:
     except SolveFailure as fail:
         if writer is not None:
             writer.__exit__(RuntimeError, fail, None)
+        reached = fail.path or []        # the path walked up to the failure
         if reached:
             write_history(out / "history.csv", reached)
         write_json_atomic(out / "result.json", dict(converged=False, message=str(fail), model="full3d",

@@ -32,7 +32,7 @@ from twistopt.mesh.actuator import (ELASTOMER, GEL, ActuatorTopology, build_topo
 from twistopt.mesh.export import cell_deformation_gradient
 from twistopt.mesh.quality import check_edge_ratio
 from twistopt.models import observables as obs
-from twistopt.solve import analyse, continuation, equilibrium_problem
+from twistopt.solve import SolveFailure, analyse, continuation, equilibrium_problem
 from twistopt.swelling import reference_stretch
 from twistopt.tensor import det3
 
@@ -260,7 +260,8 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
     stop_when(obs) -> True ends the ramp after that step (scene-aware early stop).
     snap_iterations: Newton budget of one snap's energy minimisation (the square at L/a = 10,
     refinement 1, needs 730 at 308.19 K; 300 failed there).
-    A SolveFailure from the stepping propagates with its diagnostics.
+    A SolveFailure from the stepping propagates with its diagnostics and, in its ``path``,
+    the history recorded up to the failure.
     """
     system, X = model.system, model.X
     part = system.partition
@@ -325,6 +326,9 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
         x, timings = ramp_res.x, ramp_res.timings
     except _Stop:
         x, timings, msg = state["stop_x"], {}, "stopped: requested end point reached"
+    except SolveFailure as fail:      # keep the path walked (the same records as a finished ramp's)
+        fail.path = history
+        raise
     x_final = x
     u = np.asarray(system.displacement(jnp.asarray(x_final), u_p))
     its = int(sum(h["newton_iterations"] for h in history))
@@ -351,9 +355,13 @@ def simulate(spec: ActuatorSpec, T_start: float, T_end: float, *, block_at: Opti
         bmodel = build_full3d(spec, linear=linear, resolution=resolution, blocked=True)
         part = bmodel.system.partition
         u_flat = first.u.reshape(-1)
-        second = run_ramp(bmodel, history[-1]["T"], T_end, progress=progress, on_step=on_step,
-                          x0=u_flat[part.free], twist0=history[-1]["twist"], u_p=u_flat[part.prescribed],
-                          **ramp_options)
+        try:
+            second = run_ramp(bmodel, history[-1]["T"], T_end, progress=progress, on_step=on_step,
+                              x0=u_flat[part.free], twist0=history[-1]["twist"], u_p=u_flat[part.prescribed],
+                              **ramp_options)
+        except SolveFailure as fail:  # the free part of the path belongs to it too
+            fail.path = history + fail.path[1:]
+            raise
         history += second.history[1:]
         snaps += second.snaps
         its += second.newton_iterations

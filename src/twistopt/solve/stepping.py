@@ -34,12 +34,15 @@ PREDICTORS = ("quadratic", "tangent", "secant", "none")
 
 
 class SolveFailure(RuntimeError):
-    """Load stepping gave up.  Carries load, step, residual_history, tried."""
+    """Load stepping gave up.  Carries load, step, residual_history, tried, and path: the
+    converged states a model recorded along its ramp before the failure (a list of the
+    model's observables; set by the model that records them, None here)."""
 
-    def __init__(self, message, *, load, step, residual_history, tried):
+    def __init__(self, message, *, load, step, residual_history, tried, path=None):
         super().__init__(message)
         self.load, self.step = load, step
         self.residual_history, self.tried = residual_history, tried
+        self.path = path
 
 
 class EquilibriumProblem(NamedTuple):

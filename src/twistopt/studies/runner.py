@@ -160,19 +160,15 @@ def run_case(case: Case, case_dir: Path, snapshots=(), progress: Optional[Callab
     on_step, written = _snapshot_writer(case_dir, spec, snapshots)
     s = cfg.solver
     t0 = time.perf_counter()
-    walked: list = []
-
-    def step(T, u, o):
-        walked.append(o)
-        on_step(T, u, o)
     try:
         res = simulate(spec, cfg.load.T_start_K, cfg.load.T_end_K, block_at=cfg.load.block_at_rad,
-                       linear=s.linear, progress=progress, on_step=step, step=s.step_K,
+                       linear=s.linear, progress=progress, on_step=on_step, step=s.step_K,
                        min_step=s.min_step_K, max_step=s.max_step_K, rtol=s.rtol, max_newton=s.max_newton)
     except SolveFailure as fail:
         # Keep the path this case walked and say where it stopped; the study goes on.
         from twistopt.io.files import write_json_atomic
 
+        walked = fail.path or []
         result = summarise(cfg, walked, model_kind="full3d", dofs=None, elements=None,
                            runtime_s=time.perf_counter() - t0, newton_iterations=None, converged=False,
                            message=f"FAILED at T = {walked[-1]['T'] if walked else cfg.load.T_start_K:.4f} K: "
