@@ -47,7 +47,7 @@ def run(args) -> int:
     swept, pts = grid(cfg)
     out = prepare_output_dir(args.out)
     from twistopt.commands.optimise import reduced_inputs
-    from twistopt.design.objectives import twisted_state
+    from twistopt.design.objectives import branch_state
     from twistopt.mesh import actuator
     from twistopt.models import reduced as R
 
@@ -77,13 +77,10 @@ def run(args) -> int:
         message = ""
         if x is None:
             try:
-                x = twisted_state(am, d, material, T, pH)
-            except RuntimeError:      # no direct minimiser: walk the heating ramp of this design
-                try:
-                    x = R.solve_ramp(am, R.as_design(d), material, pH, np.array([cfg.load.T_reference_K, T])).x
-                except RuntimeError as err:       # this point failed: say so, keep sweeping
-                    message = str(err).splitlines()[0]
-                    failed.append(p)
+                x = branch_state(am, d, material, pH, [cfg.load.T_reference_K, T])
+            except RuntimeError as err:       # this point failed: say so, keep sweeping
+                message = str(err).splitlines()[0]
+                failed.append(p)
         if x is None:
             row = [p[k] for k in KEYS] + ["", "", "", False, message]
         else:

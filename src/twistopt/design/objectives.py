@@ -59,6 +59,19 @@ def twisted_state(am, d, material, T: float, pH: float) -> np.ndarray:
     return np.asarray(res.x)
 
 
+def branch_state(am, d, material, pH: float, temperatures) -> np.ndarray:
+    """A state on the twisted branch at temperatures[-1] with no warm start: the direct
+    minimiser (`twisted_state`) when the ramp is just [T0, T_end], else (or if that fails)
+    the heating ramp over temperatures.  Raises RuntimeError if the ramp fails too."""
+    temperatures = np.asarray(temperatures, dtype=np.float64)
+    if temperatures.size == 2:
+        try:
+            return twisted_state(am, d, material, float(temperatures[-1]), pH)
+        except RuntimeError:
+            pass        # fall back to walking the ramp
+    return R.solve_ramp(am, R.as_design(d), R.as_material(material), pH, temperatures).x
+
+
 class ReducedEvaluator:
     """Reduced-model evaluator of one polygon count n over a DesignSpace."""
     model_kind = "reduced"
@@ -115,13 +128,7 @@ class ReducedEvaluator:
     def _ramp(self, d):
         """A state on the twisted branch at T_end for design d (no warm start available)."""
         self.ramps += 1
-        if self.temperatures.size == 2:
-            try:
-                return twisted_state(self.am, d, self.material, self.T_end, self.pH)
-            except RuntimeError:
-                pass        # fall back to walking the ramp
-        res = R.solve_ramp(self.am, R.as_design(d), R.as_material(self.material), self.pH, self.temperatures)
-        return res.x
+        return branch_state(self.am, d, self.material, self.pH, self.temperatures)
 
     def evaluate(self, z, update_warm: bool = True) -> Evaluation:
         from twistopt.design.gradients import state_sensitivities

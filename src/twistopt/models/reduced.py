@@ -171,13 +171,14 @@ def twist_angle(am: ActuatorReduced, tau, design):
     return tau * (design.length - lc * design.edge)
 
 
-def _problem(am: ActuatorReduced, design, material, pH):
+def _problem(am: ActuatorReduced, load):
+    """The model's compiled functions as an equilibrium problem in the parameter of load(lam) -> Load."""
     m, A = am.model, am.model.args
     return stepping.equilibrium_problem(
         lambda x, q: m.fns["energy_with_floor"](x, q, A),
         lambda x, q: m.fns["residual"](x, q, A),
         lambda x, q: m.fns["residual_and_tangent"](x, q, A),
-        lambda T: section_load(am, design, material, T, pH),
+        load,
         lambda x, q, dq: m.fns["linearised_residual"](x, q, dq, A))
 
 
@@ -242,7 +243,7 @@ def solve_ramp(am: ActuatorReduced, design, material=MaterialVector(), pH=2.0, t
         raise ValueError(f"temperatures must be a 1-D array starting at T0 = {am.settings.T0} K, "
                          f"got {T[:3]}...")
     design = as_design(design)
-    prob = _problem(am, design, material, pH)
+    prob = _problem(am, lambda T_: section_load(am, design, material, T_, pH))
     # A step's Newton gets RAMP_STEP_ITERATIONS: converged steps take 1-5 iterations, while
     # near the gel transition most failing attempts wander for all of them before the step
     # is cut (measured: 95 % of a triangle ramp's iterations were such failures at 40).
@@ -255,7 +256,7 @@ def solve_ramp(am: ActuatorReduced, design, material=MaterialVector(), pH=2.0, t
     for T_a, T_b in zip(T[:-1], T[1:]):
         path = None
         # fast attempt first; a segment that fails is walked again with NEWTON_OPTIONS' full budget
-        for budget in dict.fromkeys((opts["max_iter"], max(opts["max_iter"], NEWTON_OPTIONS["max_iter"]))):
+        for budget in sorted({opts["max_iter"], max(opts["max_iter"], NEWTON_OPTIONS["max_iter"])}):
             try:
                 path = stepping.load_path(prob, am.model.solver, x, float(T_a), float(T_b),
                                           step=min(step, abs(T_b - T_a)), min_step=min_step,
@@ -306,13 +307,8 @@ def design_path(am: ActuatorReduced, x0, design0, design1, material, T, pH, *, s
     `stepping.SolveFailure` / RuntimeError if the path cannot be followed."""
     d0 = np.asarray(as_design_vector(design0), dtype=np.float64)
     d1 = np.asarray(as_design_vector(design1), dtype=np.float64)
-    m, A = am.model, am.model.args
-    prob = stepping.equilibrium_problem(
-        lambda x, q: m.fns["energy_with_floor"](x, q, A),
-        lambda x, q: m.fns["residual"](x, q, A),
-        lambda x, q: m.fns["residual_and_tangent"](x, q, A),
-        lambda s_: section_load(am, d0 + s_ * (d1 - d0), material, T, pH),
-        lambda x, q, dq: m.fns["linearised_residual"](x, q, dq, A))
+    m = am.model
+    prob = _problem(am, lambda s_: section_load(am, d0 + s_ * (d1 - d0), material, T, pH))
     opts = {**NEWTON_OPTIONS, "max_iter": RAMP_STEP_ITERATIONS}
     opts.pop("force_scale", None)
     path = stepping.load_path(prob, m.solver, np.asarray(x0, dtype=np.float64), 0.0, 1.0, step=step,
