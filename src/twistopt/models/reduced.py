@@ -24,7 +24,6 @@ from __future__ import annotations
 from typing import Any, NamedTuple, Optional, Sequence
 
 import numpy as np
-import jax
 import jax.numpy as jnp
 
 from twistopt import swelling
@@ -329,7 +328,6 @@ def _tangent_matrix(am: ActuatorReduced, x, q):
     m = am.model
     _, data = m.fns["residual_and_tangent"](jnp.asarray(x), q, m.args)
     n = m.nfree
-    rows = np.repeat(np.arange(n), np.diff(m.indptr))
     U = sp.csr_matrix((np.asarray(data), m.indices, m.indptr), shape=(n, n))
     return U + sp.triu(U, 1).T
 
