@@ -70,8 +70,7 @@ def verify_full3d(cfg, n, d, out):
     the twist there) instead of holding the optimisation's answer hostage to the 3-D
     model's slow passage through the gel transition."""
     from twistopt.mesh.export import actuator_fields, write_vtu
-    from twistopt.mesh.quality import check_edge_ratio
-    from twistopt.models.full3d import build_full3d, path_warnings, run_ramp, spec_from_config
+    from twistopt.models.full3d import simulate, spec_from_config
     from twistopt.solve import SolveFailure
 
     d = [float(v) for v in d]
@@ -83,29 +82,27 @@ def verify_full3d(cfg, n, d, out):
     budget = float(ds.verify_budget_s)
     over = (lambda o: time.perf_counter() - t0 > budget) if budget > 0 else None
     try:
-        model = build_full3d(spec, linear=s.linear)
-        check_edge_ratio(model.X, model.topology.cells, "optimise verification (full3d)")
-        res = run_ramp(model, cfg.load.T_start_K, cfg.load.T_end_K, step=s.step_K, min_step=s.min_step_K,
-                       max_step=s.max_step_K, rtol=s.rtol, max_newton=s.max_newton, progress=progress,
-                       stop_when=over)
+        res = simulate(spec, cfg.load.T_start_K, cfg.load.T_end_K, linear=s.linear, progress=progress,
+                       step=s.step_K, min_step=s.min_step_K, max_step=s.max_step_K, rtol=s.rtol,
+                       max_newton=s.max_newton, stop_when=over)
     except (SolveFailure, ValueError) as fail:
         return dict(model="full3d", converged=False, reached_T_end=False, message=str(fail).splitlines()[0],
                     refinement=ds.verify_refinement, runtime_s=time.perf_counter() - t0)
-    hist = res.history
+    model, hist = res["model"], res["history"]
     tw = np.array([h["twist"] for h in hist])
     sm = np.array([h["strip_moment"] for h in hist])
     reached = abs(hist[-1]["T"] - cfg.load.T_end_K) < 1e-9
-    message = res.message if reached else (f"stopped at T = {hist[-1]['T']:.4f} K after the verification budget of "
+    message = res["message"] if reached else (f"stopped at T = {hist[-1]['T']:.4f} K after the verification budget of "
                                            f"{budget:g} s (design.verify_budget_s)")
     X = np.asarray(model.X)
     cells = np.asarray(model.topology.cells)
-    pd, cd = actuator_fields(X, X + res.u, cells, np.asarray(model.topology.phase))
+    pd, cd = actuator_fields(X, X + res["u"], cells, np.asarray(model.topology.phase))
     write_vtu(out / "best.vtu", X, cells, pd, cd)
     return dict(model="full3d", converged=True, reached_T_end=bool(reached), T_reached_K=float(hist[-1]["T"]),
                 message=message, refinement=ds.verify_refinement, dofs=model.dofs,
                 final_twist_rad=float(tw[-1]), max_twist_rad=float(tw[np.argmax(np.abs(tw))]),
                 final_strip_moment_Nm=float(sm[-1]), max_strip_moment_Nm=float(sm[np.argmax(np.abs(sm))]),
-                snaps=res.snaps, warnings=path_warnings(hist), runtime_s=time.perf_counter() - t0,
+                snaps=res["snaps"], warnings=res["warnings"], runtime_s=time.perf_counter() - t0,
                 fields="best.vtu")
 
 

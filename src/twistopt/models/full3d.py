@@ -339,12 +339,17 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
 def simulate(spec: ActuatorSpec, T_start: float, T_end: float, *, block_at: Optional[float] = None,
              linear: str = "auto", progress=None, on_step=None, resolution=None, **ramp_options) -> dict:
     """The whole 3-D scene: free ramp, or free until the twist reaches ``block_at`` [rad]
-    and then the end held fixed up to T_end. Returns plain data (SI)."""
+    and then the end held fixed up to T_end. Returns plain data (SI).
+
+    ramp_options may hold a ``stop_when(obs)`` (e.g. a wall-clock budget) for the free case;
+    with block_at the stop is the blocking itself."""
     t0 = time.perf_counter()
     model = build_full3d(spec, linear=linear, resolution=resolution)
     check_edge_ratio(model.X, model.topology.cells, "simulate (full3d)")
-    stop = None
+    stop = ramp_options.pop("stop_when", None)
     if block_at is not None:
+        if stop is not None:
+            raise ValueError("simulate: stop_when and block_at exclude each other")
         stop = lambda o: abs(o["twist"]) >= block_at  # noqa: E731
     first = run_ramp(model, T_start, T_end, progress=progress, on_step=on_step, stop_when=stop,
                      **ramp_options)
