@@ -28,7 +28,6 @@ import os
 os.environ.setdefault("TWISTOPT_COMPILATION_CACHE", "off")   # reported times include compilation
 
 import argparse
-import dataclasses
 import json
 import math
 import time
@@ -39,56 +38,10 @@ import numpy as np
 import twistopt  # noqa: F401  (float64)
 
 T_OBS = 300.0
+T_PRE = 306.0     # full mode: still before the limit point near 307.4 K (NUMERICS.md 1)
 
 
-# ----------------------------------------------------------------------------- Richardson
-
-def observed_rate(q, h, lo=0.2, hi=8.0):
-    """Observed convergence rate p from three values q [3] at sizes h [3] (h1 > h2 > h3); None if
-    the data bracket no rate in [lo, hi]."""
-    q1, q2, q3 = q
-    h1, h2, h3 = h
-    if q2 == q3 or q1 == q2:
-        return None
-    target = (q1 - q2) / (q2 - q3)
-
-    def f(p):
-        return (h1 ** p - h2 ** p) / (h2 ** p - h3 ** p) - target
-
-    a, b = lo, hi
-    fa, fb = f(a), f(b)
-    if not (np.isfinite(fa) and np.isfinite(fb)) or fa * fb > 0:
-        return None
-    for _ in range(200):
-        m = 0.5 * (a + b)
-        fm = f(m)
-        if fa * fm <= 0:
-            b, fb = m, fm
-        else:
-            a, fa = m, fm
-    return 0.5 * (a + b)
-
-
-def richardson(q, h):
-    """dict(value, rate, rate_assumed, error_bar) from the three finest (q, h)."""
-    q, h = np.asarray(q, float)[-3:], np.asarray(h, float)[-3:]
-    p = observed_rate(q, h)
-    assumed = p is None
-    p = 2.0 if assumed else p
-    r = h[1] / h[2]
-    ext = q[2] + (q[2] - q[1]) / (r ** p - 1.0)
-    return dict(value=float(ext), rate=float(p), rate_assumed=assumed, error_bar=float(abs(ext - q[2])))
-
-
-def pareto(points):
-    """Indices of the non-dominated (time, error) points, by increasing time."""
-    order = sorted(range(len(points)), key=lambda i: (points[i][0], points[i][1]))
-    front, best = [], math.inf
-    for i in order:
-        if points[i][1] < best:
-            front.append(i)
-            best = points[i][1]
-    return front
+from twistopt.convergence import pareto, richardson  # noqa: E402
 
 
 # ----------------------------------------------------------------------------- runs
@@ -102,32 +55,61 @@ def _spec(quick):
 
 
 def run_full3d(level, max_step, quick, warm):
+    from twistopt.config import Solver
     from twistopt.mesh.actuator import MeshResolution, mesh_resolution
     from twistopt.models.full3d import build_full3d, run_ramp
 
     spec = _spec(quick)
     res = MeshResolution(level, level, 2, level, 4 * level) if quick else mesh_resolution(level)
     T_end = T_OBS if quick else 320.0
+    s = Solver()                           # the settings `twistopt simulate` uses by default
+    opts = dict(step=min(s.step_K, max_step), max_step=max_step, min_step=s.min_step_K, rtol=s.rtol,
+                max_newton=s.max_newton)
+    from twistopt.solve import SolveFailure
+
     t0 = time.perf_counter()
     model = build_full3d(spec, resolution=res)
-    r = run_ramp(model, 290.0, T_end, step=min(1.0, max_step), max_step=max_step)
-    first = time.perf_counter() - t0
-    seconds = first
-    if warm:
-        t1 = time.perf_counter()
-        r = run_ramp(model, 290.0, T_end, step=min(1.0, max_step), max_step=max_step)
-        seconds = time.perf_counter() - t1
-    hist = r.history
+    try:
+        r = run_ramp(model, 290.0, T_end, **opts)
+        first = seconds = time.perf_counter() - t0
+        if warm:
+            t1 = time.perf_counter()
+            r = run_ramp(model, 290.0, T_end, **opts)
+            seconds = time.perf_counter() - t1
+        hist, message, newton, snaps = r.history, r.message, r.newton_iterations, r.snaps
+    except SolveFailure as fail:           # kept: the path walked and why it stopped
+        first = seconds = time.perf_counter() - t0
+        r, hist, message, newton, snaps = None, fail.path or [], str(fail).splitlines()[0], None, []
     T = np.array([h["T"] for h in hist])
     tw = np.array([h["twist"] for h in hist])
     sm = np.array([h["strip_moment"] for h in hist])
+    reached = float(T[-1]) if T.size else 290.0
+
+    def at(Tq, q):                         # None where the ramp did not get there
+        return float(np.interp(Tq, T, q)) if reached >= Tq else None
+
     out = dict(model="full3d", level=level, max_step_K=max_step, dofs=model.dofs, seconds=seconds,
-               first_call_s=first, newton=r.newton_iterations,
-               twist_obs=float(np.interp(T_OBS, T, tw)), moment_obs=float(np.interp(T_OBS, T, sm)),
+               first_call_s=first, newton=newton, converged=r is not None, message=message, T_reached=reached,
+               twist_obs=at(T_OBS, tw), moment_obs=at(T_OBS, sm),
                obs_interpolated=bool(not np.any(np.isclose(T, T_OBS))))
     if not quick:
-        out["max_twist"] = float(tw[np.argmax(np.abs(tw))])
-        out["snaps"] = [dict(s) for s in r.snaps]
+        done = r is not None
+        out["max_twist"] = float(tw[np.argmax(np.abs(tw))]) if done else None
+        out["twist_pre"], out["moment_pre"] = at(T_PRE, tw), at(T_PRE, sm)
+        out["twist_end"] = float(tw[-1]) if done else None
+        out["moment_end"] = float(sm[-1]) if done else None
+        out["history"] = dict(T=T.tolist(), twist=tw.tolist(), strip_moment=sm.tolist())
+        out["snaps"] = [dict(s) for s in snaps]
+        if r is None:
+            return out
+        # issue 3's per-level costs, timed warm at the ramp's end state (scaling.py's timer)
+        import jax.numpy as jnp
+        from scaling import _time_system
+        u_p = jnp.zeros(model.system.partition.n_prescribed)
+        c = _time_system(model.system, model.X, u_p, model.mats(model.materials(T_end)), r.x_free, 3)
+        out.update(elements=model.elements, assembly_s=c["assembly"],
+                   assembly_elements_per_s=model.elements / c["assembly"], factor_s=c.get("pardiso", c["scipy"]),
+                   negative_eigenvalues_end=c.get("negative_eigenvalues"))
     return out
 
 
@@ -157,14 +139,16 @@ def run_reduced(level, max_step, quick, warm):
     return out
 
 
-def analyse(rows, observables):
-    """Per observable: Richardson reference from the max_step ladder's finest-step levels, errors."""
+def analyse(rows, observables, ladder_step=None):
+    """Per observable: Richardson reference from the mesh ladder (run at ladder_step, default the
+    finest step), errors of every row against it."""
     out = {}
     levels = sorted({r["level"] for r in rows})
-    finest_step = min(r["max_step_K"] for r in rows)
+    ladder_step = min(r["max_step_K"] for r in rows) if ladder_step is None else ladder_step
     for key in observables:
-        base = {r["level"]: r[key] for r in rows if r["max_step_K"] == finest_step}
+        base = {r["level"]: r[key] for r in rows if r["max_step_K"] == ladder_step and r.get(key) is not None}
         if len(levels) < 3 or any(l not in base for l in levels[-3:]):
+            out[key] = dict(missing=True, note="a level of the mesh ladder did not reach this observable")
             continue
         q = [base[l] for l in levels[-3:]]
         if max(abs(v) for v in q) == 0.0:
@@ -172,7 +156,8 @@ def analyse(rows, observables):
                             note="identically zero on every level (untwisted branch): no error to measure")
             continue
         rich = richardson(q, [1.0 / l for l in levels[-3:]])
-        errs = [abs(r[key] - rich["value"]) / abs(rich["value"]) for r in rows]
+        errs = [abs(r[key] - rich["value"]) / abs(rich["value"]) if r.get(key) is not None else math.inf
+                for r in rows]
         pts = [(r["seconds"], e) for r, e in zip(rows, errs)]
         front = pareto(pts)
 
@@ -189,7 +174,9 @@ def analyse(rows, observables):
 
 
 def table(rows, analysis, model):
-    keys = [k for k in ("twist_obs", "moment_obs", "stretch_obs", "max_twist") if k in rows[0]]
+    keys = [k for k in ("twist_obs", "moment_obs", "stretch_obs", "twist_pre", "moment_pre", "max_twist", "twist_end",
+                      "moment_end")
+            if k in rows[0]]
     head = "| level | max_step [K] | DOFs | time [s] | Newton | " + " | ".join(
         f"{k} | err" for k in keys) + " |"
     lines = [f"**{model}**", "", head, "|" + "---|" * (5 + 2 * len(keys))]
@@ -198,15 +185,26 @@ def table(rows, analysis, model):
         for k in keys:
             a = analysis.get(k)
             err = "-" if a is None or "errors" not in a else f"{a['errors'][i]:.2e}"
-            cells.append(f"{r[k]:.6e} | {err}")
+            cells.append(("-" if r[k] is None else f"{r[k]:.6e}") + f" | {err}")
         lines.append(f"| {r['level']} | {r['max_step_K']:g} | {r['dofs']} | {r['seconds']:.1f} | {r['newton']} | "
                      + " | ".join(cells) + " |")
     lines.append("")
+    if "assembly_s" in rows[0] or any("assembly_s" in r for r in rows):
+        lines += ["Per level (warm, at the ramp's end state): elements, assembly of residual + tangent, PARDISO "
+                  "numeric factorisation; the ramp's Newton iterations, snaps and where it stopped.", "",
+                  "| level | max_step [K] | DOFs | elements | assembly [s] | elements/s | factor [s] | Newton | snaps "
+                  "| reached [K] |", "|---|---|---|---|---|---|---|---|---|---|"]
+        for r in rows:
+            c = (f"{r['elements']} | {r['assembly_s']:.3f} | {r['assembly_elements_per_s']:.3g} | {r['factor_s']:.3f}"
+                 if "assembly_s" in r else "- | - | - | -")
+            lines.append(f"| {r['level']} | {r['max_step_K']:g} | {r['dofs']} | {c} | {r['newton']} | "
+                         f"{len(r.get('snaps', []))} | {r.get('T_reached', float('nan')):.2f} |")
+        lines.append("")
     for k in keys:
         a = analysis.get(k)
         if a is None:
             continue
-        if a.get("degenerate"):
+        if a.get("degenerate") or a.get("missing"):
             lines.append(f"- {k}: {a['note']}")
             continue
         rate = f"{a['rate']:.2f}" + (" (ASSUMED: the data bracket no rate)" if a["rate_assumed"] else " (observed)")
@@ -251,27 +249,48 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--out", default="benchmarks/out/error_vs_time")
     ap.add_argument("--models", nargs="+", default=["full3d", "reduced"], choices=["full3d", "reduced"])
+    ap.add_argument("--levels", nargs="+", type=int, help="mesh ladder (default 2 3 4 quick, 1 2 3 full)")
+    ap.add_argument("--steps", nargs="+", type=float,
+                    help="max_step_K ladder; the mesh ladder runs at the LAST (default 10 5 2.5 quick, 2 1 0.5 full)")
+    ap.add_argument("--step-level", type=int, help="level of the step ladder (default: the middle level)")
+    ap.add_argument("--warm", action="store_true", help="time a second run on the built model")
+    ap.add_argument("--reuse", action="store_true",
+                    help="keep rows already in OUT/rows.jsonl (an interrupted ladder resumes)")
     a = ap.parse_args(argv)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    levels = [2, 3, 4] if a.quick else [1, 2, 3]
-    steps = [10.0, 5.0, 2.5] if a.quick else [2.0, 1.0, 0.5]
-    warm = not a.quick
+    levels = a.levels or ([2, 3, 4] if a.quick else [1, 2, 3])
+    steps = a.steps or ([10.0, 5.0, 2.5] if a.quick else [2.0, 1.0, 0.5])
+    step_level = a.step_level or levels[len(levels) // 2]
+    rows_file = out / "rows.jsonl"
+    done = {}
+    if a.reuse and rows_file.exists():
+        for line in rows_file.read_text().splitlines():
+            r = json.loads(line)
+            done[(r["model"], r["level"], r["max_step_K"])] = r
+    elif rows_file.exists():
+        rows_file.unlink()
     load0 = os.getloadavg()[0]
     report = dict(quick=a.quick, load_average_start=load0, T_obs=T_OBS, models={})
     texts = []
     for model in a.models:
         run = run_full3d if model == "full3d" else run_reduced
+        plan = [(lv, steps[-1]) for lv in levels] + [(step_level, st) for st in steps[:-1]]
         rows = []
-        for lv in levels:                                  # mesh ladder at the finest step
-            rows.append(run(lv, steps[-1], a.quick, warm))
-            print(f"{model} level {lv} step {steps[-1]:g}: {rows[-1]}", flush=True)
-        for st in steps[:-1]:                              # step ladder on the middle level
-            rows.append(run(levels[1], st, a.quick, warm))
-            print(f"{model} level {levels[1]} step {st:g}: {rows[-1]}", flush=True)
+        for lv, st in plan:                                # mesh ladder at the finest step, then the step ladder
+            key = (model, lv, st)
+            if key not in done:
+                r = run(lv, st, a.quick, a.warm)
+                r["load_average"] = os.getloadavg()[0]
+                with rows_file.open("a") as f:             # one line per finished run: resumable
+                    f.write(json.dumps(r, default=float) + "\n")
+                done[key] = r
+            rows.append(done[key])
+            print(f"{model} level {lv} step {st:g}: {rows[-1]}", flush=True)
         obs = ["twist_obs", "moment_obs"] + (["stretch_obs"] if model == "reduced" else []) + \
-              ([] if a.quick else ["max_twist"])
-        an = analyse(rows, obs)
+              ([] if a.quick else ["max_twist"] + (["twist_pre", "moment_pre", "twist_end", "moment_end"]
+                                                if model == "full3d" else []))
+        an = analyse(rows, obs, steps[-1])
         report["models"][model] = dict(rows=rows, analysis=an)
         texts.append(table(rows, an, model))
         for k in obs:

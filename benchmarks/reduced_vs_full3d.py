@@ -1,7 +1,7 @@
 """The reduced model against the full 3-D model on one design at two lengths (issue 4).
 
     python benchmarks/reduced_vs_full3d.py [--polygon 4] [--refinement 1] [--lengths 5 10]
-                                          [--temperatures 310 315 320]
+                                          [--temperatures 310 315 320] [--axial 1]
 
 For the design a = 200 um, b = c = a/2 (default config) it runs the 3-D model (refinement l,
 clamped at z = 0) for each L/a and the reduced model on the same section mesh (level l), and
@@ -34,9 +34,10 @@ from twistopt.mesh import actuator
 from twistopt.models import reduced as R
 
 
-def run_3d(polygon, refinement, length_mm, out):
+def run_3d(polygon, refinement, length_mm, out, axial=1):
     cmd = [sys.executable, "-m", "twistopt", "simulate", "--out", str(out), "--set", f"geometry.polygon={polygon}",
-           "--set", f"mesh.refinement={refinement}", "--set", f"geometry.length_mm={length_mm}"]
+           "--set", f"mesh.refinement={refinement}", "--set", f"geometry.length_mm={length_mm}",
+           "--set", f"mesh.axial_refinement={axial}"]
     t0 = time.perf_counter()
     p = subprocess.run(cmd, capture_output=True, text=True)
     wall = time.perf_counter() - t0
@@ -66,6 +67,8 @@ def main(argv=None):
     ap.add_argument("--refinement", type=int, default=1)
     ap.add_argument("--lengths", type=float, nargs="+", default=[5.0, 10.0], help="L/a values")
     ap.add_argument("--temperatures", type=float, nargs="+", default=[310.0, 315.0, 320.0])
+    ap.add_argument("--axial", type=int, default=1,
+                    help="3-D mesh.axial_refinement (extra layers; the reduced model is exact along z)")
     a = ap.parse_args(argv)
     edge = 200e-6
     T_out = np.array(sorted(a.temperatures))
@@ -80,10 +83,10 @@ def main(argv=None):
     runs = {}
     with tempfile.TemporaryDirectory() as tmp:
         for la in a.lengths:
-            r = run_3d(a.polygon, a.refinement, la * edge * 1e3, Path(tmp) / f"L{la:g}")
+            r = run_3d(a.polygon, a.refinement, la * edge * 1e3, Path(tmp) / f"L{la:g}", a.axial)
             runs[la] = r
             res = r["result"]
-            print(f"3-D L/a = {la:g}: {res.get('dofs')} DOFs, {r['wall']:.1f} s, exit {r['rc']}, "
+            print(f"3-D L/a = {la:g} (axial x{a.axial}): {res.get('dofs')} DOFs, {r['wall']:.1f} s, exit {r['rc']}, "
                   f"converged {res.get('converged')}, reached {r['T'][-1]:.4f} K; warnings: {res.get('warnings')}; "
                   f"snaps: {len(res.get('snaps') or [])}; {res.get('message', '')[:300] if r['rc'] else ''}",
                   flush=True)

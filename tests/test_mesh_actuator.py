@@ -300,3 +300,22 @@ def test_axial_layers_follow_the_length():
     for bad in (0.0, -1.0, float("nan"), float("inf")):
         with pytest.raises(ValueError, match="length_ratio"):
             mesh_resolution(1, length_ratio=bad)
+
+
+def test_axial_refinement_multiplies_only_the_layer_count():
+    base = mesh_resolution(2, length_ratio=5.0)
+    fine = mesh_resolution(2, length_ratio=5.0, axial=3)
+    assert fine.nz == 3 * base.nz
+    assert fine._replace(nz=base.nz) == base
+    for bad in (0, -1, 1.5, True):
+        with pytest.raises(ValueError, match="axial"):
+            mesh_resolution(1, axial=bad)
+
+
+def test_axial_refinement_reaches_the_3d_mesh_from_the_config():
+    from twistopt.config import load_config
+    from twistopt.models.full3d import actuator_topology, spec_from_config
+
+    nz = [actuator_topology(spec_from_config(load_config(None, ["mesh.refinement=1", f"mesh.axial_refinement={k}"]))).nz
+          for k in (1, 2)]
+    assert nz[1] == 2 * nz[0]

@@ -91,3 +91,24 @@ def test_implicit_gradients_match_finite_differences(square):
                 fd = (float(out(*args_p, key)) - float(out(*args_m, key))) / (2 * h)
                 ref = max(abs(fd), 1e-6 * abs(float(out(d0, m0, key))) / max(abs(float(vec[i])), 1e-3))
                 assert abs(float(g[i]) - fd) <= 1e-4 * ref, (key, which, i, float(g[i]), fd)
+
+
+def test_ramp_snaps_past_the_collapse_whatever_the_step_floor():
+    """The untwisted square has a limit point near 308.6 K.  The ramp snaps past it (energy
+    minimisation at T + 0.25 K) after cutting its step to the floor; a 0.01 K floor (the
+    config's; it used to end the ramp there) and a 1e-4 K floor must land on the same
+    states, and the end state must be a stable equilibrium."""
+    am = R.make_reduced_model(actuator.build_section_topology(4, 1))
+    d = actuator.make_design(A0, 1.0, 0.5, 0.0, 1e-3)
+    temps = np.array([290.0, 300.0, 306.0, 308.0, 309.0, 312.0, 316.0, 320.0])
+    snap = R.solve_ramp(am, d, temperatures=temps, min_step=1e-2)
+    crawl = R.solve_ramp(am, d, temperatures=temps, min_step=1e-4)   # walks closer to the fold
+    assert snap.converged.all() and crawl.converged.all()
+    assert len(snap.snaps) >= 1 and all(s["T_after"] > s["T_before"] for s in snap.snaps)
+    assert np.allclose(np.abs(snap.theta), np.abs(crawl.theta), rtol=1e-6, atol=1e-8)
+    assert np.allclose(snap.lambda_z, crawl.lambda_z, rtol=1e-8)
+    assert abs(snap.theta[-1]) > 1.0                           # twisted at 320 K
+    q = R.section_load(am, d, R.MaterialVector(), 320.0, 2.0)
+    r = np.asarray(am.model.fns["residual"](jnp.asarray(snap.x), q, am.model.args))
+    assert np.linalg.norm(r) < 1e-9
+    assert R.negative_eigenvalues(am, snap.x, q) == 0        # a stable state

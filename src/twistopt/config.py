@@ -81,6 +81,9 @@ class Model:
 @dataclass(frozen=True)
 class Mesh:
     refinement: int = _spec(2, lo=1, hi=12)
+    # A trilinear layer turned by d_phi = tau h cuts the chord of the helix (radius x cos(d_phi/2)):
+    # a strongly twisted rod needs thinner layers than its cross-section's element size.
+    axial_refinement: int = _spec(1, lo=1, hi=16, doc="extra factor on the 3-D axial layer count")
 
 
 @dataclass(frozen=True)

@@ -83,7 +83,8 @@ class MeshResolution(NamedTuple):
 
 
 def mesh_resolution(level: int, *, has_offset: bool = False, interface_ratio: float = 1.0,
-                    z_ratio: float = 1.0, length_ratio: Optional[float] = None) -> MeshResolution:
+                    z_ratio: float = 1.0, length_ratio: Optional[float] = None,
+                    axial: int = 1) -> MeshResolution:
     """Counts of refinement level ``level`` (1, 2, 3, ...).
 
     | level l | m_free               | m_strip | m_thick | m_gap        | nz    |
@@ -100,10 +101,13 @@ def mesh_resolution(level: int, *, has_offset: bool = False, interface_ratio: fl
     in-plane element size at L = 5a (a = 200 um, L = 1 mm).  length_ratio = L/a
     keeps that layer size a/(2 l) for any length: nz = 2 round(l L/a) (= 10 l at
     L = 5a), so long rods do not get needle elements (stress test: L/a = 50 on 10
-    layers gave a wrong twist).
+    layers gave a wrong twist).  axial multiplies nz only (layers a/(2 l axial)): the
+    axial discretisation of a strongly twisted rod, refined on its own.
     """
     if isinstance(level, bool) or int(level) != level or level < 1:
         raise ValueError(f"level must be an integer >= 1, got {level!r}")
+    if isinstance(axial, bool) or int(axial) != axial or axial < 1:
+        raise ValueError(f"axial must be an integer >= 1, got {axial!r}")
     lv = int(level)
     m_gap = 2 * math.ceil(lv / 2)
     if length_ratio is None:
@@ -112,6 +116,7 @@ def mesh_resolution(level: int, *, has_offset: bool = False, interface_ratio: fl
         raise ValueError(f"length_ratio = {length_ratio!r} must be finite and > 0 (L/a)")
     else:
         nz = 2 * max(1, math.floor(lv * length_ratio + 0.5))   # round: L/a = 5 +- h keeps nz (FD)
+    nz *= int(axial)
     return MeshResolution(m_free=2 * lv + (m_gap if has_offset else 0), m_strip=2 * lv, m_gap=m_gap,
                           m_thick=2 * lv, nz=nz,
                           interface_ratio=float(interface_ratio), z_ratio=float(z_ratio))

@@ -60,6 +60,7 @@ class ActuatorSpec:
     elastomer_shear_ratio: float
     elastomer_bulk_ratio: float
     refinement: int
+    axial_refinement: int = 1      # extra factor on the axial layer count (layers a/(2 l k))
 
     @property
     def design(self):
@@ -84,14 +85,16 @@ def spec_from_config(cfg) -> ActuatorSpec:
         strip_fraction=g.strip_fraction, offset=g.offset_um * 1e-6, length=g.length_mm * 1e-3,
         chirality=g.chirality, params=gel_params(cfg), mixing=m.mixing, ph=ld.ph,
         T_reference=ld.T_reference_K, elastomer_shear_ratio=m.elastomer_shear_ratio,
-        elastomer_bulk_ratio=m.elastomer_bulk_ratio, refinement=cfg.mesh.refinement)
+        elastomer_bulk_ratio=m.elastomer_bulk_ratio, refinement=cfg.mesh.refinement,
+        axial_refinement=cfg.mesh.axial_refinement)
 
 
 def actuator_topology(spec: ActuatorSpec, resolution=None) -> ActuatorTopology:
     has_offset = spec.offset > 0.0
     has_free_face = spec.offset + spec.strip_fraction * spec.edge < spec.edge * (1 - 1e-12)
     res = resolution if resolution is not None else mesh_resolution(
-        spec.refinement, has_offset=has_offset, length_ratio=spec.length / spec.edge)
+        spec.refinement, has_offset=has_offset, length_ratio=spec.length / spec.edge,
+        axial=spec.axial_refinement)
     return build_topology(spec.polygon, res, chirality=spec.chirality, has_offset=has_offset,
                           has_free_face=has_free_face)
 

@@ -32,7 +32,7 @@ from twistopt.materials.gel import BOLTZMANN, GelParams, GelState
 from twistopt.mesh import actuator
 from twistopt.models import reduced_assembly as ra
 from twistopt.models import reduced_section as rs
-from twistopt.solve import implicit, stepping
+from twistopt.solve import continuation, implicit, stepping
 from twistopt.solve.newton import newton
 
 #: Clamped-end correction length l_c in units of the edge a, per polygon count n:
@@ -54,6 +54,10 @@ MATERIAL_NAMES = ("mu_ratio", "Nv", "f", "pKa")
 NEWTON_OPTIONS = dict(rtol=1e-10, atol=0.0, force_scale=1.0, max_iter=40)
 #: Newton iterations allowed per adaptive step of a ramp before the step is cut.
 RAMP_STEP_ITERATIONS = 12
+#: A ramp that stalls below its step floor snaps: energy minimisation this far on [K] (then
+#: 1/5 and 1/25 of it), with this Newton budget (as the 3-D model, `solve.continuation`).
+SNAP_STEP_K = 0.25
+SNAP_ITERATIONS = 400
 
 
 class MaterialVector(NamedTuple):
@@ -157,6 +161,13 @@ class SectionState(NamedTuple):
     element_moment: Any
 
 
+def at_temperature(q: ra.Load, T) -> ra.Load:
+    """q at another temperature: a ramp builds the design-dependent parts of its Load (node
+    coordinates, the reference swelling lam0) once, not at every step."""
+    gel = q.material.gel._replace(T=jnp.asarray(T, jnp.float64))
+    return q._replace(material=q.material._replace(gel=gel))
+
+
 def observe(am: ActuatorReduced, x, q: ra.Load) -> SectionState:
     """Observables of a (dimensionless, free) state x for Load q; a JAX function of (x, q)."""
     u, tau, lam, m, owner = am.model.fns["observables"](jnp.asarray(x), q, am.model.args)
@@ -202,7 +213,7 @@ class ReducedResult(NamedTuple):
     strip_moment [nT, nstrips] N m, core_moment [nT] N m, theta [rad], newton_iterations
     (summed over the adaptive steps to each T), negative_eigenvalues (of the last tangent),
     converged [nT] bool; x: last converged dimensionless state; message; steps: number of
-    adaptive steps taken."""
+    adaptive steps taken; snaps: dict(T_before, T_after, newton_iterations) per snap."""
     T: np.ndarray
     tau: np.ndarray
     lambda_z: np.ndarray
@@ -216,10 +227,11 @@ class ReducedResult(NamedTuple):
     message: str
     steps: int
     model: str = "reduced"
+    snaps: list = []
 
 
 def solve_ramp(am: ActuatorReduced, design, material=MaterialVector(), pH=2.0, temperatures=None,
-               *, step: float = 1.0, min_step: float = 1e-4, max_step: float = 2.0,
+               *, step: float = 1.0, min_step: float = 1e-2, max_step: float = 2.0,
                on_failure: str = "raise", newton_options: Optional[dict] = None,
                bifurcation_seed: bool = True) -> ReducedResult:
     """Quasi-static temperature ramp from the stress-free reference at temperatures[0].
@@ -228,6 +240,11 @@ def solve_ramp(am: ActuatorReduced, design, material=MaterialVector(), pH=2.0, t
     must be the reference T0 (the state there is x = 0).  on_failure: "raise" re-raises
     `stepping.SolveFailure`; "stop" returns the converged prefix with converged=False for
     the rest (arrays are truncated, never NaN-filled) and the failure message.
+    Between output temperatures the path is followed by `solve.continuation.ramp`: adaptive
+    steps down to min_step [K], then a snap past the limit point by energy minimisation at
+    T + SNAP_STEP_K (the untwisted square collapses at ~308.5 K: with a 1e-4 K floor and no
+    snap the ramp crawled there through 356 Newton solves, 242 of them failing, 84 % of its
+    run time; with the 0.01 K floor of the config it failed).  Snaps are listed in .snaps.
     bifurcation_seed: at every output temperature the tangent's inertia is checked; a
     converged state with negative eigenvalues (e.g. the untwisted symmetric state past the
     twisting bifurcation) is left along the softest eigenvector, its sign chosen so that
@@ -242,56 +259,95 @@ def solve_ramp(am: ActuatorReduced, design, material=MaterialVector(), pH=2.0, t
         raise ValueError(f"temperatures must be a 1-D array starting at T0 = {am.settings.T0} K, "
                          f"got {T[:3]}...")
     design = as_design(design)
-    prob = _problem(am, lambda T_: section_load(am, design, material, T_, pH))
+    q0 = section_load(am, design, material, T[0], pH)
+    prob = _problem(am, lambda T_: at_temperature(q0, T_))
     # A step's Newton gets RAMP_STEP_ITERATIONS: converged steps take 1-5 iterations, while
     # near the gel transition most failing attempts wander for all of them before the step
     # is cut (measured: 95 % of a triangle ramp's iterations were such failures at 40).
     opts = {**NEWTON_OPTIONS, "max_iter": RAMP_STEP_ITERATIONS, **(newton_options or {})}
     opts.pop("force_scale", None)
+    extra = {k: v for k, v in opts.items() if k not in ("rtol", "max_iter")}
+    extra.setdefault("indefinite", "shift")
     x = np.zeros(am.model.nfree)
-    rows, its, negs, msg, nsteps, events = [], [], [], "ok", 0, []
-    q = section_load(am, design, material, T[0], pH)
-    rows.append(observe(am, x, q)), its.append(0), negs.append(0)
+    rows, its, negs, msg, events, snaps = [], [], [], "ok", [], []
+    count = dict(steps=0, its=0, seed=bifurcation_seed)
+
+    class _Unstable(Exception):       # a converged step is a saddle: leave it now, not at T_b
+        def __init__(self, lam, x_):
+            super().__init__()
+            self.lam, self.x = lam, x_
+
+    def counted(lam, x_, res):
+        count["steps"] += 1
+        count["its"] += res.iterations
+        if count["seed"] and res.negative_eigenvalues:
+            raise _Unstable(lam, np.array(x_))
+
+    def leave(lam, x_):
+        x_, extra_its, neg_ = leave_unstable_state(am, x_, prob.load(float(lam)), opts)
+        count["its"] += extra_its
+        events.append(f"left an unstable state at T = {lam:.6g} K along its softest mode")
+        if neg_:                      # it did not become stable: do not seed again here
+            count["seed"] = False
+        return x_
+
+    def walk(x_, T_a, T_b):
+        """continuation.ramp from (x_, T_a) to T_b, leaving saddles as they appear: a shifted
+        Newton started at a saddle drifts off it slowly (|r| doubling per iteration from
+        ~1e-9), so without this most steps past the twisting bifurcation failed."""
+        while True:
+            try:
+                return continuation.ramp(prob, am.model.solver, x_, float(T_a), float(T_b),
+                                         step=min(step, abs(T_b - T_a)), min_step=min_step, max_step=max_step,
+                                         force_scale=1.0, rtol=opts["rtol"], max_newton=budget,
+                                         snap_step=SNAP_STEP_K, snap_iterations=SNAP_ITERATIONS,
+                                         callback=counted, newton_options=extra)
+            except _Unstable as u:
+                x_, T_a = leave(u.lam, u.x), u.lam
+
+    rows.append(observe(am, x, q0)), its.append(0), negs.append(0)
     for T_a, T_b in zip(T[:-1], T[1:]):
         path = None
         # fast attempt first; a segment that fails is walked again with NEWTON_OPTIONS' full budget
         for budget in sorted({opts["max_iter"], max(opts["max_iter"], NEWTON_OPTIONS["max_iter"])}):
+            before = dict(count)
             try:
-                path = stepping.load_path(prob, am.model.solver, x, float(T_a), float(T_b),
-                                          step=min(step, abs(T_b - T_a)), min_step=min_step,
-                                          max_step=max_step, force_scale=1.0,
-                                          newton_options={**opts, "max_iter": budget})
+                path = walk(x, T_a, T_b)
                 break
             except stepping.SolveFailure as err:
                 failure = err
+                count.update(before)
         if path is None:
             if on_failure == "raise":
                 raise failure
             msg = str(failure)
             break
         x = path.x
-        nsteps += len(path.steps)
-        n_it = sum(s.iterations for s in path.steps)
-        neg = negative_eigenvalues(am, x, prob.load(float(T_b)))
+        snaps += [dict(T_before=sn.load_before, T_after=sn.load_after, newton_iterations=sn.iterations)
+                  for sn in path.snaps]
+        q_b = prob.load(float(T_b))
+        neg = negative_eigenvalues(am, x, q_b)
         if neg and bifurcation_seed:
-            # Unstable symmetric state: leave it along the softest mode (energy minimisation).
-            x, extra, neg = leave_unstable_state(am, x, prob.load(float(T_b)), opts)
-            n_it += extra
-            events.append(f"left an unstable state at T = {T_b:.6g} K along its softest mode")
-        its.append(n_it)
+            x = leave(float(T_b), x)
+            neg = negative_eigenvalues(am, x, q_b)
+        its.append(count["its"])
+        count["its"] = 0
         negs.append(neg)
-        rows.append(observe(am, x, section_load(am, design, material, T_b, pH)))
+        rows.append(observe(am, x, q_b))
     k = len(rows)
     tau = np.array([float(r.tau) for r in rows])
     conv = np.zeros(T.size, dtype=bool)
     conv[:k] = True
+    if snaps:
+        events.insert(0, f"{len(snaps)} snap(s) past limit points: " + ", ".join(
+            f"{sn['T_before']:.4f} -> {sn['T_after']:.4f} K" for sn in snaps))
     if events:
         msg = "; ".join(events) + ("" if msg == "ok" else "; " + msg)
     return ReducedResult(T[:k], tau, np.array([float(r.lambda_z) for r in rows]),
                          np.array([np.asarray(r.strip_moment) for r in rows]),
                          np.array([float(r.core_moment) for r in rows]),
                          np.asarray(twist_angle(am, tau, design)), np.array(its), np.array(negs),
-                         conv, x, msg, nsteps)
+                         conv, x, msg, count["steps"], snaps=snaps)
 
 
 def design_path(am: ActuatorReduced, x0, design0, design1, material, T, pH, *, step: float = 0.25,

@@ -34,7 +34,7 @@ def choose_model(cfg) -> ModelChoice:
     return ModelChoice("full3d", f"auto: {why} needs the 3-D model")
 
 
-def simulate_reduced(spec, T_start: float, T_end: float, *, step: float = 1.0, min_step: float = 1e-4,
+def simulate_reduced(spec, T_start: float, T_end: float, *, step: float = 1.0, min_step: float = 1e-2,
                      max_step: float = 2.0, output_step: float = 1.0, linear: str = "auto") -> dict:
     """The reduced model through the ramp; history rows use the 3-D observable names."""
     from twistopt.mesh.actuator import build_section_topology, mesh_resolution
@@ -69,6 +69,7 @@ def simulate_reduced(spec, T_start: float, T_end: float, *, step: float = 1.0, m
                             newton_iterations=int(res.newton_iterations[i]),
                             negative_eigenvalues=int(res.negative_eigenvalues[i])))
     return dict(history=history, message=res.message, newton_iterations=int(np.sum(res.newton_iterations)),
+                snaps=res.snaps,
                 dofs=int(am.model.nfree), elements=int(topo.ncells), runtime_s=time.perf_counter() - t0,
                 clamped_end_correction=reduced.CLAMPED_END_CORRECTION[spec.polygon],
                 clamped_end_correction_provenance=reduced.CLAMPED_END_CORRECTION_PROVENANCE)

@@ -41,11 +41,14 @@ class RampResult(NamedTuple):
 def ramp(problem: EquilibriumProblem, solver, x0, lam0: float, lam1: float, *, step: float,
          min_step: float, max_step: float, force_scale: Optional[float], rtol: float = 1e-8,
          max_newton: int = 30, snap_step: float = 0.25, snap_iterations: int = 300,
-         callback: Optional[Callable] = None, on_snap: Optional[Callable] = None) -> RampResult:
+         callback: Optional[Callable] = None, on_snap: Optional[Callable] = None,
+         newton_options: Optional[dict] = None) -> RampResult:
     """Follow equilibria from (x0, lam0) to lam1, snapping past limit points.
 
     callback(lam, x, newton_result) after every converged state (snaps included);
     on_snap(Snap) after each snap, before its callback.
+    newton_options: extra options of the stepping's Newton (default indefinite = "positive":
+    pure minimisation); a snap always minimises (indefinite = "positive").
     """
     if not (snap_step > 0 and math.isfinite(snap_step)):
         raise ValueError(f"snap_step must be finite and > 0, got {snap_step}")
@@ -53,7 +56,7 @@ def ramp(problem: EquilibriumProblem, solver, x0, lam0: float, lam1: float, *, s
     last = dict(lam=float(lam0), x=np.array(x0, dtype=np.float64))
     snaps: list = []
     timings: dict = {}
-    opts = dict(rtol=rtol, max_iter=max_newton, indefinite="positive")
+    opts = {"indefinite": "positive", **(newton_options or {}), "rtol": rtol, "max_iter": max_newton}
 
     def record(lam, x, res):
         last.update(lam=float(lam), x=np.array(x))
