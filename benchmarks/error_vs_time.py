@@ -4,7 +4,7 @@
 
 For each model, a ladder of meshes (refinement level l, element size h ~ 1/l in every
 direction) and of step controls (solver.max_step_K) is run on the paper's square
-actuator (a = 200 um, b = c = a/2, pH 2, truncated mixing).  Observables:
+actuator (a = 200 um, b = c = a/2, pH 2, truncated mixing, mu_e/NkT = 1).  Observables:
   * twist and strip moment at T_obs = 300 K (before the transition: cheap and smooth);
   * full mode only: the max twist over 290 -> 320 K (through the limit point).
 The reference is a Richardson extrapolation from the three finest levels: the observed
@@ -50,7 +50,8 @@ def _spec(quick):
     from twistopt.config import load_config
     from twistopt.models.full3d import spec_from_config
 
-    over = ["mesh.refinement=1"] + (["geometry.length_mm=0.4"] if quick else [])
+    # mu_e/NkT = 1: the benchmark problem of NUMERICS.md (not the calibrated default)
+    over = ["mesh.refinement=1", "material.elastomer_shear_ratio=1.0"] + (["geometry.length_mm=0.4"] if quick else [])
     return spec_from_config(load_config(None, over))
 
 
@@ -88,7 +89,8 @@ def run_full3d(level, max_step, quick, warm):
     def at(Tq, q):                         # None where the ramp did not get there
         return float(np.interp(Tq, T, q)) if reached >= Tq else None
 
-    out = dict(model="full3d", level=level, max_step_K=max_step, dofs=model.dofs, seconds=seconds,
+    out = dict(model="full3d", level=level, max_step_K=max_step, elastomer_shear_ratio=spec.elastomer_shear_ratio,
+               dofs=model.dofs, seconds=seconds,
                first_call_s=first, newton=newton, converged=r is not None, message=message, T_reached=reached,
                twist_obs=at(T_OBS, tw), moment_obs=at(T_OBS, sm),
                obs_interpolated=bool(not np.any(np.isclose(T, T_OBS))))
@@ -256,7 +258,10 @@ def main(argv=None):
     ap.add_argument("--warm", action="store_true", help="time a second run on the built model")
     ap.add_argument("--reuse", action="store_true",
                     help="keep rows already in OUT/rows.jsonl (an interrupted ladder resumes)")
+    ap.add_argument("--report-only", action="store_true",
+                    help="tabulate the rows already in OUT/rows.jsonl (with --reuse semantics), run nothing")
     a = ap.parse_args(argv)
+    a.reuse = a.reuse or a.report_only
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     levels = a.levels or ([2, 3, 4] if a.quick else [1, 2, 3])
@@ -279,6 +284,8 @@ def main(argv=None):
         rows = []
         for lv, st in plan:                                # mesh ladder at the finest step, then the step ladder
             key = (model, lv, st)
+            if key not in done and a.report_only:
+                continue
             if key not in done:
                 r = run(lv, st, a.quick, a.warm)
                 r["load_average"] = os.getloadavg()[0]
@@ -286,10 +293,13 @@ def main(argv=None):
                     f.write(json.dumps(r, default=float) + "\n")
                 done[key] = r
             rows.append(done[key])
-            print(f"{model} level {lv} step {st:g}: {rows[-1]}", flush=True)
+            brief = {k: v for k, v in rows[-1].items() if k not in ("history", "snaps")}
+            print(f"{model} level {lv} step {st:g}: {brief}", flush=True)
         obs = ["twist_obs", "moment_obs"] + (["stretch_obs"] if model == "reduced" else []) + \
               ([] if a.quick else ["max_twist"] + (["twist_pre", "moment_pre", "twist_end", "moment_end"]
                                                 if model == "full3d" else []))
+        if not rows:
+            continue
         an = analyse(rows, obs, steps[-1])
         report["models"][model] = dict(rows=rows, analysis=an)
         texts.append(table(rows, an, model))

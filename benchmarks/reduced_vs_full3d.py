@@ -1,7 +1,7 @@
 """The reduced model against the full 3-D model on one design at two lengths (issue 4).
 
     python benchmarks/reduced_vs_full3d.py [--polygon 4] [--refinement 1] [--lengths 5 10]
-                                          [--temperatures 310 315 320] [--axial 1]
+                                          [--temperatures 310 315 320] [--axial 1] [--mu MU]
 
 For the design a = 200 um, b = c = a/2 (default config) it runs the 3-D model (refinement l,
 clamped at z = 0) for each L/a and the reduced model on the same section mesh (level l), and
@@ -30,14 +30,16 @@ from pathlib import Path
 import numpy as np
 
 import twistopt  # noqa: F401
+from twistopt.config import load_config
 from twistopt.mesh import actuator
 from twistopt.models import reduced as R
 
 
-def run_3d(polygon, refinement, length_mm, out, axial=1):
+def run_3d(polygon, refinement, length_mm, out, axial=1, mu=None):
     cmd = [sys.executable, "-m", "twistopt", "simulate", "--out", str(out), "--set", f"geometry.polygon={polygon}",
            "--set", f"mesh.refinement={refinement}", "--set", f"geometry.length_mm={length_mm}",
-           "--set", f"mesh.axial_refinement={axial}"]
+           "--set", f"mesh.axial_refinement={axial}"] + (
+           [] if mu is None else ["--set", f"material.elastomer_shear_ratio={mu!r}"])
     t0 = time.perf_counter()
     p = subprocess.run(cmd, capture_output=True, text=True)
     wall = time.perf_counter() - t0
@@ -67,6 +69,7 @@ def main(argv=None):
     ap.add_argument("--refinement", type=int, default=1)
     ap.add_argument("--lengths", type=float, nargs="+", default=[5.0, 10.0], help="L/a values")
     ap.add_argument("--temperatures", type=float, nargs="+", default=[310.0, 315.0, 320.0])
+    ap.add_argument("--mu", type=float, default=None, help="mu_e/NkT for both models (default: the config's)")
     ap.add_argument("--axial", type=int, default=1,
                     help="3-D mesh.axial_refinement (extra layers; the reduced model is exact along z)")
     a = ap.parse_args(argv)
@@ -74,16 +77,17 @@ def main(argv=None):
     T_out = np.array(sorted(a.temperatures))
     am = R.make_reduced_model(actuator.build_section_topology(a.polygon, a.refinement))
     t0 = time.perf_counter()
-    red = R.solve_ramp(am, actuator.make_design(edge, 1.0, 0.5, 0.0, 5 * edge),
+    mu = load_config().material.elastomer_shear_ratio if a.mu is None else a.mu   # the same in both models
+    red = R.solve_ramp(am, actuator.make_design(edge, 1.0, 0.5, 0.0, 5 * edge), R.MaterialVector(mu_ratio=mu),
                        temperatures=np.concatenate([[290.0], T_out]), on_failure="stop")
     t_red = time.perf_counter() - t0
     tau_red = dict(zip(red.T[1:], red.tau[1:]))
-    print(f"reduced (level {a.refinement}, {am.model.nfree} free DOFs): {t_red:.1f} s incl. compilation; {red.message}",
+    print(f"mu_e/NkT = {mu:g}; reduced (level {a.refinement}, {am.model.nfree} free DOFs): {t_red:.1f} s incl. compilation; {red.message}",
           flush=True)
     runs = {}
     with tempfile.TemporaryDirectory() as tmp:
         for la in a.lengths:
-            r = run_3d(a.polygon, a.refinement, la * edge * 1e3, Path(tmp) / f"L{la:g}", a.axial)
+            r = run_3d(a.polygon, a.refinement, la * edge * 1e3, Path(tmp) / f"L{la:g}", a.axial, mu)
             runs[la] = r
             res = r["result"]
             print(f"3-D L/a = {la:g} (axial x{a.axial}): {res.get('dofs')} DOFs, {r['wall']:.1f} s, exit {r['rc']}, "

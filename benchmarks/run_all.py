@@ -32,8 +32,11 @@ def suite(quick: bool):
     """(name, argv (OUT = the benchmark's folder), title, markdown file written by it or None)."""
     q = ["--quick"] if quick else []
     return [
-        ("error_vs_time", ["benchmarks/error_vs_time.py", *q, "--out", "OUT"], "Run time against error",
-         "error_vs_time.md"),
+        # full: the 3-D mesh ladder l = 1, 2, 3 at the default max_step 2 K, the step ladder (1, 0.5 K) on
+        # level 1; --reuse resumes from OUT/rows.jsonl (level 3 alone is most of an hour)
+        ("error_vs_time", ["benchmarks/error_vs_time.py", *q, "--out", "OUT",
+                           *([] if quick else ["--levels", "1", "2", "3", "--steps", "0.5", "1", "2", "--step-level",
+                                               "1", "--reuse"])], "Run time against error", "error_vs_time.md"),
         ("scaling", ["benchmarks/scaling.py", *q, "--out", "OUT"], "Scaling against DOFs", "scaling.md"),
         ("peer_skfem", ["benchmarks/peer_skfem.py", *q, "--json", "OUT/peer_skfem.json"],
          "Peer comparison: scikit-fem (hand-written tangent, spsolve) vs twistopt", None),
@@ -112,6 +115,10 @@ def document(recs, folders, titles, mds, meta, quick) -> str:
                   "inflated and noisy (good to about 2x at best); the error tables use meshes far too coarse for the "
                   "asymptotic regime, so the fitted rates and the 1 % / 0.1 % settings are illustrations of the "
                   "method, not results. Re-run `python benchmarks/run_all.py` (full settings) on a quiet machine.", ""]
+    loads = [v for r in recs.values() for v in (r["load_start"], r["load_end"])]
+    if not quick and max(loads) > 1.5:
+        lines += [f"**The machine was not quiet for all of this run** (1-min load average up to {max(loads):.1f} on "
+                  f"{os.cpu_count()} cores; each section gives its own): times are upper bounds.", ""]
     lines += ["## Machine", "",
               f"- CPU: {m['cpu']}", f"- cores: {m['cores']}", f"- memory: {m['memory']}",
               f"- platform: {m['platform']}, Python {m['python']}",
@@ -148,8 +155,8 @@ def summary(folders) -> list:
     if evt:
         for model, m in evt["models"].items():
             for k, a in m["analysis"].items():
-                if a.get("degenerate"):
-                    out.append(f"- {model} {k}: identically zero at {evt['T_obs']:g} K on every level")
+                if a.get("degenerate") or a.get("missing"):
+                    out.append(f"- {model} {k}: {a['note']}")
                 else:
                     out.append(f"- {model} {k}: Richardson value {a['value']:.4e} +- {a['error_bar']:.1e}, rate "
                                f"{a['rate']:.2f}{' (assumed)' if a['rate_assumed'] else ' (observed)'}")

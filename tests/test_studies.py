@@ -129,3 +129,16 @@ def test_report_without_results_says_not_run(tmp_path):
     text = Path(path).read_text()
     assert text.count("| not run |") == len(report.FINDINGS)
     assert "## Calibration" in text and "## Mesh and what is not converged" in text
+
+
+def test_default_elastomer_modulus_is_the_recorded_calibration():
+    import json
+    from pathlib import Path
+
+    from twistopt.config import CALIBRATED_SHEAR_RATIO
+
+    rec = json.loads((Path(calibration.__file__).resolve().parents[1] / "data" / "calibration.json").read_text())
+    assert rec["converged"]
+    assert abs(rec["elastomer_shear_ratio"] - CALIBRATED_SHEAR_RATIO) < 5e-5
+    assert load_config().material.elastomer_shear_ratio == CALIBRATED_SHEAR_RATIO     # configs/default.toml
+    assert load_config().mesh.refinement == rec["mesh"]["refinement"]                  # calibrated on that mesh

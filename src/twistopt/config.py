@@ -45,6 +45,12 @@ class Geometry:
     chirality: int = _spec(1, choices=(1, -1), doc="+1 paper pinwheel, -1 mirror image")
 
 
+#: mu_e/NkT(290 K) calibrated to the paper's 4.837 rad (STUDIES.md) by
+#: `twistopt calibrate --set mesh.refinement=1` (2026-12-15): 4.8283 rad at 0.9658 on the
+#: refinement-1 mesh (1,470 DOFs), NOT mesh converged; record in twistopt/data/calibration.json.
+CALIBRATED_SHEAR_RATIO = 0.9658
+
+
 @dataclass(frozen=True)
 class Material:
     mixing: str = _spec("truncated", choices=("truncated", "exact"))
@@ -57,7 +63,7 @@ class Material:
     f: float = _spec(0.05, lo=0.0, hi=1.0, doc="v x acid groups per dry volume (assumed)")
     pKa: float = _spec(4.3, lo=0.0, hi=14.0, doc="acid pKa (assumed)")
     c_salt_molar: float = _spec(1e-3, lo=0.0, lo_open=True, hi=10.0, doc="bath salt [mol/L] (assumed)")
-    elastomer_shear_ratio: float = _spec(1.0, lo=0.0, lo_open=True, hi=1e6,
+    elastomer_shear_ratio: float = _spec(CALIBRATED_SHEAR_RATIO, lo=0.0, lo_open=True, hi=1e6,
                                          doc="mu_e / NkT at 290 K (calibrated)")
     elastomer_bulk_ratio: float = _spec(1e3, lo=10.0, hi=1e8, doc="kappa / mu_e of the elastomer penalty")
 
@@ -80,7 +86,7 @@ class Model:
 
 @dataclass(frozen=True)
 class Mesh:
-    refinement: int = _spec(2, lo=1, hi=12)
+    refinement: int = _spec(1, lo=1, hi=12, doc="3-D mesh level (the calibration's mesh is 1)")
     # A trilinear layer turned by d_phi = tau h cuts the chord of the helix (radius x cos(d_phi/2)):
     # a strongly twisted rod needs thinner layers than its cross-section's element size.
     axial_refinement: int = _spec(1, lo=1, hi=16, doc="extra factor on the 3-D axial layer count")
