@@ -66,6 +66,17 @@ def test_sweep_writes_a_row_per_design(tmp_path):
     assert all(r["converged"] == "True" and r["message"] == "" for r in rows)
     tw = [float(r["twist_rad"]) for r in rows]
     assert all(t > 0.5 for t in tw)                    # past the bifurcation at 320 K, chirality's sign
-    # the paper square's reduced twist at 320 K (the optimiser's start value, same section level)
-    assert tw[1] == pytest.approx(3.176535528586, rel=1e-8)
+    # the same design through the reduced model's own ramp (the sweep reaches it by design continuation)
+    import numpy as np
+    from twistopt.config import load_config
+    from twistopt.mesh import actuator
+    from twistopt.models import reduced as R
+
+    cfg = load_config()
+    am = R.make_reduced_model(actuator.build_section_topology(4, 1))
+    g = cfg.geometry
+    d = actuator.make_design(g.edge_um * 1e-6, 1.0, g.strip_fraction, 0.0, g.length_mm * 1e-3)
+    ref = R.solve_ramp(am, d, R.MaterialVector(mu_ratio=cfg.material.elastomer_shear_ratio), cfg.load.ph,
+                       np.arange(290.0, 320.0 + 1e-9, 1.0))
+    assert tw[1] == pytest.approx(float(ref.theta[-1]), rel=1e-8)
     assert json.loads((out / "sweep.json").read_text())["model"] == "reduced"
