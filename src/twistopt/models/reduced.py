@@ -291,7 +291,7 @@ def solve_ramp(am: ActuatorReduced, design, material=MaterialVector(), pH=2.0, t
             count["seed"] = False
         return x_
 
-    def walk(x_, T_a, T_b):
+    def walk(x_, T_a, T_b, budget):
         """continuation.ramp from (x_, T_a) to T_b, leaving saddles as they appear: a shifted
         Newton started at a saddle drifts off it slowly (|r| doubling per iteration from
         ~1e-9), so without this most steps past the twisting bifurcation failed."""
@@ -310,13 +310,14 @@ def solve_ramp(am: ActuatorReduced, design, material=MaterialVector(), pH=2.0, t
         path = None
         # fast attempt first; a segment that fails is walked again with NEWTON_OPTIONS' full budget
         for budget in sorted({opts["max_iter"], max(opts["max_iter"], NEWTON_OPTIONS["max_iter"])}):
-            before = dict(count)
+            before, n_events = dict(count), len(events)
             try:
-                path = walk(x, T_a, T_b)
+                path = walk(x, T_a, T_b, budget)
                 break
-            except stepping.SolveFailure as err:
+            except stepping.SolveFailure as err:    # the retry starts from the same state
                 failure = err
                 count.update(before)
+                del events[n_events:]
         if path is None:
             if on_failure == "raise":
                 raise failure
