@@ -254,7 +254,8 @@ def build_report(results: Path) -> str:
             L.append(f"\n{r['case']}: {r['message'][:400]}")
         L += ["", f"Plot: `{name}/twist_moment.png`; per-case curves `{name}/cases/*/history.csv`; Hencky strain "
               f"fields `{name}/cases/*/hencky_*K.vtu`.", ""]
-    L += _calibration_section(results) + _verification_section(results)
+    cal = _load_json(results / "calibration" / "calibration.json") or _load_json(PACKAGE_CALIBRATION)
+    L += _calibration_section(cal) + _verification_section(results)
     L += ["## Assumed parameters and their effect", "",
           "| parameter | value | source | effect |", "|---|---|---|---|",
           "| N v | 0.01 | assumed (MODEL.md) | sets NkT ~ 0.4 MPa, the gel's stiffness against the strips |",
@@ -267,7 +268,7 @@ def build_report(results: Path) -> str:
           "0.75-0.8, wetter than real gels; the ionic parameters are placeholders, so the pH trends are "
           "qualitative. Moments are in N m; at fixed shape ratios and L/a they scale as a^3 "
           "(GEOMETRY.md); the paper's own moment table is not comparable in absolute terms.", ""]
-    L += _mesh_section(studies)
+    L += _mesh_section(studies, cal["elastomer_shear_ratio"] if cal else None)
     L += ["## Commands", "", "```",
           "twistopt study verify-swelling --out RESULTS",
           "twistopt study verify-pillar --out RESULTS",
@@ -278,8 +279,7 @@ def build_report(results: Path) -> str:
     return "\n".join(L)
 
 
-def _calibration_section(results: Path) -> list:
-    cal = _load_json(results / "calibration" / "calibration.json") or _load_json(PACKAGE_CALIBRATION)
+def _calibration_section(cal) -> list:
     L = ["## Calibration of mu_e/NkT", ""]
     if not cal:
         return L + ["Not run.", ""]
@@ -321,7 +321,7 @@ def _verification_section(results: Path) -> list:
     return L + [""]
 
 
-def _mesh_section(studies) -> list:
+def _mesh_section(studies, calibrated=None) -> list:
     dofs = sorted({int(r["dofs"]) for s in studies.values() if s for r in s["rows"]})
     ratios = sorted({r["shear_ratio"] for s in studies.values() if s for r in s["rows"]} - {None})
     levels = sorted({r["refinement"] for s in studies.values() if s for r in s["rows"]} - {None})
@@ -331,7 +331,9 @@ def _mesh_section(studies) -> list:
             f"level(s) {', '.join(map(str, levels))}); total wall time of the study cases {wall:.0f} s on 2 cores "
             f"(other jobs sometimes ran at the same time: the times are upper bounds).",
             f"- The study runs used mu_e/NkT = {', '.join(f'{x:g}' for x in ratios) or 'n/a'} (the config default at run "
-            "time), not the calibrated value above; rerun them once the default is updated.",
+            + ("time): the calibrated value above." if calibrated is not None and ratios
+               and all(abs(x - calibrated) < 5e-5 for x in ratios)
+               else "time), not the calibrated value above; rerun them once the default is updated."),
             "- None of the study numbers is mesh converged. NUMERICS.md 3: with linear hexahedra the twist converges "
             "slowly from below (an independent model was still 6-12 % low at 10k-33k DOFs); a refinement-1 mesh is far "
             "coarser, so absolute twists are low and the calibrated mu_e/NkT compensates part of that error for the "
