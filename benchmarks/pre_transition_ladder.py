@@ -26,11 +26,12 @@ from twistopt.convergence import richardson
 
 
 def run(level, T_end):
-    from twistopt.config import Solver, load_config
+    from error_vs_time import _spec        # the same pinned problem (mu_e/NkT = 1) as the whole-ramp ladder
+    from twistopt.config import Solver
     from twistopt.mesh.actuator import mesh_resolution
-    from twistopt.models.full3d import build_full3d, run_ramp, spec_from_config
+    from twistopt.models.full3d import build_full3d, run_ramp
 
-    spec = spec_from_config(load_config(None, ["mesh.refinement=1", "material.elastomer_shear_ratio=1.0"]))
+    spec = _spec(quick=False)
     s = Solver()
     t0 = time.perf_counter()
     model = build_full3d(spec, resolution=mesh_resolution(level))
