@@ -1,49 +1,158 @@
-"""Speed of the reduced (cross-section) model: one 290 -> 320 K ramp (first call incl.
-compilation, then warm) for the square actuator a = 200 um, b = c = a/2, L = 1 mm, pH 2 at
-several section refinements, and designs/s for batches of 1, 8, 64 designs (Python loop
-sharing the symbolic factorisation; vmap cannot pass through the host solver).
+"""Speed of the reduced (cross-section) model, host ramp against the compiled ramp (issue 4).
 
-    python benchmarks/reduced_speed.py [--levels 1 2 3] [--batches 1 8 64] [--dT 1.0]
+    python benchmarks/reduced_speed.py [--polygons 4 3 6] [--batches 1 8 64] [--vmap-max 8]
+                                       [--full3d] [--md FILE]
+
+One 290 -> 320 K ramp (outputs every 1 K, pH 2, mu_e/NkT = 1, level-1 section) of the
+square a = 200 um, b = c = a/2, L = 1 mm (and of the other polygons asked for): first call
+(including compilation; the persistent compilation cache is off) and warm, for
+- host: `reduced.solve_ramp` (sparse factorisation, Python adaptive stepping),
+- jit:  `reduced_batch` (the same algorithm as one XLA program, dense Cholesky),
+with theta(320 K), the largest |theta_jit - theta_host| over the ramp, the Newton iterations
+and snaps.  Then designs/s for batches of random designs of the square's topology (edge
+0.8-1.2 x 200 um, b/c 0.6-1.4): host loop, compiled ramp in a loop, compiled ramp vmapped
+(batches up to --vmap-max).  --full3d adds one 3-D ramp (refinement 1, the same problem) for
+the 3-D / reduced run-time ratio measured in this run.
 """
+from __future__ import annotations
+
 import os
-os.environ.setdefault("TWISTOPT_COMPILATION_CACHE", "off")   # reported times include compilation
+os.environ.setdefault("TWISTOPT_COMPILATION_CACHE", "off")   # first-call times include compilation
 import argparse
+import json
+import subprocess
+import sys
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 
 import twistopt  # noqa: F401
 from twistopt.mesh import actuator
 from twistopt.models import reduced as R
+from twistopt.models import reduced_batch as B
+
+T_GRID = np.arange(290.0, 320.0 + 1e-9, 1.0)
+DESIGNS = {4: actuator.make_design(200e-6, 1.0, 0.5, 0.0, 1e-3),
+           3: actuator.make_design(200e-6, 0.5, 0.3, 20e-6, 1e-3),       # the optimiser's triangle
+           5: actuator.make_design(200e-6, 1.0, 0.5, 0.0, 1e-3),
+           6: actuator.make_design(200e-6, 1.0, 0.5, 0.0, 1e-3)}
+
+
+def model_for(n, design):
+    off = float(design.offset) > 0
+    free = float(design.offset + design.strip_fraction * design.edge) < float(design.edge) * (1 - 1e-12)
+    topo = actuator.build_section_topology(n, 1, has_offset=off, has_free_face=free)
+    return R.make_reduced_model(topo, sample_design=design)
+
+
+def timed(fn):
+    t0 = time.perf_counter()
+    out = fn()
+    return out, time.perf_counter() - t0
+
+
+def single(n):
+    d = DESIGNS[n]
+    am = model_for(n, d)
+    host = lambda: R.solve_ramp(am, d, temperatures=T_GRID)  # noqa: E731
+    h, h_first = timed(host)
+    h, h_warm = timed(host)
+    f = B.make_ramp(am, T_GRID)
+    jit = lambda: B.ramp_one(am, d, temperatures=T_GRID, ramp=f)  # noqa: E731
+    j, j_first = timed(jit)
+    j, j_warm = timed(jit)
+    return dict(n=n, dofs=am.model.nfree, host_first=h_first, host_warm=h_warm, jit_first=j_first,
+                jit_warm=j_warm, theta=float(j.theta[-1]), theta_host=float(h.theta[-1]),
+                max_diff=float(np.max(np.abs(j.theta - h.theta))), converged=bool(j.converged.all()),
+                its_jit=int(j.newton_iterations.sum()), snaps_jit=int(j.snaps.sum()), snaps_host=len(h.snaps),
+                steps_jit=int(j.steps.sum()), steps_host=int(h.steps))
+
+
+def batches(sizes, vmap_max):
+    d0 = DESIGNS[4]
+    am = model_for(4, d0)
+    f = B.make_ramp(am, T_GRID)
+    B.ramp_one(am, d0, temperatures=T_GRID, ramp=f)                # compile once
+    R.solve_ramp(am, d0, temperatures=T_GRID)
+    rng = np.random.default_rng(0)
+    rows = []
+    for k in sizes:
+        D = np.array([np.asarray(R.as_design_vector(actuator.make_design(200e-6 * s, ba, 0.5, 0.0, 1e-3)))
+                      for s, ba in zip(rng.uniform(0.8, 1.2, k), rng.uniform(0.6, 1.4, k))])
+        hs, t_host = timed(lambda: [R.solve_ramp(am, R.as_design(dd), temperatures=T_GRID, on_failure="stop")
+                                    for dd in D])
+        jl, t_loop = timed(lambda: B.ramp_batch(am, D, temperatures=T_GRID, ramp=f, method="loop"))
+        row = dict(k=k, host=k / t_host, loop=k / t_loop, vmap=None,
+                   failed_host=sum(not h.converged.all() for h in hs), failed_jit=int((~jl.converged.all(1)).sum()),
+                   max_diff=max(float(np.max(np.abs(h.theta - t[:h.theta.size]))) for h, t in zip(hs, jl.theta)))
+        if k <= vmap_max:
+            B.ramp_batch(am, D[:1], temperatures=T_GRID, ramp=f, method="vmap")    # compile the batched program
+            jv, t_vmap = timed(lambda: B.ramp_batch(am, D, temperatures=T_GRID, ramp=f, method="vmap"))
+            row["vmap"] = k / t_vmap
+        rows.append(row)
+        print(f"  batch {k}: host {row['host']:.3f}, loop {row['loop']:.3f}, vmap "
+              f"{'-' if row['vmap'] is None else format(row['vmap'], '.3f')} designs/s", flush=True)
+    return rows
+
+
+def full3d():
+    with tempfile.TemporaryDirectory() as tmp:
+        cmd = [sys.executable, "-m", "twistopt", "simulate", "--out", tmp, "--set", "mesh.refinement=1",
+               "--set", "material.elastomer_shear_ratio=1.0"]
+        _, wall = timed(lambda: subprocess.run(cmd, capture_output=True, text=True))
+        res = json.loads((Path(tmp) / "result.json").read_text())
+    return dict(wall=wall, runtime=res.get("runtime_s"), theta=res.get("twist_rad"), dofs=res.get("dofs"),
+                converged=res.get("converged"))
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser()
-    ap.add_argument("--levels", type=int, nargs="+", default=[1, 2, 3])
+    ap.add_argument("--polygons", type=int, nargs="+", default=[4, 3, 6])
     ap.add_argument("--batches", type=int, nargs="+", default=[1, 8, 64])
-    ap.add_argument("--dT", type=float, default=1.0)
+    ap.add_argument("--vmap-max", type=int, default=8, help="largest batch also run vmapped")
+    ap.add_argument("--full3d", action="store_true", help="also time one 3-D ramp (refinement 1)")
+    ap.add_argument("--md", type=Path, default=None, help="write the tables as markdown here")
     a = ap.parse_args(argv)
-    T = np.arange(290.0, 320.0 + 1e-9, a.dT)
-    d = actuator.make_design(200e-6, 1.0, 0.5, 0.0, 1e-3)
-    print("level  cells  free_dofs  first_s  warm_s  theta_320K_rad  newton_its  message")
-    for lev in a.levels:
-        am = R.make_reduced_model(actuator.build_section_topology(4, lev))
-        t0 = time.perf_counter()
-        R.solve_ramp(am, d, temperatures=T, on_failure="stop")
-        t1 = time.perf_counter()
-        res = R.solve_ramp(am, d, temperatures=T, on_failure="stop")
-        t2 = time.perf_counter()
-        print(f"{lev:5d}  {am.topology.ncells:5d}  {am.model.nfree:9d}  {t1 - t0:7.1f}  {t2 - t1:6.1f}  "
-              f"{res.theta[-1]:14.4f}  {int(res.newton_iterations.sum()):10d}  {res.message[:60]}")
-    am = R.make_reduced_model(actuator.build_section_topology(4, a.levels[0]))
-    rng = np.random.default_rng(0)
-    for k in a.batches:
-        designs = [actuator.make_design(200e-6 * s, 1.0, f, 0.0, 1e-3)
-                   for s, f in zip(rng.uniform(0.8, 1.2, k), rng.uniform(0.4, 0.6, k))]
-        t0 = time.perf_counter()
-        R.evaluate_designs(am, designs, temperatures=T, on_failure="stop")
-        dt = time.perf_counter() - t0
-        print(f"batch {k:3d} (level {a.levels[0]}): {dt:8.1f} s, {k / dt:.4f} designs/s")
+    for n in a.polygons:
+        if n not in DESIGNS:
+            ap.error(f"--polygons: {n} not in {sorted(DESIGNS)}")
+    lines = ["One ramp 290 -> 320 K (outputs every 1 K), level-1 section, pH 2, mu_e/NkT = 1:", "",
+             "| n | free DOFs | host first s | host warm s | jit first s | jit warm s | warm ratio | "
+             "theta(320 K) rad | max abs(theta_jit - theta_host) rad | Newton its (jit) | steps jit/host | snaps jit/host |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    singles = []
+    for n in a.polygons:
+        s = single(n)
+        singles.append(s)
+        lines.append(f"| {n} | {s['dofs']} | {s['host_first']:.1f} | {s['host_warm']:.2f} | {s['jit_first']:.1f} | "
+                     f"{s['jit_warm']:.2f} | {s['host_warm'] / s['jit_warm']:.2f} | {s['theta']:+.6f} | "
+                     f"{s['max_diff']:.1e} | {s['its_jit']} | {s['steps_jit']}/{s['steps_host']} | "
+                     f"{s['snaps_jit']}/{s['snaps_host']} |")
+        print(lines[-1], flush=True)
+    rows = batches(a.batches, a.vmap_max)
+    lines += ["", "Batches of random square designs (edge 0.8-1.2 x 200 um, b/c 0.6-1.4), warm, designs/s:", "",
+              "| designs | host loop | compiled, loop | compiled, vmap | failed host/jit | max abs(dtheta) rad |",
+              "|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['k']} | {r['host']:.3f} | {r['loop']:.3f} | "
+                     f"{'-' if r['vmap'] is None else format(r['vmap'], '.3f')} | {r['failed_host']}/{r['failed_jit']} | "
+                     f"{r['max_diff']:.1e} |")
+    if a.full3d:
+        f3 = full3d()
+        sq = next((s for s in singles if s["n"] == 4), None)
+        lines += ["", f"3-D model, same square, refinement 1 ({f3['dofs']} DOFs): {f3['wall']:.1f} s wall "
+                      f"({f3['runtime']:.1f} s in the solver), theta(320 K) = {f3['theta']:+.6f} rad, converged "
+                      f"{f3['converged']}" + ("" if sq is None else
+                                             f"; 3-D / compiled reduced (warm) = {f3['runtime'] / sq['jit_warm']:.0f}x, "
+                                             f"/ host reduced (warm) = {f3['runtime'] / sq['host_warm']:.0f}x")]
+    text = "\n".join(lines)
+    print("\n" + text)
+    if a.md is not None:
+        tmp = a.md.with_suffix(a.md.suffix + ".tmp")
+        tmp.write_text(text + "\n")
+        tmp.replace(a.md)
 
 
 if __name__ == "__main__":

@@ -51,19 +51,24 @@ def test_gradients_match_central_differences(state, which):
     for i in range(vec.size):
         if which == "d" and i == 3:
             continue                       # offset: a topology switch at 0 (see above)
-        h = 1e-4 * abs(vec[i])
-        e = np.zeros(vec.size)
-        e[i] = h
-        args = [(D0 + e, M0), (D0 - e, M0)] if which == "d" else [(D0, M0 + e), (D0, M0 - e)]
-        p, mn = (_observe(am, *a, x) for a in args)
+        # Richardson-extrapolated central differences (steps h and h/2, h = 1e-3 |v_i|): the
+        # O(h^2) truncation cancels, and the step stays large against the re-solves' noise
+        # (with h = 1e-4 |v_i| alone that noise reached 1e-4 of the strip moment's derivative)
+        fds = []
+        for h in (1e-3 * abs(vec[i]), 0.5e-3 * abs(vec[i])):
+            e = np.zeros(vec.size)
+            e[i] = h
+            args = [(D0 + e, M0), (D0 - e, M0)] if which == "d" else [(D0, M0 + e), (D0, M0 - e)]
+            p, mn = (_observe(am, *a, x) for a in args)
+            fds.append({k: (p[k] - mn[k]) / (2 * h) for k in p})
         for k in ("twist", "twist_rate", "strip_moment"):
-            fd = (p[k] - mn[k]) / (2 * h)
+            fd = (4.0 * fds[1][k] - fds[0][k]) / 3.0
             g = (s.design if which == "d" else s.material)[k][i]
             if which == "d" and i == 4 and k != "twist":
                 # closed form: the uniform state does not depend on L (theta = tau L)
                 assert g == 0.0 and abs(fd) <= 1e-9 * abs(s.values[k]) / D0[4], (k, g, fd)
                 continue
-            assert abs(g - fd) <= 1e-4 * abs(fd) and fd != 0.0, (which, i, k, g, fd)
+            assert abs(g - fd) <= 1e-5 * abs(fd) and fd != 0.0, (which, i, k, g, fd)
     if which == "d":
         assert s.design["twist"][4] == pytest.approx(s.values["twist_rate"], rel=1e-12)
 

@@ -179,6 +179,8 @@ def _make_functions(energies, ndof, nn, prescribe_tau, nnz, nstrips, present):
                for name in ("gel", "elastomer")}
     moments = {name: rs.element_moment(energies, name == "elastomer")
                for name in ("gel", "elastomer")}
+    tangents = {name: rs.element_tangent(energies, name == "elastomer")
+                for name in ("gel", "elastomer")}
 
     def full_vector(x, q, A):
         sc = jax.lax.stop_gradient(q.scales)
@@ -211,7 +213,17 @@ def _make_functions(energies, ndof, nn, prescribe_tau, nnz, nstrips, present):
 
         def one(ze_, X3e_, dNdX_, dA_):
             f = local_energy(kernels[name], q, X3e_, dNdX_, dA_)
-            return f(ze_) if what == "energy" else jax.hessian(f)(ze_)
+            if what == "energy":
+                return f(ze_)
+            if what == "hessian":          # the dense element Hessian: the tests' reference
+                return jax.hessian(f)(ze_)
+            # d2E/dz2 from the Gauss-point material tangent, in the dimensionless unknowns:
+            # x_e = X + ell z_u, tau = z_tau / ell, lam = 1 + z_lam
+            K = tangents[name](X3e_ + sc.ell * ze_[:12].reshape(4, 3), dNdX_, dA_, ze_[12] / sc.ell,
+                               1.0 + ze_[13], q.material)
+            d = jnp.concatenate([jnp.full(12, sc.ell), jnp.stack([1.0 / sc.ell, 1.0])])
+            return K * d[:, None] * d[None, :] / (sc.sigma * sc.ell ** 2)
+        sc = jax.lax.stop_gradient(q.scales)
         return jax.vmap(one)(ze, X3e, dNdX[ids], dA[ids])
 
     def energy_full(z, q, A):
@@ -235,11 +247,11 @@ def _make_functions(energies, ndof, nn, prescribe_tau, nnz, nstrips, present):
     def residual(x, q, A):
         return jax.grad(energy)(x, q, A)
 
-    def tangent_data(x, q, A):
+    def tangent_data(x, q, A, what="tangent"):
         z = full_vector(x, q, A)
         data = jnp.zeros(nnz + 1, dtype=x.dtype)
         for g in present:
-            H = group_terms(z, q, A, g, "hessian")                  # [e, 14, 14]
+            H = group_terms(z, q, A, g, what)                       # [e, 14, 14]
             data = data + jax.ops.segment_sum(H.reshape(-1), A["slots_" + g].reshape(-1),
                                               num_segments=nnz + 1)
         return data[:nnz]
@@ -290,6 +302,7 @@ def _make_functions(energies, ndof, nn, prescribe_tau, nnz, nstrips, present):
     return dict(energy=jax.jit(energy), energy_with_floor=jax.jit(energy_with_floor),
                 residual=jax.jit(residual),
                 tangent_data=jax.jit(tangent_data),
+                hessian_data=jax.jit(lambda x, q, A: tangent_data(x, q, A, "hessian")),
                 residual_and_tangent=jax.jit(residual_and_tangent),
                 linearised_residual=jax.jit(linearised_residual),
                 observables=jax.jit(observables),

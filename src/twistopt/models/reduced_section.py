@@ -25,7 +25,7 @@ import numpy as np
 import jax
 import jax.numpy as jnp
 
-from twistopt.tensor import det3
+from twistopt.tensor import cofactor3, det3
 
 #: Reference quad corners (counter-clockwise) [4, 2], 2x2 Gauss points and weights.
 QUAD_CORNERS = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]], dtype=np.float64)
@@ -148,3 +148,45 @@ def element_moment(energies: SectionEnergies, elastomer: bool):
         t = P_dA[:, :, 2]                                           # traction on the section
         return jnp.sum(p[:, 0] * t[:, 1] - p[:, 1] * t[:, 0])
     return moment
+
+
+def element_tangent(energies: SectionEnergies, elastomer: bool):
+    """(x_e [4,3], dNdX_e, dA_e, tau, lam, mat) -> d2E_e/dz2 [14, 14] for z = (x_e, tau, lam).
+
+    Not a dense Hessian of the element energy: per Gauss point the material tangent
+    A_q = d2W/dF2 (jax.hessian of the point energy, 9 directions) is contracted with
+    B_q = dF~_q/dz (jacfwd of the kinematics, which are cheap), plus the geometric term
+    P_q : d2F~_q/dz2 (F~ is bilinear in (tau, p)).  Mean dilatation folds U'(theta) d2J/dF2
+    and U'(theta) cof F into A_q and P_q and adds A_e U''(theta) g g^T, g = d theta/dz.
+    Equal to jax.hessian of `element_energy` (tests); ~4x cheaper for the gel, whose
+    point energy carries an inner Donnan solve.
+    """
+    def F_of(z, x0, dNdX_e):
+        Fq, _ = gauss_kinematics(x0 + z[:12].reshape(4, 3), dNdX_e, z[12], z[13])
+        return Fq
+
+    def tangent(x_e, dNdX_e, dA_e, tau, lam, mat):
+        z = jnp.concatenate([jnp.zeros(12, x_e.dtype), jnp.stack([tau, lam])])
+        Fq = F_of(z, x_e, dNdX_e)
+        B = jax.jacfwd(F_of)(z, x_e, dNdX_e)                                # [q, 3, 3, 14]
+        if elastomer:
+            area = jnp.sum(dA_e)
+            theta = jnp.sum(dA_e * det3(Fq)) / area
+            dU = jax.grad(energies.elastomer_volumetric)(theta, mat.kappa_e)
+            d2U = jax.grad(jax.grad(energies.elastomer_volumetric))(theta, mat.kappa_e)
+            cof = cofactor3(Fq)
+            A = (jax.vmap(jax.hessian(energies.elastomer_isochoric), (0, None))(Fq, mat.mu_e)
+                 + dU * jax.vmap(jax.hessian(det3))(Fq))
+            P = jax.vmap(jax.grad(energies.elastomer_isochoric), (0, None))(Fq, mat.mu_e) + dU * cof
+        else:
+            A = jax.vmap(jax.hessian(energies.gel), (0, None))(Fq, mat.gel)
+            P = jax.vmap(jax.grad(energies.gel), (0, None))(Fq, mat.gel)
+        AB = jnp.einsum("qijkl,qklm->qijm", A, B)
+        K = jnp.einsum("q,qijm,qijn->mn", dA_e, B, AB)
+        P = jax.lax.stop_gradient(P)
+        K = K + jax.hessian(lambda w: jnp.sum(dA_e[:, None, None] * P * F_of(w, x_e, dNdX_e)))(z)
+        if elastomer:
+            g = jnp.einsum("q,qij,qijm->m", dA_e, cof, B) / area
+            K = K + area * d2U * g[:, None] * g[None, :]
+        return K
+    return tangent

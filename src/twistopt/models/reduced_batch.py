@@ -1,0 +1,389 @@
+"""The reduced model's temperature ramp as one jit-compiled, vmap-able JAX function.
+
+Why: `reduced.solve_ramp` follows the path on the host (sparse factorisation, adaptive
+steps, Python control flow): every Newton iteration pays dispatches and host round trips,
+and designs can only be looped over.  A section is small (the level-1 square has 145 free
+DOFs), so dense Cholesky factors cost less than those round trips; with them the whole ramp
+-- every step, every Newton iteration, every snap -- is one XLA program, and `jax.vmap`
+batches designs of one topology (issue 4, "Batched evaluation").
+
+Method: the algorithm of `solve_ramp` (`solve.continuation.ramp`), written with lax loops:
+- between output temperatures, adaptive steps (start `step`, x1.5 after a step that took
+  <= 4 Newton iterations, /2 after a failed one, up to `max_step`) with a tangent predictor
+  K dx = -(dr/dT) dT; a step whose Newton needs more than `step_iterations` fails;
+- below `min_step` a snap: energy minimisation from the last equilibrium at T + 0.25 K
+  (then 0.05, 0.01 K: `continuation.SNAP_LADDER`) with `snap_iterations`;
+- Newton on the energy as `solve.newton` ("shift"): the Newton step when it is a descent
+  direction, else that of K + sigma I (the smallest x10 sigma that factors), Armijo backtracking on the energy (non-finite
+  = inverted elements = reject, 16 eps |E| round-off allowance as in `solve.newton`);
+  converged when ||r|| <= rtol (dimensionless unknowns, force scale 1, as solve_ramp; or
+  within 10 rtol once it stops halving) at a positive definite K;
+- a converged saddle (the untwisted symmetric state past the twisting bifurcation, which
+  the symmetric gradient cannot leave) is pushed along its softest mode with the sign
+  convention of `reduced.leave_unstable_state` (tau takes the section's chirality) and
+  minimised again;
+- a ramp that cannot go on (all snap attempts failed) is marked failed from there: later
+  outputs have converged = False and repeat the last converged output (never NaN);
+  `failure_message` says where and with what residual.
+Not differentiated through (while loops): gradients come from `reduced.reduced_outputs`
+warm-started at the returned states `x`.
+"""
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import numpy as np
+import jax
+import jax.numpy as jnp
+
+from twistopt.models import reduced as R
+from twistopt.solve.continuation import SNAP_LADDER
+
+RTOL = R.NEWTON_OPTIONS["rtol"]
+#: A residual within this factor of rtol that stopped halving for 3 iterations is converged
+#: (the round-off floor; `solve.newton`'s stagnation rule).
+STAGNATION = 10.0
+#: Newton budget of the minimisation that leaves a saddle (`reduced.leave_unstable_state`).
+SEED_ITERATIONS = 400
+#: Bifurcation seeds allowed per minimisation before it is declared failed.
+MAX_SEEDS = 3
+
+
+class BatchRamp(NamedTuple):
+    """Arrays of a ramp (leading batch axis when batched): T [nT] K, theta [nT] rad,
+    tau [nT] rad/m, lambda_z [nT], strip_moment [nT, nstrips] N m, core_moment [nT] N m,
+    newton_iterations [nT] (summed over the steps to each T, failed attempts included),
+    steps [nT] and snaps [nT] (accepted steps and snaps to each T), converged [nT] bool,
+    residual [nT] (||r|| of the last Newton iterate to each T), x [nT, nfree] (the states,
+    warm starts for gradients)."""
+    T: Any
+    theta: Any
+    tau: Any
+    lambda_z: Any
+    strip_moment: Any
+    core_moment: Any
+    newton_iterations: Any
+    steps: Any
+    snaps: Any
+    converged: Any
+    residual: Any
+    x: Any
+
+
+def _run_if(pred, fn, default):
+    """fn() where pred, else default -- as a while loop of at most one trip, not lax.cond:
+    under vmap a cond becomes a select that evaluates both branches for every design, while
+    this loop runs only if some design of the batch needs fn (the rare, costly branches:
+    indefinite tangents, saddle eigenvectors)."""
+    return jax.lax.while_loop(lambda c: c[0], lambda c: (jnp.zeros_like(c[0]), fn()), (pred, default))[1]
+
+
+def _dense_tangent(data, rows, cols, n):
+    """Full symmetric K from the upper-triangle CSR data of the model's pattern."""
+    U = jnp.zeros((n, n), data.dtype).at[rows, cols].add(data)
+    return U + U.T - jnp.diag(jnp.diag(U))
+
+
+class Controls(NamedTuple):
+    """Step controls of a ramp, dynamic (changing them does not recompile): as
+    `reduced.solve_ramp` -- step, min_step, max_step, snap_step [K]; Newton budgets per
+    step and per snap."""
+    step: Any = 1.0
+    min_step: Any = 1e-2
+    max_step: Any = 2.0
+    step_iterations: Any = R.RAMP_STEP_ITERATIONS
+    snap_step: Any = R.SNAP_STEP_K
+    snap_iterations: Any = R.SNAP_ITERATIONS
+
+
+def controls(**kw) -> Controls:
+    """Checked `Controls` (one-line ValueError naming the bad value)."""
+    c = Controls(**kw)
+    for name in ("step", "min_step", "max_step", "snap_step"):
+        v = float(getattr(c, name))
+        if not (np.isfinite(v) and v > 0):
+            raise ValueError(f"{name} must be a finite number > 0 K, got {v}")
+    if not c.min_step <= c.step <= c.max_step:
+        raise ValueError(f"need min_step <= step <= max_step, got {c.min_step}, {c.step}, {c.max_step}")
+    for name in ("step_iterations", "snap_iterations"):
+        v = getattr(c, name)
+        if int(v) != v or int(v) < 1:
+            raise ValueError(f"{name} must be an integer >= 1, got {v}")
+    return Controls(*(jnp.asarray(v, jnp.float64) for v in c[:3]), jnp.asarray(c.step_iterations, jnp.int32),
+                    jnp.asarray(c.snap_step, jnp.float64), jnp.asarray(c.snap_iterations, jnp.int32))
+
+
+def build_ramp(am: R.ActuatorReduced, temperatures, *, rtol: float = RTOL, moments: bool = True):
+    """(ramp, parts): ramp(design [5], material [4], pH, Controls) -> BatchRamp for one
+    topology and one output temperature grid (static), not yet jitted; parts: its building
+    blocks (energy, minimise) for tests.  `make_ramp` jits it.
+
+    temperatures: [nT] K, monotonic, the first = the model's T0 (state x = 0 there).
+    moments=False skips the moment integrals (a twist-only scene).
+    """
+    T = np.asarray(temperatures, dtype=np.float64)
+    if T.ndim != 1 or T.size < 2 or abs(T[0] - am.settings.T0) > 1e-12:
+        raise ValueError(f"temperatures must be a 1-D array of >= 2 values starting at T0 = "
+                         f"{am.settings.T0} K, got {T[:3]}...")
+    dT = np.diff(T)
+    if not (np.all(dT > 0) or np.all(dT < 0)):
+        raise ValueError("temperatures must be strictly increasing or strictly decreasing")
+    sgn = float(np.sign(dT[0]))
+    m, A, fns = am.model, am.model.args, am.model.fns
+    n = m.nfree
+    rows = jnp.asarray(np.repeat(np.arange(n), np.diff(m.indptr)))
+    cols = jnp.asarray(m.indices)
+    itau = int(np.searchsorted(m.free, m.ndof - 2))
+    has_tau = itau < n and int(m.free[itau]) == m.ndof - 2
+    chirality = float(am.topology.chirality)
+    eps = float(np.finfo(np.float64).eps)
+
+    def energy(x, q):
+        E = fns["energy_with_floor"](x, q, A)
+        return jnp.where(jnp.isfinite(E), E, jnp.inf)
+
+    def seed(x, q, K):
+        """Push a saddle along the softest mode of K (sign: tau with the chirality)."""
+        v = jnp.linalg.eigh(K)[1][:, 0]
+        if has_tau:
+            s = chirality * jnp.where(v[itau] != 0.0, jnp.sign(v[itau]), 1.0)
+            amp = 1e-3 / jnp.maximum(jnp.abs(v[itau]), 1e-3)
+        else:
+            s, amp = chirality, 1e-2
+        trials = jnp.stack([x + s * f * amp * v for f in (1.0, 0.1, 0.01)])   # shrink if it inverts
+        ok = jax.vmap(lambda t: jnp.isfinite(energy(t, q)))(trials)
+        return trials[jnp.argmax(ok)]
+
+    def direction(K, r, pure):
+        """(dx, K positive definite, Cholesky factor of K) as `solve.newton` with the "shift"
+        policy: the Newton step (Cholesky; LU where K is indefinite) when it is a descent
+        direction -- and only where K is positive definite if pure ("positive" policy, to
+        leave a saddle) -- else the step of K + sigma I, sigma raised x10 from 1e-6 max|K_ii| until
+        it factors."""
+        L = jnp.linalg.cholesky(K)
+        spd = jnp.all(jnp.isfinite(L))
+
+        def indefinite():
+            dx = -jnp.linalg.solve(K, r)
+            ok = ~pure & jnp.all(jnp.isfinite(dx)) & (jnp.dot(dx, r) < 0.0)
+            d = jnp.max(jnp.abs(jnp.diag(K)))
+
+            def shift_cond(c):
+                Ls, sigma, k = c
+                return ~ok & ~jnp.all(jnp.isfinite(Ls)) & (k < 16)
+
+            def shift_body(c):
+                _, sigma, k = c
+                return jnp.linalg.cholesky(K + 10.0 * sigma * jnp.eye(n)), 10.0 * sigma, k + 1
+
+            Ls, _, _ = jax.lax.while_loop(shift_cond, shift_body, (jnp.full_like(K, jnp.nan), 1e-7 * d, 0))
+            dx_s = -jax.scipy.linalg.cho_solve((Ls, True), r)
+            return jnp.where(ok, dx, jnp.where(jnp.isfinite(dx_s), dx_s, 0.0))
+
+        dx_spd = -jax.scipy.linalg.cho_solve((L, True), r)
+        dx = _run_if(~spd, indefinite, jnp.where(spd, dx_spd, 0.0))
+        return dx, spd, L
+
+    def minimise(x0, q, budget, active):
+        """Newton on the energy from x0 at Load q, at most budget steps (as `solve.newton`: the
+        residual is checked once more after the last) -> (x, steps, ||r||, ok, Cholesky factor
+        of K(x) when ok); does nothing when not active."""
+        def body(s):
+            x, it = s["x"], s["it"]
+            r, data = fns["residual_and_tangent"](x, q, A)
+            rn = jnp.linalg.norm(r)
+            K = _dense_tangent(data, rows, cols, n)
+            dx, spd, L = direction(K, r, s["nseed"] > 0)
+            # converged, or stagnated within STAGNATION x rtol over three iterations (the
+            # round-off floor of the assembled residual; `solve.newton`'s rule)
+            small = (rn <= rtol) | ((it - s["it0"] >= 3) & (rn <= STAGNATION * rtol)
+                                    & (rn > 0.5 * jnp.min(s["hist"])))
+            done = small & spd
+            seed_now = small & ~spd & (s["nseed"] < MAX_SEEDS)
+            at_limit = it >= s["limit"]
+            E0 = energy(x, q)
+            slope = jnp.dot(r, dx)
+
+            def ls_cond(c):
+                a, k, Ea = c
+                return ~(Ea <= E0 + 1e-4 * a * slope + 16.0 * eps * jnp.abs(E0)) & (k < 30)
+
+            def ls_body(c):
+                a, k, _ = c
+                return 0.5 * a, k + 1, energy(x + 0.5 * a * dx, q)
+
+            E1 = energy(x + dx, q)
+            armijo1 = E1 <= E0 + 1e-4 * slope + 16.0 * eps * jnp.abs(E0)
+            # a full step that fails Armijo but halves ||r|| is taken (`solve.newton`: the energy
+            # change near the solution sinks below the energy's round-off)
+            halves = _run_if(~armijo1 & jnp.isfinite(E1),
+                             lambda: jnp.linalg.norm(fns["residual"](x + dx, q, A)) <= 0.5 * rn,
+                             jnp.asarray(False))
+            a, k, Ea = jax.lax.while_loop(ls_cond, ls_body, (1.0, 0, jnp.where(halves, -jnp.inf, E1)))
+            moved = (jnp.isfinite(Ea) & (k < 30)) | halves
+            stepping = ~done & ~seed_now & ~at_limit & moved
+            x_new = _run_if(seed_now, lambda: seed(x, q, K), x + jnp.where(stepping, a, 0.0) * dx)
+            # leaving a saddle is a new minimisation with its own budget and history
+            # (solve_ramp's leave_unstable_state: 400 iterations, pure minimisation)
+            return dict(x=x_new, it=it + (stepping | seed_now).astype(jnp.int32), rn=rn,
+                        hist=jnp.where(seed_now, jnp.inf, jnp.concatenate([s["hist"][1:], rn[None]])),
+                        it0=jnp.where(seed_now, it + 1, s["it0"]),
+                        limit=jnp.where(seed_now, it + 1 + SEED_ITERATIONS, s["limit"]),
+                        nseed=s["nseed"] + seed_now.astype(jnp.int32),
+                        finished=~stepping & ~seed_now, done=done, L=L)
+
+        def cond(s):
+            return ~s["finished"]
+
+        init = dict(x=x0, it=jnp.int32(0), rn=jnp.asarray(jnp.inf), hist=jnp.full(3, jnp.inf),
+                    it0=jnp.int32(0), limit=jnp.asarray(budget, jnp.int32), nseed=jnp.int32(0),
+                    finished=~active, done=jnp.asarray(False), L=jnp.zeros((n, n)))
+        s = jax.lax.while_loop(cond, body, init)
+        return s["x"], s["it"], s["rn"], active & s["done"], s["L"]
+
+    def interval(q0, c: Controls, x, T, L, alive, T_b):
+        """`continuation.ramp` from the equilibrium (x, T) (L: Cholesky factor of K there) to
+        T_b: adaptive steps, each tried from the quadratic, the tangent and no predictor in turn
+        (as `stepping.load_path`), then snaps past a limit point.
+        Returns (x, T, L, alive, Newton iterations, snaps, accepted steps, last ||r||)."""
+        zero = jnp.zeros(n)
+        ladder = jnp.asarray(SNAP_LADDER) * c.snap_step
+
+        def cond(s):
+            return s["alive"] & (sgn * (T_b - s["T"]) > 1e-9)
+
+        def body(s):
+            x, T = s["x"], s["T"]
+            snapping = s["mode"] > 0
+            dT = jnp.where(snapping, ladder[jnp.maximum(s["mode"] - 1, 0)], s["h"])
+            Tn = T + sgn * jnp.minimum(dT, sgn * (T_b - T))
+            qn = R.at_temperature(q0, Tn)
+            # tangent predictor K dx = -(r + dr/dT dT) with K(x)'s factor; the quadratic one adds
+            # the last steps' predictor errors (normalised by dT^2, extrapolated linearly)
+            r, drdT = jax.jvp(lambda t: fns["residual"](x, R.at_temperature(q0, t), A), (T,), (1.0,))
+            x_lin = x - jax.scipy.linalg.cho_solve((s["L"], True), r + (Tn - T) * drdT)
+            ratio = (Tn - T) / s["e1_dT"]
+            corr = ratio ** 2 * s["e1"] + jnp.where(
+                s["e2_ok"], ratio ** 2 * s["e1"] - ((Tn - T) / s["e2_dT"]) ** 2 * s["e2"], zero)
+            start = jnp.where(snapping | (s["start"] == 2), x,
+                              jnp.where(s["start"] == 0, x_lin + corr, x_lin))
+            start = jnp.where(jnp.isfinite(energy(start, qn)), start, x)
+            x1, it1, rn1, ok, L1 = minimise(start, qn, jnp.where(snapping, c.snap_iterations, c.step_iterations),
+                                            s["alive"])
+            h_cut = 0.5 * jnp.minimum(s["h"], sgn * (T_b - T))
+            retry = ~ok & ~snapping & (s["start"] < 2)
+            cut = ~ok & ~snapping & ~retry
+            to_snap = cut & (h_cut < c.min_step)
+            mode = jnp.where(ok, 0, jnp.where(snapping, s["mode"] + 1, jnp.where(to_snap, 1, 0)))
+            h = jnp.where(ok, jnp.where(snapping, c.step,
+                                        jnp.where(it1 <= 4, jnp.minimum(1.5 * s["h"], c.max_step), s["h"])),
+                          jnp.where(cut & ~to_snap, h_cut, s["h"]))
+            keep_err = ok & ~snapping            # a snap or a cut starts the predictor afresh
+            return dict(
+                x=jnp.where(ok, x1, x), T=jnp.where(ok, Tn, T), h=h, L=jnp.where(ok, L1, s["L"]),
+                mode=mode, alive=s["alive"] & (mode <= len(SNAP_LADDER)),
+                start=jnp.where(retry, s["start"] + 1, jnp.where(keep_err, 0, 1)),
+                e1=jnp.where(keep_err, x1 - x_lin, jnp.where(retry, s["e1"], zero)),
+                e1_dT=jnp.where(keep_err, Tn - T, s["e1_dT"]),
+                e2=jnp.where(keep_err, s["e1"], jnp.where(retry, s["e2"], zero)),
+                e2_dT=jnp.where(keep_err, s["e1_dT"], s["e2_dT"]),
+                e2_ok=jnp.where(keep_err, s["start_ok"], jnp.where(retry, s["e2_ok"], False)),
+                start_ok=jnp.where(keep_err, True, jnp.where(retry, s["start_ok"], False)),
+                its=s["its"] + it1, nsnap=s["nsnap"] + (ok & snapping).astype(jnp.int32),
+                nstep=s["nstep"] + ok.astype(jnp.int32), rn=rn1)
+
+        s = dict(x=x, T=T, h=jnp.asarray(c.step, jnp.float64), L=L, mode=jnp.int32(0), alive=alive, start=jnp.int32(1),
+                 e1=zero, e1_dT=jnp.asarray(1.0), e2=zero, e2_dT=jnp.asarray(1.0), e2_ok=False,
+                 start_ok=False, its=jnp.int32(0), nsnap=jnp.int32(0), nstep=jnp.int32(0),
+                 rn=jnp.asarray(0.0))
+        s = jax.lax.while_loop(cond, body, s)
+        return s["x"], s["T"], s["L"], s["alive"], s["its"], s["nsnap"], s["nstep"], s["rn"]
+
+    def observe(x, q):
+        if moments:
+            s = R.observe(am, x, q)
+            return s.tau, s.lambda_z, s.strip_moment, s.core_moment
+        z = fns["full_vector"](x, q, A)
+        return z[m.ndof - 2] / q.scales.ell, 1.0 + z[m.ndof - 1], jnp.zeros(m.nstrips), jnp.asarray(0.0)
+
+    def ramp(design, material, pH, c: Controls):
+        design = R.as_design(design)
+        q0 = R.section_load(am, design, R.as_material(material), T[0], pH)
+        x0 = jnp.zeros(n)
+        _, data = fns["residual_and_tangent"](x0, q0, A)
+        L0 = jnp.linalg.cholesky(_dense_tangent(data, rows, cols, n))
+
+        def scan_step(carry, T_b):
+            x, T_, L, alive, its, nsnap, nstep, rn = interval(q0, c, *carry, T_b)
+            return (x, T_, L, alive), (observe(x, R.at_temperature(q0, T_b)), its, nstep, nsnap, alive, rn, x)
+
+        init = (x0, jnp.asarray(T[0]), L0, jnp.all(jnp.isfinite(L0)))
+        _, (obs, its, nstep, nsnap, ok, rn, xs) = jax.lax.scan(scan_step, init, jnp.asarray(T[1:]))
+        cat = lambda a0, a: jnp.concatenate([jnp.asarray(a0)[None], a])  # noqa: E731
+        tau, lam, sm, cm = (cat(o0, o) for o0, o in zip(observe(x0, q0), obs))
+        zero = jnp.int32(0)
+        ok = cat(True, ok)
+        # outputs after a failure repeat the last converged output (flagged, never NaN)
+        last = jax.lax.cummax(jnp.where(ok, jnp.arange(T.size), 0))
+        tau, lam, sm, cm, xs = (v[last] for v in (tau, lam, sm, cm, cat(x0, xs)))
+        return BatchRamp(jnp.asarray(T), R.twist_angle(am, tau, design), tau, lam, sm, cm,
+                         cat(zero, its), cat(zero, nstep), cat(zero, nsnap), ok,
+                         cat(jnp.asarray(0.0), rn), xs)
+
+    return ramp, dict(energy=energy, minimise=minimise)
+
+
+def make_ramp(am: R.ActuatorReduced, temperatures, **options):
+    """The jitted ramp(design [5], material [4], pH, Controls) -> BatchRamp of `build_ramp`
+    (options as there); `ramp_batch` maps or vmaps it over designs."""
+    return jax.jit(build_ramp(am, temperatures, **options)[0])
+
+
+def ramp_batch(am: R.ActuatorReduced, designs, material=R.MaterialVector(), pH=2.0, temperatures=None,
+               ramp=None, *, method: str = "loop", moments: bool = True, **control_options) -> BatchRamp:
+    """Ramps of a batch of designs [k, 5] of one topology (material and pH shared).
+
+    ramp: a function from `make_ramp` for `temperatures` (pass it to reuse the compiled
+    program).  method: "loop" runs the compiled ramp design after design; "vmap" batches
+    them into one program.  On this project's 2-core CPU "loop" is faster: the adaptive
+    loops of a vmapped batch run until the slowest design of each step is done and the rare
+    branches (indefinite tangents, saddles) run for all designs once one needs them
+    (benchmarks/reduced_speed.py measures both).  Returns numpy arrays, leading batch axis.
+    """
+    if method not in ("loop", "vmap"):
+        raise ValueError(f"method must be 'loop' or 'vmap', got {method!r}")
+    T = np.arange(290.0, 320.0 + 1e-9, 1.0) if temperatures is None else np.asarray(temperatures, float)
+    f = ramp if ramp is not None else make_ramp(am, T, moments=moments)
+    D = np.asarray(designs, dtype=np.float64)
+    if D.ndim != 2 or D.shape[1] != 5:
+        raise ValueError(f"designs must have shape [k, 5] = {R.DESIGN_NAMES}, got {D.shape}")
+    mv, ph, c = R.as_material_vector(material), jnp.asarray(pH, jnp.float64), controls(**control_options)
+    if method == "vmap":
+        out = jax.vmap(f, in_axes=(0, None, None, None))(jnp.asarray(D), mv, ph, c)
+        return BatchRamp(*(np.asarray(v) for v in out))
+    rows = [f(jnp.asarray(d), mv, ph, c) for d in D]
+    return BatchRamp(*(np.stack([np.asarray(r[i]) for r in rows]) for i in range(len(BatchRamp._fields))))
+
+
+def ramp_one(am: R.ActuatorReduced, design, material=R.MaterialVector(), pH=2.0, temperatures=None,
+             ramp=None, *, moments: bool = True, **control_options) -> BatchRamp:
+    """One design's ramp as numpy arrays (no batch axis); arguments as `ramp_batch`."""
+    out = ramp_batch(am, np.asarray(R.as_design_vector(design))[None], material, pH, temperatures, ramp,
+                     moments=moments, **control_options)
+    return BatchRamp(*(v[0] for v in out))
+
+
+def failure_message(res: BatchRamp) -> str:
+    """One line per failed ramp of a batch: the first output temperature not reached and the
+    last residual; empty if every ramp converged."""
+    conv, T, rn = (np.atleast_2d(v) for v in (res.converged, res.T, res.residual))
+    lines = []
+    for b in range(conv.shape[0]):
+        if conv[b].all():
+            continue
+        k = int(np.argmin(conv[b]))
+        lines.append(f"design {b}: no equilibrium reached on the way to T = {T[b, k]:.6g} K: adaptive steps "
+                     f"failed and every snap ({', '.join(f'{f * R.SNAP_STEP_K:g}' for f in SNAP_LADDER)} K on) "
+                     f"did not converge (last ||r|| = {rn[b, k]:.3e}, rtol {RTOL:g}); outputs up to "
+                     f"T = {T[b, k - 1]:.6g} K are valid")
+    return "\n".join(lines)
