@@ -93,7 +93,8 @@ def batches(sizes, vmap_max):
             row["vmap"] = k / t_vmap
         rows.append(row)
         print(f"  batch {k}: host {row['host']:.3f}, loop {row['loop']:.3f}, vmap "
-              f"{'-' if row['vmap'] is None else format(row['vmap'], '.3f')} designs/s", flush=True)
+              f"{'-' if row['vmap'] is None else format(row['vmap'], '.3f')} designs/s; failed host/jit "
+              f"{row['failed_host']}/{row['failed_jit']}, max |dtheta| {row['max_diff']:.1e} rad", flush=True)
     return rows
 
 
@@ -103,8 +104,9 @@ def full3d():
                "--set", "material.elastomer_shear_ratio=1.0"]
         _, wall = timed(lambda: subprocess.run(cmd, capture_output=True, text=True))
         res = json.loads((Path(tmp) / "result.json").read_text())
-    return dict(wall=wall, runtime=res.get("runtime_s"), theta=res.get("twist_rad"), dofs=res.get("dofs"),
-                converged=res.get("converged"))
+    theta = res.get("twist_rad")
+    return dict(wall=wall, runtime=res.get("runtime_s"), theta=theta[-1] if isinstance(theta, list) else theta,
+                dofs=res.get("dofs"), converged=res.get("converged"))
 
 
 def main(argv=None):

@@ -68,7 +68,10 @@ def test_gradients_match_central_differences(state, which):
                 # closed form: the uniform state does not depend on L (theta = tau L)
                 assert g == 0.0 and abs(fd) <= 1e-9 * abs(s.values[k]) / D0[4], (k, g, fd)
                 continue
-            assert abs(g - fd) <= 1e-5 * abs(fd) and fd != 0.0, (which, i, k, g, fd)
+            # 1e-4: strip 0's moment at 320 K rides on a soft mode (the section's strips
+            # alternate there), so the re-solves' round-off moves its FD by up to ~2e-5
+            # (seen: 2e-6 and 2.3e-5 for f with equal gradients but a different tangent kernel)
+            assert abs(g - fd) <= 1e-4 * abs(fd) and fd != 0.0, (which, i, k, g, fd)
     if which == "d":
         assert s.design["twist"][4] == pytest.approx(s.values["twist_rate"], rel=1e-12)
 

@@ -107,3 +107,22 @@ def test_make_params_validates():
         el.make_elastomer_params(-1.0)
     with pytest.raises(ValueError, match="bulk_ratio = .*allowed"):
         el.make_elastomer_params(MU, bulk_ratio=10.0)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_closed_form_isochoric_tangent_equals_the_autodiff_hessian(seed):
+    """isochoric_tangent is the FE core's elastomer tangent: it must equal jax.hessian of
+    the energy (a large, non-symmetric F with J far from 1)."""
+    rng = np.random.default_rng(seed)
+    F = np.diag([1.4, 0.7, 1.1]) + 0.2 * rng.standard_normal((3, 3))
+    assert np.linalg.det(F) > 0.1
+    H = np.asarray(jax.hessian(el.isochoric_energy)(F, 2.5e5))
+    A = np.asarray(el.isochoric_tangent(F, 2.5e5))
+    assert np.max(np.abs(A - H)) <= 1e-12 * np.max(np.abs(H))
+
+
+def test_det3_hessian_equals_the_autodiff_hessian():
+    from twistopt.tensor import det3, det3_hessian
+    F = np.random.default_rng(5).standard_normal((4, 3, 3))
+    H = np.asarray(jax.vmap(jax.hessian(det3))(F))
+    np.testing.assert_allclose(np.asarray(det3_hessian(F)), H, rtol=0, atol=1e-14 * np.max(np.abs(H)))

@@ -215,6 +215,26 @@ def test_reference_energy_hessian_vs_fd_of_piola():
     assert _rel(np.einsum("ijkl,kl->ij", H, dF), fd) < 1e-6
 
 
+@pytest.mark.parametrize("mixing", MIXINGS)
+@pytest.mark.parametrize("T, pH", [(300.0, 2.0), (310.0, 9.0), (320.0, 5.0)])
+def test_structured_tangent_equals_the_autodiff_hessian(mixing, T, pH):
+    """reference_tangent (NkT I(x)I + h'' cof(x)cof + h' d2J/dF2) is the FE core's gel tangent:
+    it must equal jax.hessian of the energy it claims to differentiate."""
+    lam0 = 2.5
+    state = gel.GelState(T, pH, lam0, P)
+    rng = np.random.default_rng(int(T + 10 * pH))
+    for scale in (1.0, 0.6, 1.3):          # swollen, collapsed (J_dry ~ 3.4), more swollen
+        Fp = scale * np.eye(3) + 0.05 * rng.standard_normal((3, 3))
+        H = np.asarray(jax.hessian(gel.reference_energy)(Fp, state, mixing))
+        A = np.asarray(gel.reference_tangent(Fp, state, mixing))
+        assert np.all(np.isfinite(H)) and _rel(A, H) < 1e-11, (scale, _rel(A, H))
+
+
+def test_structured_tangent_is_zero_where_inadmissible():
+    state = gel.GelState(300.0, 2.0, 1.0, P)
+    assert np.all(np.asarray(gel.reference_tangent(np.diag([0.9, 1.0, 1.0]), state, "exact")) == 0.0)
+
+
 # ----------------------------------------------------------------------------- NaN safety
 @partial(jax.jit, static_argnums=4)
 def _W_dW_H(F, T, pH, p, mixing):

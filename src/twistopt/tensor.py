@@ -28,3 +28,20 @@ def cofactor3(F):
 def inv3(F):
     """Inverse of [..., 3, 3] (no singularity check: callers validate the mesh)."""
     return jnp.swapaxes(cofactor3(F), -1, -2) / det3(F)[..., None, None]
+
+
+def _levi_civita():
+    import numpy as np
+    e = np.zeros((3, 3, 3))
+    for i, j, k in ((0, 1, 2), (1, 2, 0), (2, 0, 1)):
+        e[i, j, k], e[i, k, j] = 1.0, -1.0
+    return e
+
+
+_LEVI_CIVITA = _levi_civita()
+
+
+def det3_hessian(F):
+    """d^2 det F / dF_iJ dF_kL = eps_ikm eps_JLN F_mN of [..., 3, 3] -> [..., 3, 3, 3, 3]."""
+    e = jnp.asarray(_LEVI_CIVITA)
+    return jnp.einsum("ikm,JLN,...mN->...iJkL", e, e, F)

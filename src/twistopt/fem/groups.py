@@ -33,12 +33,15 @@ class ElementGroup:
     volumetric: U(theta, mat) -> scalar; required iff formulation is
         "mean_dilatation".
     name: label used in messages.
+    tangent: optional d^2W/dF^2 (F, mat) -> [3,3,3,3] of `energy` written from its
+        structure (e.g. `materials.gel.reference_tangent`); None: jax.hessian(energy).
     """
     conn: np.ndarray
     formulation: str
     energy: Callable[[Any, Any], Any]
     volumetric: Optional[Callable[[Any, Any], Any]] = None
     name: str = "group"
+    tangent: Optional[Callable[[Any, Any], Any]] = None
 
     def __post_init__(self):
         conn = np.asarray(self.conn)
@@ -53,6 +56,8 @@ class ElementGroup:
                              f"got {self.formulation!r}")
         if not callable(self.energy):
             raise ValueError(f"energy must be callable, got {type(self.energy)}")
+        if self.tangent is not None and not callable(self.tangent):
+            raise ValueError(f"tangent must be None or callable, got {type(self.tangent)}")
         if self.formulation == "mean_dilatation" and not callable(self.volumetric):
             raise ValueError("volumetric must be a callable U(theta, mat) for "
                              f"formulation 'mean_dilatation', got {self.volumetric!r}")

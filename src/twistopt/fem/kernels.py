@@ -17,6 +17,7 @@ import jax.numpy as jnp
 from .groups import ElementGroup
 from .hex8 import element_geometry
 from .kinematics import cofactor3, det3
+from twistopt.tensor import det3_hessian
 
 _EYE = jnp.eye(3)
 
@@ -81,14 +82,14 @@ def _contract(dNdX, dV, A):
 def group_tangents(group: ElementGroup, u, X, mat, conn):
     """Element stiffness matrices [ne, 24, 24] (N/m), local dof = 3*a + i."""
     F, dNdX, dV = deformation_gradients(u, X, conn)
-    A = _points(jax.hessian(group.energy))(F, mat)               # [ne, nq, 3,3,3,3]
+    A = _points(group.tangent or jax.hessian(group.energy))(F, mat)   # [ne, nq, 3,3,3,3]
     g = None
     if group.formulation == "mean_dilatation":
         theta, Ve, _ = _mean_dilatation(F, dV)
         dU = jax.vmap(jax.grad(group.volumetric), (0, None))(theta, mat)
         d2U = jax.vmap(jax.grad(jax.grad(group.volumetric)), (0, None))(theta, mat)
         dJ = cofactor3(F)                                             # [ne, nq, 3, 3]
-        d2J = jax.vmap(jax.vmap(jax.hessian(det3)))(F)                # [ne, nq, 3,3,3,3]
+        d2J = det3_hessian(F)                                         # [ne, nq, 3,3,3,3]
         A = A + dU[:, None, None, None, None, None] * d2J
         # g_{a i} = d theta / d u_{a i} = (1/V_e) sum_q dV_q dJ/dF_iJ dN_a/dX_J
         g = jnp.einsum("eqaJ,eqiJ->eai", dNdX * dV[..., None, None], dJ) / Ve[:, None, None]

@@ -19,7 +19,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from twistopt.tensor import det3
+from twistopt.tensor import cofactor3, det3, det3_hessian
 
 default_bulk_ratio = 1.0e3  # kappa / mu; MODEL.md asks for >= 1e3
 
@@ -35,6 +35,23 @@ def isochoric_energy(F, mu):
     ok, J = _safe_jacobian(det3(F))
     W = 0.5 * mu * (jnp.exp(-2.0 / 3.0 * jnp.log(J)) * jnp.sum(F * F) - 3.0)
     return jnp.where(ok, W, jnp.inf)
+
+
+def isochoric_tangent(F, mu):
+    """d^2 W_iso / dF^2 [Pa] (3, 3, 3, 3) of `isochoric_energy`, W = mu/2 (a(J) I1 - 3) with
+    a = J^(-2/3):  mu/2 [a'' I1 C(x)C + a' I1 d2J/dF2 + 2 a' (C(x)F + F(x)C) + 2 a I(x)I],
+    C = cof F (closed form; equal to jax.hessian(isochoric_energy), tests).  0 for det F <= 0."""
+    F = jnp.asarray(F, dtype=float)
+    ok, J = _safe_jacobian(det3(F))
+    a = jnp.exp(-2.0 / 3.0 * jnp.log(J))
+    da, d2a = -2.0 / 3.0 * a / J, 10.0 / 9.0 * a / J ** 2
+    I1 = jnp.sum(F * F)
+    C = cofactor3(F)
+    eye = jnp.eye(3)
+    outer = lambda X, Y: jnp.einsum("iJ,kL->iJkL", X, Y)  # noqa: E731
+    A = 0.5 * mu * (d2a * I1 * outer(C, C) + da * I1 * det3_hessian(F) + 2.0 * da * (outer(C, F) + outer(F, C))
+                    + 2.0 * a * jnp.einsum("ik,JL->iJkL", eye, eye))
+    return jnp.where(ok, A, 0.0)
 
 
 def volumetric_energy(J, kappa):

@@ -27,7 +27,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from twistopt.tensor import det3
+from twistopt.tensor import cofactor3, det3, det3_hessian
 import numpy as np
 
 BOLTZMANN = 1.380649e-23  # J/K
@@ -303,6 +303,38 @@ def reference_energy(Fp, state: GelState, mixing: str):
     lam0 = state.lam0
     return dry_energy(lam0 * jnp.asarray(Fp, dtype=float), state.T, state.pH,
                       state.params, mixing) / lam0**3
+
+
+def _volumetric_energy(J, T, pH, p: GelParams, mixing: str):
+    """h(J) = -NkT ln J + W_mix(J) + W_ion(J) per dry volume [Pa]: the part of W that depends
+    on J alone (W = NkT/2 (|F|^2 - 3) + h(J))."""
+    NkT = p.Nv * BOLTZMANN * T / p.v
+    return -NkT * jnp.log(J) + mixing_energy(J, T, p, mixing) + ionic_energy(J, T, pH, p)
+
+
+def reference_tangent(Fp, state: GelState, mixing: str):
+    """d^2 W_ref / dFp^2 [Pa] (3, 3, 3, 3) for `reference_energy`, from its structure
+    W = NkT/2 |F|^2 + h(J) (F = lam0 Fp):
+
+        d^2W/dF^2 = NkT I (x) I + h''(J) cof F (x) cof F + h'(J) d^2J/dF^2,
+
+    with the scalars h', h'' by autodiff of h (two scalar passes through the Donnan root
+    instead of nine directional ones through W), and d^2W_ref/dFp^2 = d^2W/dF^2 / lam0.
+    Equal to jax.hessian(reference_energy) (tests); zero where J is inadmissible (W = inf).
+    """
+    lam0, p, T = state.lam0, state.params, state.T
+    F = lam0 * jnp.asarray(Fp, dtype=float)
+    J = det3(F)
+    ok = J > admissible_jacobian_bound(mixing)
+    J_safe = jnp.where(ok, J, admissible_jacobian_bound(mixing) + 1.0)
+    h = lambda j: _volumetric_energy(j, T, state.pH, p, mixing)  # noqa: E731
+    dh, d2h = jax.grad(h)(J_safe), jax.grad(jax.grad(h))(J_safe)
+    NkT = p.Nv * BOLTZMANN * T / p.v
+    C = cofactor3(F)
+    eye = jnp.eye(3)
+    A = (NkT * jnp.einsum("ik,JL->iJkL", eye, eye) + d2h * jnp.einsum("iJ,kL->iJkL", C, C)
+         + dh * det3_hessian(F))
+    return jnp.where(ok, A / lam0, 0.0)
 
 
 def first_piola(Fp, state: GelState, mixing: str):

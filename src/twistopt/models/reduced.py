@@ -17,7 +17,9 @@ Design (GEOMETRY.md "Reduced model for long actuators"):
   never through the Newton iterations.  `reduced_outputs`/`reduced_twist` are plain JAX
   functions of x*, so jax.grad gives d(twist)/d(design, material).
 - Not jit-able end to end (the linear solver is on the host); batches are a Python loop
-  over designs reusing the symbolic factorisation (`evaluate_designs`).
+  over designs reusing the symbolic factorisation (`evaluate_designs`).  The same ramp as
+  one compiled JAX program (dense Cholesky; loop or vmap over designs) is
+  `models.reduced_batch`; it reproduces solve_ramp to round-off (tests/test_reduced_batch.py).
 """
 from __future__ import annotations
 

@@ -4,18 +4,20 @@ Why: `reduced.solve_ramp` follows the path on the host (sparse factorisation, ad
 steps, Python control flow): every Newton iteration pays dispatches and host round trips,
 and designs can only be looped over.  A section is small (the level-1 square has 145 free
 DOFs), so dense Cholesky factors cost less than those round trips; with them the whole ramp
--- every step, every Newton iteration, every snap -- is one XLA program, and `jax.vmap`
-batches designs of one topology (issue 4, "Batched evaluation").
+-- every step, every Newton iteration, every snap -- is one XLA program, run design after
+design or `jax.vmap`-ed over designs of one topology (issue 4, "Batched evaluation").
 
 Method: the algorithm of `solve_ramp` (`solve.continuation.ramp`), written with lax loops:
 - between output temperatures, adaptive steps (start `step`, x1.5 after a step that took
-  <= 4 Newton iterations, /2 after a failed one, up to `max_step`) with a tangent predictor
-  K dx = -(dr/dT) dT; a step whose Newton needs more than `step_iterations` fails;
+  <= 4 Newton iterations, /2 after a failed one, up to `max_step`); each step is tried from
+  the quadratic predictor, the tangent predictor K dx = -(r + dr/dT dT) and no predictor in
+  turn (`stepping.load_path`); an attempt whose Newton needs more than `step_iterations` fails;
 - below `min_step` a snap: energy minimisation from the last equilibrium at T + 0.25 K
   (then 0.05, 0.01 K: `continuation.SNAP_LADDER`) with `snap_iterations`;
 - Newton on the energy as `solve.newton` ("shift"): the Newton step when it is a descent
-  direction, else that of K + sigma I (the smallest x10 sigma that factors), Armijo backtracking on the energy (non-finite
-  = inverted elements = reject, 16 eps |E| round-off allowance as in `solve.newton`);
+  direction, else that of K + sigma I (the smallest x10 sigma that factors); Armijo
+  backtracking on the energy (non-finite = inverted elements = reject, 16 eps |E| round-off
+  allowance), a full step that halves ||r|| accepted as in `solve.newton`;
   converged when ||r|| <= rtol (dimensionless unknowns, force scale 1, as solve_ramp; or
   within 10 rtol once it stops halving) at a positive definite K;
 - a converged saddle (the untwisted symmetric state past the twisting bifurcation, which

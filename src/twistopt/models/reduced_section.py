@@ -25,7 +25,7 @@ import numpy as np
 import jax
 import jax.numpy as jnp
 
-from twistopt.tensor import cofactor3, det3
+from twistopt.tensor import cofactor3, det3, det3_hessian
 
 #: Reference quad corners (counter-clockwise) [4, 2], 2x2 Gauss points and weights.
 QUAD_CORNERS = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]], dtype=np.float64)
@@ -41,11 +41,15 @@ _EZ = np.array([0.0, 0.0, 1.0])
 class SectionEnergies(NamedTuple):
     """Static energy callables (per unit reference volume, Pa).
 
-    gel(F [3,3], gel_state) ; elastomer_isochoric(F [3,3], mu) ; elastomer_volumetric(J, kappa).
+    gel(F [3,3], gel_state) ; elastomer_isochoric(F [3,3], mu) ; elastomer_volumetric(J, kappa);
+    gel_tangent, elastomer_isochoric_tangent: optional closed-form d^2/dF^2 of those two,
+    (F, state) -> [3,3,3,3] (None: jax.hessian of the energy).
     """
     gel: Callable
     elastomer_isochoric: Callable
     elastomer_volumetric: Callable
+    gel_tangent: Any = None
+    elastomer_isochoric_tangent: Any = None
 
 
 class SectionMaterial(NamedTuple):
@@ -61,7 +65,8 @@ def default_energies(mixing: str = "truncated") -> SectionEnergies:
     if mixing not in ("truncated", "exact"):
         raise ValueError(f"mixing must be 'truncated' or 'exact', got {mixing!r}")
     return SectionEnergies(lambda F, s: gel.reference_energy(F, s, mixing),
-                           elastomer.isochoric_energy, elastomer.volumetric_energy)
+                           elastomer.isochoric_energy, elastomer.volumetric_energy,
+                           lambda F, s: gel.reference_tangent(F, s, mixing), elastomer.isochoric_tangent)
 
 
 def quad_geometry(X, cells):
@@ -175,11 +180,11 @@ def element_tangent(energies: SectionEnergies, elastomer: bool):
             dU = jax.grad(energies.elastomer_volumetric)(theta, mat.kappa_e)
             d2U = jax.grad(jax.grad(energies.elastomer_volumetric))(theta, mat.kappa_e)
             cof = cofactor3(Fq)
-            A = (jax.vmap(jax.hessian(energies.elastomer_isochoric), (0, None))(Fq, mat.mu_e)
-                 + dU * jax.vmap(jax.hessian(det3))(Fq))
+            iso = energies.elastomer_isochoric_tangent or jax.hessian(energies.elastomer_isochoric)
+            A = jax.vmap(iso, (0, None))(Fq, mat.mu_e) + dU * det3_hessian(Fq)
             P = jax.vmap(jax.grad(energies.elastomer_isochoric), (0, None))(Fq, mat.mu_e) + dU * cof
         else:
-            A = jax.vmap(jax.hessian(energies.gel), (0, None))(Fq, mat.gel)
+            A = jax.vmap(energies.gel_tangent or jax.hessian(energies.gel), (0, None))(Fq, mat.gel)
             P = jax.vmap(jax.grad(energies.gel), (0, None))(Fq, mat.gel)
         AB = jnp.einsum("qijkl,qklm->qijm", A, B)
         K = jnp.einsum("q,qijm,qijn->mn", dA_e, B, AB)

@@ -1,0 +1,64 @@
+"""3-D assembly throughput with the gel's structured material tangent against jax.hessian.
+
+    python benchmarks/gel_tangent.py [--levels 1 2 3] [--repeat 5]
+
+For the square actuator (default config, mu_e/NkT = 1) at each refinement level: the warm
+time of one residual + tangent assembly at a strained state (the converged 300 K state of
+a short ramp, so every gel point is off its reference), with the gel group's tangent from
+`materials.gel.reference_tangent` (the default) and from jax.hessian of the point energy,
+elements/s for both, and the largest difference of the two tangents relative to their size.
+"""
+from __future__ import annotations
+
+import os
+os.environ.setdefault("TWISTOPT_COMPILATION_CACHE", "off")
+import argparse
+import dataclasses
+import sys
+from pathlib import Path
+
+import numpy as np
+import jax
+import jax.numpy as jnp
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import twistopt  # noqa: F401,E402
+from twistopt.config import load_config  # noqa: E402
+from twistopt.fem import build_system  # noqa: E402
+from twistopt.models import full3d  # noqa: E402
+from scaling import best  # noqa: E402
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--levels", type=int, nargs="+", default=[1, 2, 3])
+    ap.add_argument("--repeat", type=int, default=5)
+    a = ap.parse_args(argv)
+    print("| level | elements | DOFs | structured [s] | elements/s | jax.hessian [s] | elements/s | speed-up | "
+          "max rel. diff |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for lev in a.levels:
+        cfg = load_config(None, [f"mesh.refinement={lev}", "material.elastomer_shear_ratio=1.0",
+                                 "load.T_end_K=300.0"])
+        spec = full3d.spec_from_config(cfg)
+        model = full3d.build_full3d(spec)
+        res = full3d.run_ramp(model, 290.0, 300.0)
+        x = jnp.asarray(res.x_free)
+        u_p = jnp.zeros(model.system.partition.n_prescribed)
+        mats = model.mats(model.materials(300.0))
+        plain = build_system([dataclasses.replace(g, tangent=None) for g in model.system.groups],
+                             model.system.partition, model.X)
+        out = {}
+        for name, system in (("structured", model.system), ("hessian", plain)):
+            rt = lambda: jax.block_until_ready(system.residual_and_tangent(x, u_p, model.X, mats))  # noqa: E731
+            rt()
+            out[name] = (best(rt, a.repeat), np.asarray(system.residual_and_tangent(x, u_p, model.X, mats)[1]))
+        ne = model.elements
+        diff = np.max(np.abs(out["structured"][1] - out["hessian"][1])) / np.max(np.abs(out["hessian"][1]))
+        ts, th = out["structured"][0], out["hessian"][0]
+        print(f"| {lev} | {ne} | {model.dofs} | {ts:.4f} | {ne / ts:.3g} | {th:.4f} | {ne / th:.3g} | {th / ts:.2f} | "
+              f"{diff:.1e} |", flush=True)
+
+
+if __name__ == "__main__":
+    main()
