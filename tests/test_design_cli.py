@@ -80,3 +80,27 @@ def test_sweep_writes_a_row_per_design(tmp_path):
                        np.arange(290.0, 320.0 + 1e-9, 1.0))
     assert tw[1] == pytest.approx(float(ref.theta[-1]), rel=1e-8)
     assert json.loads((out / "sweep.json").read_text())["model"] == "reduced"
+
+
+def test_sweep_by_ramp_heats_every_design_and_matches_the_host_ramp(tmp_path):
+    import csv
+
+    import numpy as np
+    from twistopt.config import load_config
+    from twistopt.mesh import actuator
+    from twistopt.models import reduced as R
+
+    out = tmp_path / "sweep"
+    assert main(["sweep", "--out", str(out), "--set", "sweep.strip_aspect=[0.8, 1.0]", "--set", "sweep.path=ramp"]) == 0
+    rows = list(csv.DictReader(open(out / "sweep.csv")))
+    assert all(r["converged"] == "True" and r["message"] == "" for r in rows)
+    cfg = load_config()
+    am = R.make_reduced_model(actuator.build_section_topology(4, 1))
+    g = cfg.geometry
+    for r in rows:
+        d = actuator.make_design(g.edge_um * 1e-6, float(r["strip_aspect"]), g.strip_fraction, 0.0, g.length_mm * 1e-3)
+        ref = R.solve_ramp(am, d, R.MaterialVector(mu_ratio=cfg.material.elastomer_shear_ratio), cfg.load.ph,
+                           np.arange(290.0, 320.0 + 1e-9, 1.0))
+        assert float(r["twist_rad"]) == pytest.approx(float(ref.theta[-1]), rel=1e-8)
+        assert float(r["max_twist_rad"]) == pytest.approx(float(ref.theta[np.argmax(np.abs(ref.theta))]), rel=1e-8)
+    assert json.loads((out / "sweep.json").read_text())["path"] == "ramp"

@@ -152,6 +152,10 @@ class Sweep:
     strip_aspect: tuple[float, ...] = _spec(())
     strip_fraction: tuple[float, ...] = _spec(())
     length_mm: tuple[float, ...] = _spec(())
+    path: str = _spec("continuation", choices=("continuation", "ramp"),
+                      doc="continuation: Newton/design continuation from the previous point at "
+                          "load.T_end_K; ramp: every design heated from load.T_reference_K (compiled "
+                          "reduced ramp, models.reduced_batch)")
 
 
 @dataclass(frozen=True)

@@ -3,8 +3,12 @@
 The [sweep] section (or --set sweep.KEY=[...]) lists grids for polygon, edge_um,
 strip_aspect, strip_fraction, length_mm; their product is evaluated at load.T_end_K on
 the twisted branch (`design.objectives.twisted_state` for the first point of each n,
-then Newton from the previous point).  Writes sweep.csv and, for two swept keys, a
-heat map of the twist (sweep.png); for one key a line plot.
+then Newton from the previous point).  With sweep.path = "ramp" every design is instead
+heated from load.T_reference_K to load.T_end_K (outputs every 1 K) by the compiled reduced
+ramp (`models.reduced_batch`, one program per polygon count, reused for all its designs):
+the answer of heating each actuator, which past a fold can differ from the continuation's,
+and the max |twist| of the ramp.  Writes sweep.csv and, for two swept keys, a heat map of
+the twist (sweep.png); for one key a line plot.
 """
 from __future__ import annotations
 
@@ -17,7 +21,7 @@ from twistopt.config import ConfigError
 from twistopt.io.files import prepare_output_dir, write_csv_atomic, write_json_atomic
 
 KEYS = ("polygon", "edge_um", "strip_aspect", "strip_fraction", "length_mm")
-COLUMNS = KEYS + ("twist_rad", "twist_rate_rad_per_m", "strip_moment_Nm", "converged", "message")
+COLUMNS = KEYS + ("twist_rad", "twist_rate_rad_per_m", "strip_moment_Nm", "max_twist_rad", "converged", "message")
 
 
 def grid(cfg):
@@ -55,6 +59,11 @@ def run(args) -> int:
     g, T, pH = cfg.geometry, cfg.load.T_end_K, cfg.load.ph
     off = g.offset_um * 1e-6
     models, warm, rows, failed = {}, {}, [], []
+    if cfg.sweep.path == "ramp":
+        from twistopt.models import reduced_batch as B
+        T0 = cfg.load.T_reference_K
+        temps = np.linspace(T0, T, max(2, int(round(abs(T - T0))) + 1))
+        ramps = {}
     for p in pts:
         n = p["polygon"]
         if n not in models:
@@ -64,6 +73,21 @@ def run(args) -> int:
         am = models[n]
         a = p["edge_um"] * 1e-6
         d = np.array([a, p["strip_aspect"], p["strip_fraction"], off, p["length_mm"] * 1e-3])
+        if cfg.sweep.path == "ramp":
+            if n not in ramps:
+                ramps[n] = B.make_ramp(am, temps)
+            res = B.ramp_one(am, d, material, pH, temps, ramps[n])
+            if res.converged.all():
+                k = int(np.argmax(np.abs(res.theta)))
+                row = [p[k_] for k_ in KEYS] + [float(res.theta[-1]), float(res.tau[-1]),
+                                                float(res.strip_moment[-1][0]), float(res.theta[k]), True, ""]
+            else:
+                failed.append(p)
+                row = [p[k_] for k_ in KEYS] + ["", "", "", "", False, B.failure_message(res)]
+            rows.append(row)
+            progress("  ".join(f"{k_} = {v}" for k_, v in zip(COLUMNS, row)))
+            write_csv_atomic(out / "sweep.csv", COLUMNS, rows)
+            continue
         q = R.section_load(am, R.as_design(d), material, T, pH)
         x = None
         if n in warm:                 # the previous point's state: Newton, else design continuation
@@ -82,16 +106,17 @@ def run(args) -> int:
                 message = str(err).splitlines()[0]
                 failed.append(p)
         if x is None:
-            row = [p[k] for k in KEYS] + ["", "", "", False, message]
+            row = [p[k] for k in KEYS] + ["", "", "", "", False, message]
         else:
             warm[n] = (np.asarray(x), d)
             s = R.observe(am, x, q)
             row = [p[k] for k in KEYS] + [float(R.twist_angle(am, s.tau, d)), float(s.tau),
-                                          float(s.strip_moment[0]), True, ""]
+                                          float(s.strip_moment[0]), "", True, ""]
         rows.append(row)
         progress("  ".join(f"{k} = {v}" for k, v in zip(COLUMNS, row)))
         write_csv_atomic(out / "sweep.csv", COLUMNS, rows)          # rewritten as it goes
-    write_json_atomic(out / "sweep.json", dict(model="reduced", T_K=T, ph=pH, swept=swept, columns=COLUMNS,
+    write_json_atomic(out / "sweep.json", dict(model="reduced", path=cfg.sweep.path, T_K=T, ph=pH, swept=swept,
+                                               columns=COLUMNS,
                                                rows=rows, config=cfg.to_dict()))
     if cfg.output.plot:
         plot_sweep(out / "sweep.png", swept, rows)
