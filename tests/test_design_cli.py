@@ -60,7 +60,7 @@ def test_sweep_writes_a_row_per_design(tmp_path):
     import csv
 
     out = tmp_path / "sweep"
-    assert main(["sweep", "--out", str(out), "--set", "sweep.strip_aspect=[0.9, 1.0]"]) == 0
+    assert main(["sweep", "--out", str(out), "--set", "sweep.strip_aspect=[0.9, 1.0]", "--set", "sweep.path=continuation"]) == 0
     rows = list(csv.DictReader(open(out / "sweep.csv")))
     assert [float(r["strip_aspect"]) for r in rows] == [0.9, 1.0]
     assert all(r["converged"] == "True" and r["message"] == "" for r in rows)

@@ -152,10 +152,11 @@ class Sweep:
     strip_aspect: tuple[float, ...] = _spec(())
     strip_fraction: tuple[float, ...] = _spec(())
     length_mm: tuple[float, ...] = _spec(())
-    path: str = _spec("continuation", choices=("continuation", "ramp"),
-                      doc="continuation: Newton/design continuation from the previous point at "
-                          "load.T_end_K; ramp: every design heated from load.T_reference_K (compiled "
-                          "reduced ramp, models.reduced_batch)")
+    path: str = _spec("ramp", choices=("ramp", "continuation"),
+                      doc="ramp: every design heated from load.T_reference_K (compiled reduced ramp, "
+                          "models.reduced_batch); continuation: Newton/design continuation from the "
+                          "previous point at load.T_end_K (cheaper, but past a fold it can land on "
+                          "another branch than heating: b/c = 0.6 gave 6.52 rad against 10.10 rad)")
 
 
 @dataclass(frozen=True)

@@ -1,13 +1,15 @@
 """``twistopt sweep CONFIG --out DIR``: a grid sweep of geometry values (reduced model).
 
 The [sweep] section (or --set sweep.KEY=[...]) lists grids for polygon, edge_um,
-strip_aspect, strip_fraction, length_mm; their product is evaluated at load.T_end_K on
-the twisted branch (`design.objectives.twisted_state` for the first point of each n,
-then Newton from the previous point).  With sweep.path = "ramp" every design is instead
-heated from load.T_reference_K to load.T_end_K (outputs every 1 K) by the compiled reduced
-ramp (`models.reduced_batch`, one program per polygon count, reused for all its designs):
-the answer of heating each actuator, which past a fold can differ from the continuation's,
-and the max |twist| of the ramp.  Writes sweep.csv and, for two swept keys, a heat map of
+strip_aspect, strip_fraction, length_mm; their product is evaluated at load.T_end_K.
+sweep.path = "ramp" (default): every design is heated from load.T_reference_K to
+load.T_end_K (outputs every 1 K) by the compiled reduced ramp (`models.reduced_batch`, one
+program per polygon count, reused for all its designs), which also gives the ramp's max
+|twist|.  sweep.path = "continuation": the twisted branch at load.T_end_K
+(`design.objectives.twisted_state` for the first point of each n, then Newton or design
+continuation from the previous point) -- cheaper, but past a fold it can land on another
+branch than heating the design does (measured: b/c = 0.6 of the default square, 6.52 rad
+by continuation from b/c = 0.8, 10.10 rad heated).  Writes sweep.csv and, for two swept keys, a heat map of
 the twist (sweep.png); for one key a line plot.
 """
 from __future__ import annotations
