@@ -41,8 +41,10 @@ from twistopt.solve.newton import newton
 #: theta = tau (L - l_c a).  PROVENANCE: placeholders (0.0), NOT results.  Measured with
 #: `benchmarks/reduced_vs_full3d.py` (3-D refinement 1 against the level-1 section, 320 K, pH 2):
 #: square b = c = a/2: l_c = -2.25 (L/a = 5) and -1.81 (L/a = 10); triangle b/c = 0.5, c/a = 0.3:
-#: l_c = +1.45 (L/a = 5).  The end correction changes sign with the strip shape and with L/a,
-#: so it is not a per-n constant and no single value per n is stored.
+#: l_c = +1.45 (L/a = 5).  With twice the 3-D layers (`--axial 2`, L/a = 10, mu_e/NkT = 1) the
+#: square's l_c is -2.60 / -2.57 / -3.02 at 315 / 318 / 320 K.  The end correction changes sign
+#: with the strip shape, with L/a, with T and with the 3-D mesh, so it is not a per-n constant and
+#: no single value per n is stored.
 CLAMPED_END_CORRECTION = {n: 0.0 for n in range(3, 9)}
 CLAMPED_END_CORRECTION_PROVENANCE = ("placeholder 0.0 for every n: measured l_c depends on the strip shape "
                                      "and L/a (square -2.25 / -1.81 at L/a = 5 / 10, triangle optimum +1.45), "
