@@ -46,8 +46,13 @@ def suite(quick: bool):
         ("assembly_throughput", ["benchmarks/assembly_throughput.py", "--sizes",
                                  *(["4", "8"] if quick else ["8", "16", "24"]), "--repeat", "3" if quick else "7"],
          "Assembly throughput (others' script)", None),
-    ] + ([] if quick else [("reduced_speed", ["benchmarks/reduced_speed.py"], "Reduced-model speed (others' script)",
-                            None)])
+        ("gel_tangent", ["benchmarks/gel_tangent.py", "--levels", *(["1"] if quick else ["1", "2", "3"]), "--repeat",
+                         "5" if quick else "15"], "3-D assembly: closed-form material tangents vs jax.hessian", None),
+        ("reduced_speed", ["benchmarks/reduced_speed.py", "--md", "OUT/reduced_speed.md",
+                           *(["--polygons", "4", "--batches", "1", "8", "--vmap-max", "1"] if quick else
+                             ["--polygons", "4", "3", "6", "--batches", "1", "8", "64", "--vmap-max", "8", "--full3d"])],
+         "Reduced model: host ramp vs compiled ramp, batches", "reduced_speed.md"),
+    ]
 
 
 def machine() -> dict:
