@@ -2,7 +2,6 @@
 and the Gauss-point section tangent against the dense element Hessian."""
 import numpy as np
 import pytest
-import jax
 import jax.numpy as jnp
 
 from twistopt.mesh import actuator
