@@ -60,39 +60,28 @@ def run(args) -> int:
     material, rs = reduced_inputs(cfg)
     g, T, pH = cfg.geometry, cfg.load.T_end_K, cfg.load.ph
     off = g.offset_um * 1e-6
-    models, warm, rows, failed = {}, {}, [], []
-    if cfg.sweep.path == "ramp":
+    models, ramps, warm, rows, failed = {}, {}, {}, [], []
+    T0 = cfg.load.T_reference_K
+    temps = np.linspace(T0, T, max(2, int(round(abs(T - T0))) + 1))
+
+    def heated(n, am, d):
+        """(twist, twist rate, strip moment, max twist) of heating d from T0 (compiled ramp,
+        one program per n), or (None, why)."""
         from twistopt.models import reduced_batch as B
-        T0 = cfg.load.T_reference_K
-        temps = np.linspace(T0, T, max(2, int(round(abs(T - T0))) + 1))
-        ramps = {}
-    for p in pts:
-        n = p["polygon"]
-        if n not in models:
-            topo = actuator.build_section_topology(n, cfg.design.section_refinement, chirality=g.chirality,
-                                                   has_offset=off > 0)
-            models[n] = R.make_reduced_model(topo, rs)
-        am = models[n]
-        a = p["edge_um"] * 1e-6
-        d = np.array([a, p["strip_aspect"], p["strip_fraction"], off, p["length_mm"] * 1e-3])
-        if cfg.sweep.path == "ramp":
-            if n not in ramps:
-                ramps[n] = B.make_ramp(am, temps)
-            res = B.ramp_one(am, d, material, pH, temps, ramps[n])
-            if res.converged.all():
-                k = int(np.argmax(np.abs(res.theta)))
-                row = [p[k_] for k_ in KEYS] + [float(res.theta[-1]), float(res.tau[-1]),
-                                                float(res.strip_moment[-1][0]), float(res.theta[k]), True, ""]
-            else:
-                failed.append(p)
-                row = [p[k_] for k_ in KEYS] + ["", "", "", "", False, B.failure_message(res)]
-            rows.append(row)
-            progress("  ".join(f"{k_} = {v}" for k_, v in zip(COLUMNS, row)))
-            write_csv_atomic(out / "sweep.csv", COLUMNS, rows)
-            continue
+        if n not in ramps:
+            ramps[n] = B.make_ramp(am, temps)
+        res = B.ramp_one(am, d, material, pH, temps, ramps[n])
+        if not res.converged.all():
+            return None, B.failure_message(res)
+        k = int(np.argmax(np.abs(res.theta)))
+        return (float(res.theta[-1]), float(res.tau[-1]), float(res.strip_moment[-1][0]), float(res.theta[k])), ""
+
+    def continued(n, am, d):
+        """(twist, twist rate, strip moment, "") at T from the previous point's state (Newton,
+        else design continuation), else the twisted branch of d's own ramp; or (None, why)."""
         q = R.section_load(am, R.as_design(d), material, T, pH)
         x = None
-        if n in warm:                 # the previous point's state: Newton, else design continuation
+        if n in warm:
             for attempt in (lambda: R.solve_at(am, q, warm[n][0]).x,
                             lambda: R.design_path(am, warm[n][0], warm[n][1], d, material, T, pH)):
                 try:
@@ -100,20 +89,29 @@ def run(args) -> int:
                     break
                 except RuntimeError:
                     x = None
-        message = ""
         if x is None:
             try:
-                x = branch_state(am, d, material, pH, [cfg.load.T_reference_K, T])
+                x = branch_state(am, d, material, pH, [T0, T])
             except RuntimeError as err:       # this point failed: say so, keep sweeping
-                message = str(err).splitlines()[0]
-                failed.append(p)
-        if x is None:
+                return None, str(err).splitlines()[0]
+        warm[n] = (np.asarray(x), d)
+        st = R.observe(am, x, q)
+        return (float(R.twist_angle(am, st.tau, d)), float(st.tau), float(st.strip_moment[0]), ""), ""
+
+    evaluate = heated if cfg.sweep.path == "ramp" else continued
+    for p in pts:
+        n = p["polygon"]
+        if n not in models:
+            topo = actuator.build_section_topology(n, cfg.design.section_refinement, chirality=g.chirality,
+                                                   has_offset=off > 0)
+            models[n] = R.make_reduced_model(topo, rs)
+        d = np.array([p["edge_um"] * 1e-6, p["strip_aspect"], p["strip_fraction"], off, p["length_mm"] * 1e-3])
+        values, message = evaluate(n, models[n], d)
+        if values is None:
+            failed.append(p)
             row = [p[k] for k in KEYS] + ["", "", "", "", False, message]
         else:
-            warm[n] = (np.asarray(x), d)
-            s = R.observe(am, x, q)
-            row = [p[k] for k in KEYS] + [float(R.twist_angle(am, s.tau, d)), float(s.tau),
-                                          float(s.strip_moment[0]), "", True, ""]
+            row = [p[k] for k in KEYS] + list(values) + [True, ""]
         rows.append(row)
         progress("  ".join(f"{k} = {v}" for k, v in zip(COLUMNS, row)))
         write_csv_atomic(out / "sweep.csv", COLUMNS, rows)          # rewritten as it goes

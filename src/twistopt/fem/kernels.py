@@ -16,8 +16,7 @@ import jax.numpy as jnp
 
 from .groups import ElementGroup
 from .hex8 import element_geometry
-from .kinematics import cofactor3, det3
-from twistopt.tensor import det3_hessian
+from .kinematics import cofactor3, det3, det3_hessian
 
 _EYE = jnp.eye(3)
 

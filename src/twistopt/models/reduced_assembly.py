@@ -210,6 +210,7 @@ def _make_functions(energies, ndof, nn, prescribe_tau, nnz, nstrips, present):
         X3 = jnp.concatenate([q.X, jnp.zeros((q.X.shape[0], 1), q.X.dtype)], axis=1)
         X3e = X3[A["cells"][ids]]
         ze = element_vectors(z, A, ids)
+        sc = jax.lax.stop_gradient(q.scales)
 
         def one(ze_, X3e_, dNdX_, dA_):
             f = local_energy(kernels[name], q, X3e_, dNdX_, dA_)
@@ -223,7 +224,6 @@ def _make_functions(energies, ndof, nn, prescribe_tau, nnz, nstrips, present):
                                1.0 + ze_[13], q.material)
             d = jnp.concatenate([jnp.full(12, sc.ell), jnp.stack([1.0 / sc.ell, 1.0])])
             return K * d[:, None] * d[None, :] / (sc.sigma * sc.ell ** 2)
-        sc = jax.lax.stop_gradient(q.scales)
         return jax.vmap(one)(ze, X3e, dNdX[ids], dA[ids])
 
     def energy_full(z, q, A):

@@ -289,14 +289,14 @@ def build_ramp(am: R.ActuatorReduced, temperatures, *, rtol: float = RTOL, momen
                 e1_dT=jnp.where(keep_err, Tn - T, s["e1_dT"]),
                 e2=jnp.where(keep_err, s["e1"], jnp.where(retry, s["e2"], zero)),
                 e2_dT=jnp.where(keep_err, s["e1_dT"], s["e2_dT"]),
-                e2_ok=jnp.where(keep_err, s["start_ok"], jnp.where(retry, s["e2_ok"], False)),
-                start_ok=jnp.where(keep_err, True, jnp.where(retry, s["start_ok"], False)),
+                e2_ok=jnp.where(keep_err, s["e1_ok"], jnp.where(retry, s["e2_ok"], False)),
+                e1_ok=jnp.where(keep_err, True, jnp.where(retry, s["e1_ok"], False)),
                 its=s["its"] + it1, nsnap=s["nsnap"] + (ok & snapping).astype(jnp.int32),
                 nstep=s["nstep"] + ok.astype(jnp.int32), rn=rn1)
 
         s = dict(x=x, T=T, h=jnp.asarray(c.step, jnp.float64), L=L, mode=jnp.int32(0), alive=alive, start=jnp.int32(1),
                  e1=zero, e1_dT=jnp.asarray(1.0), e2=zero, e2_dT=jnp.asarray(1.0), e2_ok=False,
-                 start_ok=False, its=jnp.int32(0), nsnap=jnp.int32(0), nstep=jnp.int32(0),
+                 e1_ok=False, its=jnp.int32(0), nsnap=jnp.int32(0), nstep=jnp.int32(0),
                  rn=jnp.asarray(0.0))
         s = jax.lax.while_loop(cond, body, s)
         return s["x"], s["T"], s["L"], s["alive"], s["its"], s["nsnap"], s["nstep"], s["rn"]

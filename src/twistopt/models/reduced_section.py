@@ -159,12 +159,11 @@ def element_tangent(energies: SectionEnergies, elastomer: bool):
     """(x_e [4,3], dNdX_e, dA_e, tau, lam, mat) -> d2E_e/dz2 [14, 14] for z = (x_e, tau, lam).
 
     Not a dense Hessian of the element energy: per Gauss point the material tangent
-    A_q = d2W/dF2 (jax.hessian of the point energy, 9 directions) is contracted with
-    B_q = dF~_q/dz (jacfwd of the kinematics, which are cheap), plus the geometric term
-    P_q : d2F~_q/dz2 (F~ is bilinear in (tau, p)).  Mean dilatation folds U'(theta) d2J/dF2
-    and U'(theta) cof F into A_q and P_q and adds A_e U''(theta) g g^T, g = d theta/dz.
-    Equal to jax.hessian of `element_energy` (tests); ~4x cheaper for the gel, whose
-    point energy carries an inner Donnan solve.
+    A_q = d2W/dF2 (the energies' closed-form tangents, else jax.hessian of the point energy)
+    is contracted with B_q = dF~_q/dz (jacfwd of the kinematics, which are cheap), plus the
+    geometric term P_q : d2F~_q/dz2 (F~ is bilinear in (tau, p)).  Mean dilatation folds
+    U'(theta) d2J/dF2 and U'(theta) cof F into A_q and P_q and adds A_e U''(theta) g g^T,
+    g = d theta/dz.  Equal to jax.hessian of `element_energy` (tests).
     """
     def F_of(z, x0, dNdX_e):
         Fq, _ = gauss_kinematics(x0 + z[:12].reshape(4, 3), dNdX_e, z[12], z[13])
