@@ -119,6 +119,9 @@ def test_closed_form_isochoric_tangent_equals_the_autodiff_hessian(seed):
     H = np.asarray(jax.hessian(el.isochoric_energy)(F, 2.5e5))
     A = np.asarray(el.isochoric_tangent(F, 2.5e5))
     assert np.max(np.abs(A - H)) <= 1e-12 * np.max(np.abs(H))
+    G = np.asarray(jax.grad(el.isochoric_energy)(F, 2.5e5))
+    P = np.asarray(el.isochoric_stress_and_tangent(F, 2.5e5)[0])
+    assert np.max(np.abs(P - G)) <= 1e-13 * np.max(np.abs(G))
 
 
 def test_det3_hessian_equals_the_autodiff_hessian():

@@ -226,13 +226,18 @@ def test_structured_tangent_equals_the_autodiff_hessian(mixing, T, pH):
     for scale in (1.0, 0.6, 1.3):          # swollen, collapsed (J_dry ~ 3.4), more swollen
         Fp = scale * np.eye(3) + 0.05 * rng.standard_normal((3, 3))
         H = np.asarray(jax.hessian(gel.reference_energy)(Fp, state, mixing))
+        G = np.asarray(jax.grad(gel.reference_energy)(Fp, state, mixing))
         A = np.asarray(gel.reference_tangent(Fp, state, mixing))
+        Ps, As = (np.asarray(a) for a in gel.reference_stress_and_tangent(Fp, state, mixing))
         assert np.all(np.isfinite(H)) and _rel(A, H) < 1e-11, (scale, _rel(A, H))
+        assert _rel(As, H) < 1e-11 and _rel(Ps, G) < 1e-12, (scale, _rel(As, H), _rel(Ps, G))
 
 
 def test_structured_tangent_is_zero_where_inadmissible():
     state = gel.GelState(300.0, 2.0, 1.0, P)
     assert np.all(np.asarray(gel.reference_tangent(np.diag([0.9, 1.0, 1.0]), state, "exact")) == 0.0)
+    P_, A_ = gel.reference_stress_and_tangent(np.diag([0.9, 1.0, 1.0]), state, "exact")
+    assert np.all(np.asarray(P_) == 0.0) and np.all(np.asarray(A_) == 0.0)
 
 
 # ----------------------------------------------------------------------------- NaN safety

@@ -31,6 +31,11 @@ def test_gauss_point_tangent_equals_the_element_hessian(n, offset):
     fast = m.fns["tangent_data"](x, q, m.args)
     dense = m.fns["hessian_data"](x, q, m.args)
     assert float(jnp.max(jnp.abs(fast - dense))) <= 1e-12 * float(jnp.max(jnp.abs(dense)))
+    # the fused pass: its residual (closed-form Gauss-point stresses) is the energy's gradient
+    r, data = m.fns["residual_and_tangent"](x, q, m.args)
+    g = m.fns["residual"](x, q, m.args)
+    assert float(jnp.max(jnp.abs(r - g))) <= 1e-12 * float(jnp.max(jnp.abs(g)))
+    assert float(jnp.max(jnp.abs(data - fast))) == 0.0
 
 
 def test_compiled_ramp_follows_the_host_ramp(square):

@@ -37,10 +37,13 @@ def isochoric_energy(F, mu):
     return jnp.where(ok, W, jnp.inf)
 
 
-def isochoric_tangent(F, mu):
-    """d^2 W_iso / dF^2 [Pa] (3, 3, 3, 3) of `isochoric_energy`, W = mu/2 (a(J) I1 - 3) with
-    a = J^(-2/3):  mu/2 [a'' I1 C(x)C + a' I1 d2J/dF2 + 2 a' (C(x)F + F(x)C) + 2 a I(x)I],
-    C = cof F (closed form; equal to jax.hessian(isochoric_energy), tests).  0 for det F <= 0."""
+def isochoric_stress_and_tangent(F, mu):
+    """(P, A): dW_iso/dF [Pa] (3, 3) and d^2 W_iso / dF^2 [Pa] (3, 3, 3, 3) of
+    `isochoric_energy`, W = mu/2 (a(J) I1 - 3) with a = J^(-2/3), C = cof F:
+        P = mu/2 (a' I1 C + 2 a F),
+        A = mu/2 [a'' I1 C(x)C + a' I1 d2J/dF2 + 2 a' (C(x)F + F(x)C) + 2 a I(x)I]
+    (closed form; equal to jax.grad / jax.hessian of isochoric_energy, tests).  Both 0 for
+    det F <= 0."""
     F = jnp.asarray(F, dtype=float)
     ok, J = _safe_jacobian(det3(F))
     a = jnp.exp(-2.0 / 3.0 * jnp.log(J))
@@ -49,9 +52,15 @@ def isochoric_tangent(F, mu):
     C = cofactor3(F)
     eye = jnp.eye(3)
     outer = lambda X, Y: jnp.einsum("iJ,kL->iJkL", X, Y)  # noqa: E731
+    P = 0.5 * mu * (da * I1 * C + 2.0 * a * F)
     A = 0.5 * mu * (d2a * I1 * outer(C, C) + da * I1 * det3_hessian(F) + 2.0 * da * (outer(C, F) + outer(F, C))
                     + 2.0 * a * jnp.einsum("ik,JL->iJkL", eye, eye))
-    return jnp.where(ok, A, 0.0)
+    return jnp.where(ok, P, 0.0), jnp.where(ok, A, 0.0)
+
+
+def isochoric_tangent(F, mu):
+    """d^2 W_iso / dF^2 [Pa] (3, 3, 3, 3) of `isochoric_energy` (`isochoric_stress_and_tangent`'s A)."""
+    return isochoric_stress_and_tangent(F, mu)[1]
 
 
 def volumetric_energy(J, kappa):

@@ -312,29 +312,61 @@ def _volumetric_energy(J, T, pH, p: GelParams, mixing: str):
     return -NkT * jnp.log(J) + mixing_energy(J, T, p, mixing) + ionic_energy(J, T, pH, p)
 
 
-def reference_tangent(Fp, state: GelState, mixing: str):
-    """d^2 W_ref / dFp^2 [Pa] (3, 3, 3, 3) for `reference_energy`, from its structure
-    W = NkT/2 |F|^2 + h(J) (F = lam0 Fp):
+def _volumetric_derivatives(J, T, pH, p: GelParams, mixing: str):
+    """(h'(J), h''(J)) of `_volumetric_energy` [Pa] from ONE Donnan root.
 
+    The ionic part in closed form: G' = -v Pi_ion/kT = -q (r + 1/r - 2) (envelope theorem)
+    and G'' = -2 q sinh(u) du/dJ with du/dJ = -(f/J^2) / (dh_D/du) from the Donnan residual
+    h_D(u, J) = 0 (implicit function theorem); network and mixing parts by autodiff (no
+    root in them).  Autodiff of h itself would solve the root once per derivative order
+    and per custom-JVP rule (several solves per point: see benchmarks/gel_tangent.py).
+    """
+    J, pH, f, pKa, c_salt, v = _as_float(J, pH, p.f, p.pKa, p.c_salt, p.v)
+    NkT = p.Nv * BOLTZMANN * T / p.v
+    kT_v = BOLTZMANN * T / p.v
+    q = _bath(pH, c_salt, v)
+    s = jnp.exp(_LN10 * (pKa - pH))
+    u = _donnan_log_ratio(*jnp.broadcast_arrays(J, f, pKa, c_salt, pH, v))
+    du_dJ = -(f / J**2) / (2.0 * q * jnp.cosh(u) + 2.0 * q * s * jnp.exp(2.0 * u))
+    dG = -q * 4.0 * jnp.sinh(0.5 * u) ** 2
+    d2G = -2.0 * q * jnp.sinh(u) * du_dJ
+    mix = lambda j: mixing_energy(j, T, p, mixing)  # noqa: E731
+    dh = -NkT / J + jax.grad(mix)(J) + kT_v * dG
+    d2h = NkT / J**2 + jax.grad(jax.grad(mix))(J) + kT_v * d2G
+    return dh, d2h
+
+
+def reference_stress_and_tangent(Fp, state: GelState, mixing: str):
+    """(P, A): the first Piola stress dW_ref/dFp [Pa] (3, 3) and the tangent d^2W_ref/dFp^2
+    [Pa] (3, 3, 3, 3) of `reference_energy`, from its structure W = NkT/2 |F|^2 + h(J)
+    (F = lam0 Fp):
+
+        dW/dF = NkT F + h'(J) cof F,
         d^2W/dF^2 = NkT I (x) I + h''(J) cof F (x) cof F + h'(J) d^2J/dF^2,
 
-    with the scalars h', h'' by autodiff of h (two scalar passes through the Donnan root
-    instead of nine directional ones through W), and d^2W_ref/dFp^2 = d^2W/dF^2 / lam0.
-    Equal to jax.hessian(reference_energy) (tests); zero where J is inadmissible (W = inf).
+    with h', h'' from one Donnan root (`_volumetric_derivatives`); P = dW/dF / lam0^2 and
+    A = d^2W/dF^2 / lam0.  Equal to jax.grad / jax.hessian of `reference_energy` (tests);
+    both zero where J is inadmissible (W = inf, whose gradient is 0 too).
     """
     lam0, p, T = state.lam0, state.params, state.T
     F = lam0 * jnp.asarray(Fp, dtype=float)
     J = det3(F)
     ok = J > admissible_jacobian_bound(mixing)
     J_safe = jnp.where(ok, J, admissible_jacobian_bound(mixing) + 1.0)
-    h = lambda j: _volumetric_energy(j, T, state.pH, p, mixing)  # noqa: E731
-    dh, d2h = jax.grad(h)(J_safe), jax.grad(jax.grad(h))(J_safe)
+    dh, d2h = _volumetric_derivatives(J_safe, T, state.pH, p, mixing)
     NkT = p.Nv * BOLTZMANN * T / p.v
     C = cofactor3(F)
     eye = jnp.eye(3)
+    P = NkT * F + dh * C
     A = (NkT * jnp.einsum("ik,JL->iJkL", eye, eye) + d2h * jnp.einsum("iJ,kL->iJkL", C, C)
          + dh * det3_hessian(F))
-    return jnp.where(ok, A / lam0, 0.0)
+    return jnp.where(ok, P / lam0**2, 0.0), jnp.where(ok, A / lam0, 0.0)
+
+
+def reference_tangent(Fp, state: GelState, mixing: str):
+    """d^2 W_ref / dFp^2 [Pa] (3, 3, 3, 3) of `reference_energy`
+    (`reference_stress_and_tangent`'s A)."""
+    return reference_stress_and_tangent(Fp, state, mixing)[1]
 
 
 def first_piola(Fp, state: GelState, mixing: str):

@@ -179,7 +179,7 @@ def _make_functions(energies, ndof, nn, prescribe_tau, nnz, nstrips, present):
                for name in ("gel", "elastomer")}
     moments = {name: rs.element_moment(energies, name == "elastomer")
                for name in ("gel", "elastomer")}
-    tangents = {name: rs.element_tangent(energies, name == "elastomer")
+    tangents = {name: rs.element_residual_and_tangent(energies, name == "elastomer")
                 for name in ("gel", "elastomer")}
 
     def full_vector(x, q, A):
@@ -218,12 +218,14 @@ def _make_functions(energies, ndof, nn, prescribe_tau, nnz, nstrips, present):
                 return f(ze_)
             if what == "hessian":          # the dense element Hessian: the tests' reference
                 return jax.hessian(f)(ze_)
-            # d2E/dz2 from the Gauss-point material tangent, in the dimensionless unknowns:
-            # x_e = X + ell z_u, tau = z_tau / ell, lam = 1 + z_lam
-            K = tangents[name](X3e_ + sc.ell * ze_[:12].reshape(4, 3), dNdX_, dA_, ze_[12] / sc.ell,
-                               1.0 + ze_[13], q.material)
+            # (dE/dz, d2E/dz2) from the Gauss-point stresses and material tangents, in the
+            # dimensionless unknowns: x_e = X + ell z_u, tau = z_tau / ell, lam = 1 + z_lam
+            r, K = tangents[name](X3e_ + sc.ell * ze_[:12].reshape(4, 3), dNdX_, dA_, ze_[12] / sc.ell,
+                                  1.0 + ze_[13], q.material)
             d = jnp.concatenate([jnp.full(12, sc.ell), jnp.stack([1.0 / sc.ell, 1.0])])
-            return K * d[:, None] * d[None, :] / (sc.sigma * sc.ell ** 2)
+            e_scale = 1.0 / (sc.sigma * sc.ell ** 2)
+            K = K * d[:, None] * d[None, :] * e_scale
+            return K if what == "tangent" else (r * d * e_scale, K)
         return jax.vmap(one)(ze, X3e, dNdX[ids], dA[ids])
 
     def energy_full(z, q, A):
@@ -257,7 +259,17 @@ def _make_functions(energies, ndof, nn, prescribe_tau, nnz, nstrips, present):
         return data[:nnz]
 
     def residual_and_tangent(x, q, A):
-        return residual(x, q, A), tangent_data(x, q, A)
+        """(r, K data) in one pass over the Gauss points: the element residuals from the same
+        stresses as the tangents (equal to jax.grad of the energy, tests)."""
+        z = full_vector(x, q, A)
+        r = jnp.zeros(ndof, dtype=x.dtype)
+        data = jnp.zeros(nnz + 1, dtype=x.dtype)
+        for g in present:
+            re, H = group_terms(z, q, A, g, "residual_and_tangent")
+            r = r + jax.ops.segment_sum(re.reshape(-1), A["edofs"][A[g]].reshape(-1), num_segments=ndof)
+            data = data + jax.ops.segment_sum(H.reshape(-1), A["slots_" + g].reshape(-1),
+                                              num_segments=nnz + 1)
+        return r[A["free"]], data[:nnz]
 
     def linearised_residual(x, q, dq, A):
         """r(x, q) + dr/dq . dq (the load-stepping predictor's right-hand side)."""

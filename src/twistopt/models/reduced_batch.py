@@ -203,7 +203,9 @@ def build_ramp(am: R.ActuatorReduced, temperatures, *, rtol: float = RTOL, momen
             done = small & spd
             seed_now = small & ~spd & (s["nseed"] < MAX_SEEDS)
             at_limit = it >= s["limit"]
-            E0 = energy(x, q)
+            # E(x) is the last line search's accepted value; recomputed only after a seed or a
+            # step taken because it halved ||r|| (whose energy was not evaluated)
+            E0 = _run_if(~s["E_ok"], lambda: energy(x, q), s["E"])
             slope = jnp.dot(r, dx)
 
             def ls_cond(c):
@@ -228,6 +230,7 @@ def build_ramp(am: R.ActuatorReduced, temperatures, *, rtol: float = RTOL, momen
             # leaving a saddle is a new minimisation with its own budget and history
             # (solve_ramp's leave_unstable_state: 400 iterations, pure minimisation)
             return dict(x=x_new, it=it + (stepping | seed_now).astype(jnp.int32), rn=rn,
+                        E=jnp.where(stepping, Ea, E0), E_ok=~seed_now & ~(stepping & halves),
                         hist=jnp.where(seed_now, jnp.inf, jnp.concatenate([s["hist"][1:], rn[None]])),
                         it0=jnp.where(seed_now, it + 1, s["it0"]),
                         limit=jnp.where(seed_now, it + 1 + SEED_ITERATIONS, s["limit"]),
@@ -237,7 +240,8 @@ def build_ramp(am: R.ActuatorReduced, temperatures, *, rtol: float = RTOL, momen
         def cond(s):
             return ~s["finished"]
 
-        init = dict(x=x0, it=jnp.int32(0), rn=jnp.asarray(jnp.inf), hist=jnp.full(3, jnp.inf),
+        init = dict(x=x0, it=jnp.int32(0), rn=jnp.asarray(jnp.inf), E=jnp.asarray(jnp.inf), E_ok=jnp.asarray(False),
+                    hist=jnp.full(3, jnp.inf),
                     it0=jnp.int32(0), limit=jnp.asarray(budget, jnp.int32), nseed=jnp.int32(0),
                     finished=~active, done=jnp.asarray(False), L=jnp.zeros((n, n)))
         s = jax.lax.while_loop(cond, body, init)

@@ -42,14 +42,15 @@ class SectionEnergies(NamedTuple):
     """Static energy callables (per unit reference volume, Pa).
 
     gel(F [3,3], gel_state) ; elastomer_isochoric(F [3,3], mu) ; elastomer_volumetric(J, kappa);
-    gel_tangent, elastomer_isochoric_tangent: optional closed-form d^2/dF^2 of those two,
-    (F, state) -> [3,3,3,3] (None: jax.hessian of the energy).
+    gel_stress_and_tangent, elastomer_isochoric_stress_and_tangent: optional closed forms of
+    (d/dF, d^2/dF^2) of those two, (F, state) -> ([3,3], [3,3,3,3]) (None: jax.grad and
+    jax.hessian of the energy).
     """
     gel: Callable
     elastomer_isochoric: Callable
     elastomer_volumetric: Callable
-    gel_tangent: Any = None
-    elastomer_isochoric_tangent: Any = None
+    gel_stress_and_tangent: Any = None
+    elastomer_isochoric_stress_and_tangent: Any = None
 
 
 class SectionMaterial(NamedTuple):
@@ -66,7 +67,8 @@ def default_energies(mixing: str = "truncated") -> SectionEnergies:
         raise ValueError(f"mixing must be 'truncated' or 'exact', got {mixing!r}")
     return SectionEnergies(lambda F, s: gel.reference_energy(F, s, mixing),
                            elastomer.isochoric_energy, elastomer.volumetric_energy,
-                           lambda F, s: gel.reference_tangent(F, s, mixing), elastomer.isochoric_tangent)
+                           lambda F, s: gel.reference_stress_and_tangent(F, s, mixing),
+                           elastomer.isochoric_stress_and_tangent)
 
 
 def quad_geometry(X, cells):
@@ -155,42 +157,70 @@ def element_moment(energies: SectionEnergies, elastomer: bool):
     return moment
 
 
-def element_tangent(energies: SectionEnergies, elastomer: bool):
-    """(x_e [4,3], dNdX_e, dA_e, tau, lam, mat) -> d2E_e/dz2 [14, 14] for z = (x_e, tau, lam).
+#: (e_z x e_k)_i as a matrix [i, k]: the twist term tau e_z x p of F~'s third column.
+_EZ_CROSS = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
 
-    Not a dense Hessian of the element energy: per Gauss point the material tangent
-    A_q = d2W/dF2 (the energies' closed-form tangents, else jax.hessian of the point energy)
-    is contracted with B_q = dF~_q/dz (jacfwd of the kinematics, which are cheap), plus the
-    geometric term P_q : d2F~_q/dz2 (F~ is bilinear in (tau, p)).  Mean dilatation folds
-    U'(theta) d2J/dF2 and U'(theta) cof F into A_q and P_q and adds A_e U''(theta) g g^T,
-    g = d theta/dz.  Equal to jax.hessian of `element_energy` (tests).
+
+def kinematics_jacobian(x_e, dNdX_e, tau):
+    """B_q = dF~_q/dz [4q, 3, 3, 14] for z = (x_e [4,3] flattened, tau, lam), in closed form:
+    dF~_iJ/dx_ak = delta_ik dN_a/dX_J (J < 2) and tau N_a (e_z x e_k)_i (J = 2);
+    dF~_i2/dtau = (e_z x p)_i; dF~_22/dlam = 1."""
+    nq = dNdX_e.shape[0]
+    eye = jnp.eye(3)
+    Bu = jnp.einsum("ik,qaJ->qiJak", eye, dNdX_e)                             # [q, 3, 2, 4, 3]
+    Bz = tau * jnp.einsum("ik,qa->qiak", jnp.asarray(_EZ_CROSS), jnp.asarray(_N_GAUSS))[:, :, None]
+    Bu = jnp.concatenate([Bu, Bz], axis=2).reshape(nq, 3, 3, 12)
+    p = jnp.asarray(_N_GAUSS) @ x_e
+    Bt = jnp.zeros((nq, 3, 3), x_e.dtype).at[:, 0, 2].set(-p[:, 1]).at[:, 1, 2].set(p[:, 0])
+    Bl = jnp.zeros((nq, 3, 3), x_e.dtype).at[:, 2, 2].set(1.0)
+    return jnp.concatenate([Bu, Bt[..., None], Bl[..., None]], axis=-1)
+
+
+def element_residual_and_tangent(energies: SectionEnergies, elastomer: bool):
+    """(x_e [4,3], dNdX_e, dA_e, tau, lam, mat) -> (dE_e/dz [14], d2E_e/dz2 [14, 14]) for
+    z = (x_e, tau, lam), from one evaluation of the Gauss-point stresses P_q and material
+    tangents A_q (the energies' closed forms, else jax.grad / jax.hessian of the point energy):
+
+        r = sum_q dA_q B_q^T P_q,    K = sum_q dA_q B_q^T A_q B_q + P_q : d2F~_q/dz2,
+
+    B_q = `kinematics_jacobian`; F~ is bilinear in (tau, p), so the geometric term only
+    couples tau with the displacements: d2F~_i2/dtau dx_ak = N_a (e_z x e_k)_i.  Mean
+    dilatation folds U'(theta) cof F and U'(theta) d2J/dF2 into P_q and A_q and adds
+    A_e U''(theta) g g^T, g = d theta/dz.  Not a dense Hessian of the element energy; equal
+    to jax.grad / jax.hessian of `element_energy` (tests).
     """
-    def F_of(z, x0, dNdX_e):
-        Fq, _ = gauss_kinematics(x0 + z[:12].reshape(4, 3), dNdX_e, z[12], z[13])
-        return Fq
+    def point(W, closed):
+        return closed if closed is not None else (lambda F, m: (jax.grad(W)(F, m), jax.hessian(W)(F, m)))
 
-    def tangent(x_e, dNdX_e, dA_e, tau, lam, mat):
-        z = jnp.concatenate([jnp.zeros(12, x_e.dtype), jnp.stack([tau, lam])])
-        Fq = F_of(z, x_e, dNdX_e)
-        B = jax.jacfwd(F_of)(z, x_e, dNdX_e)                                # [q, 3, 3, 14]
+    def kernel(x_e, dNdX_e, dA_e, tau, lam, mat):
+        Fq, _ = gauss_kinematics(x_e, dNdX_e, tau, lam)
+        nq = Fq.shape[0]
+        B = kinematics_jacobian(x_e, dNdX_e, tau).reshape(nq, 9, 14)
         if elastomer:
             area = jnp.sum(dA_e)
             theta = jnp.sum(dA_e * det3(Fq)) / area
             dU = jax.grad(energies.elastomer_volumetric)(theta, mat.kappa_e)
             d2U = jax.grad(jax.grad(energies.elastomer_volumetric))(theta, mat.kappa_e)
             cof = cofactor3(Fq)
-            iso = energies.elastomer_isochoric_tangent or jax.hessian(energies.elastomer_isochoric)
-            A = jax.vmap(iso, (0, None))(Fq, mat.mu_e) + dU * det3_hessian(Fq)
-            P = jax.vmap(jax.grad(energies.elastomer_isochoric), (0, None))(Fq, mat.mu_e) + dU * cof
+            P, A = jax.vmap(point(energies.elastomer_isochoric, energies.elastomer_isochoric_stress_and_tangent),
+                            (0, None))(Fq, mat.mu_e)
+            P, A = P + dU * cof, A + dU * det3_hessian(Fq)
         else:
-            A = jax.vmap(energies.gel_tangent or jax.hessian(energies.gel), (0, None))(Fq, mat.gel)
-            P = jax.vmap(jax.grad(energies.gel), (0, None))(Fq, mat.gel)
-        AB = jnp.einsum("qijkl,qklm->qijm", A, B)
-        K = jnp.einsum("q,qijm,qijn->mn", dA_e, B, AB)
-        P = jax.lax.stop_gradient(P)
-        K = K + jax.hessian(lambda w: jnp.sum(dA_e[:, None, None] * P * F_of(w, x_e, dNdX_e)))(z)
+            P, A = jax.vmap(point(energies.gel, energies.gel_stress_and_tangent), (0, None))(Fq, mat.gel)
+        Pw = P.reshape(nq, 9) * dA_e[:, None]
+        r = jnp.einsum("qj,qjm->m", Pw, B)
+        K = jnp.einsum("qjm,qjn->mn", B, jnp.matmul(A.reshape(nq, 9, 9) * dA_e[:, None, None], B))
+        g = jnp.einsum("qi,ik,qa->ak", Pw.reshape(nq, 3, 3)[:, :, 2], jnp.asarray(_EZ_CROSS),
+                       jnp.asarray(_N_GAUSS)).reshape(12)
+        K = K.at[12, :12].add(g).at[:12, 12].add(g)
         if elastomer:
-            g = jnp.einsum("q,qij,qijm->m", dA_e, cof, B) / area
-            K = K + area * d2U * g[:, None] * g[None, :]
-        return K
-    return tangent
+            gth = jnp.einsum("qj,qjm->m", (cof.reshape(nq, 9) * dA_e[:, None]), B) / area
+            K = K + area * d2U * gth[:, None] * gth[None, :]
+        return r, K
+    return kernel
+
+
+def element_tangent(energies: SectionEnergies, elastomer: bool):
+    """(x_e, dNdX_e, dA_e, tau, lam, mat) -> d2E_e/dz2 [14, 14] (`element_residual_and_tangent`'s K)."""
+    kernel = element_residual_and_tangent(energies, elastomer)
+    return lambda *a: kernel(*a)[1]
