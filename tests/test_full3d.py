@@ -113,3 +113,25 @@ def test_a_failed_ramp_carries_the_path_it_walked(paper_square, monkeypatch):
     path = info.value.path
     assert len(path) == 4 and [h["T"] for h in path] == [h["T"] for h in res.history[:4]]
     assert [h["twist"] for h in path] == pytest.approx([h["twist"] for h in res.history[:4]], rel=1e-9, abs=1e-15)
+
+
+def test_fused_residual_and_tangent_equal_autodiff_of_the_energy():
+    """The Newton pass (closed-form Gauss-point stresses and tangents, one pass) against
+    jax.grad of the energy and against a system whose groups carry no closed forms
+    (jax.grad / jax.hessian of the point energies) at a strained, twisted state."""
+    import jax.numpy as jnp
+    from twistopt.fem import build_system
+    spec = spec_from_config(load_config(overrides=[]))
+    model = build_full3d(spec, resolution=TINY)
+    s = model.system
+    plain = build_system([dataclasses.replace(g, stress_and_tangent=None, tangent=None) for g in s.groups],
+                         s.partition, model.X)
+    rng = np.random.default_rng(3)
+    u_f = jnp.asarray(rng.normal(size=s.partition.n_free)) * 2e-6
+    u_p = jnp.zeros(s.partition.n_prescribed)
+    mats = model.mats(model.materials(309.0))
+    r, K = s.residual_and_tangent(u_f, u_p, model.X, mats)
+    g = s.residual(u_f, u_p, model.X, mats)
+    K_ref = plain.tangent(u_f, u_p, model.X, mats)
+    assert float(jnp.max(jnp.abs(r - g))) <= 1e-12 * float(jnp.max(jnp.abs(g)))
+    assert float(jnp.max(jnp.abs(K - K_ref))) <= 1e-11 * float(jnp.max(jnp.abs(K_ref)))

@@ -28,9 +28,8 @@ def run():
     return model, out
 
 
-def _fd(model, u, d0, m0, which, i, rel=1e-4):
+def _central(model, u, d0, m0, which, i, h):
     vec = d0 if which == "d" else m0
-    h = rel * abs(float(vec[i]))
     vals = []
     for s in (1.0, -1.0):
         e = np.zeros(vec.size)
@@ -40,6 +39,16 @@ def _fd(model, u, d0, m0, which, i, rel=1e-4):
         o = G.observables(model, x, G._split(u, model.system.partition)[1], jnp.asarray(d), jnp.asarray(m), T_END)
         vals.append({k: float(v) for k, v in o.items()})
     return {k: (vals[0][k] - vals[1][k]) / (2 * h) for k in G.OBSERVABLES}
+
+
+def _fd(model, u, d0, m0, which, i, rel=1e-3):
+    """Richardson-extrapolated central differences (steps h and h/2, h = rel |v_i|): the O(h^2)
+    truncation cancels and the step stays large against the re-solves' round-off.  With one
+    central difference at h = 1e-4 |v_i| that round-off reached 2e-4 of d(strip moment)/df
+    at pH 2, where f moves the moment by only ~6e-6 of itself per unit relative change."""
+    v = abs(float((d0 if which == "d" else m0)[i]))
+    D1, D2 = (_central(model, u, d0, m0, which, i, h) for h in (rel * v, 0.5 * rel * v))
+    return {k: (4.0 * D2[k] - D1[k]) / 3.0 for k in G.OBSERVABLES}
 
 
 def test_values_match_the_ramp_observables(run):

@@ -35,6 +35,9 @@ class ElementGroup:
     name: label used in messages.
     tangent: optional d^2W/dF^2 (F, mat) -> [3,3,3,3] of `energy` written from its
         structure (e.g. `materials.gel.reference_tangent`); None: jax.hessian(energy).
+    stress_and_tangent: optional (dW/dF, d^2W/dF^2) (F, mat) -> ([3,3], [3,3,3,3]) in one
+        call (e.g. `materials.gel.reference_stress_and_tangent`): the residual and the
+        tangent then come from one pass over the Gauss points.
     """
     conn: np.ndarray
     formulation: str
@@ -42,6 +45,7 @@ class ElementGroup:
     volumetric: Optional[Callable[[Any, Any], Any]] = None
     name: str = "group"
     tangent: Optional[Callable[[Any, Any], Any]] = None
+    stress_and_tangent: Optional[Callable[[Any, Any], Any]] = None
 
     def __post_init__(self):
         conn = np.asarray(self.conn)
@@ -56,8 +60,9 @@ class ElementGroup:
                              f"got {self.formulation!r}")
         if not callable(self.energy):
             raise ValueError(f"energy must be callable, got {type(self.energy)}")
-        if self.tangent is not None and not callable(self.tangent):
-            raise ValueError(f"tangent must be None or callable, got {type(self.tangent)}")
+        for name in ("tangent", "stress_and_tangent"):
+            if getattr(self, name) is not None and not callable(getattr(self, name)):
+                raise ValueError(f"{name} must be None or callable, got {type(getattr(self, name))}")
         if self.formulation == "mean_dilatation" and not callable(self.volumetric):
             raise ValueError("volumetric must be a callable U(theta, mat) for "
                              f"formulation 'mean_dilatation', got {self.volumetric!r}")

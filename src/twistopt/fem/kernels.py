@@ -78,6 +78,39 @@ def _contract(dNdX, dV, A):
                for q in range(nq) for L in range(3))
 
 
+def _point_stress_and_tangent(group: ElementGroup):
+    """(F, mat) -> (P, A) at one point: the group's closed form if it has one, else autodiff."""
+    if group.stress_and_tangent is not None:
+        return group.stress_and_tangent
+    tangent = group.tangent or jax.hessian(group.energy)
+    return lambda F, mat: (jax.grad(group.energy)(F, mat), tangent(F, mat))
+
+
+def group_residuals_and_tangents(group: ElementGroup, u, X, mat, conn):
+    """(element residuals [ne, 24] (N), element stiffness matrices [ne, 24, 24] (N/m)) from one
+    evaluation of the Gauss-point stresses and tangents: r_e[a i] = sum_q dV_q P_iJ dN_a/dX_J
+    (+ V_e U'(theta) g_ai under mean dilatation), local dof = 3*a + i.  Equal to jax.grad of
+    `group_energy` and to `group_tangents` (tests)."""
+    F, dNdX, dV = deformation_gradients(u, X, conn)
+    P, A = _points(_point_stress_and_tangent(group))(F, mat)           # [ne,nq,3,3], [ne,nq,3,3,3,3]
+    g = None
+    if group.formulation == "mean_dilatation":
+        theta, Ve, _ = _mean_dilatation(F, dV)
+        dU = jax.vmap(jax.grad(group.volumetric), (0, None))(theta, mat)
+        d2U = jax.vmap(jax.grad(jax.grad(group.volumetric)), (0, None))(theta, mat)
+        dJ = cofactor3(F)
+        A = A + dU[:, None, None, None, None, None] * det3_hessian(F)
+        P = P + dU[:, None, None, None] * dJ
+        g = jnp.einsum("eqaJ,eqiJ->eai", dNdX * dV[..., None, None], dJ) / Ve[:, None, None]
+    ne = F.shape[0]
+    r = jnp.einsum("eqaJ,eqiJ->eai", dNdX * dV[..., None, None], P).reshape(ne, 24)
+    K = _contract(dNdX, dV, A).reshape(ne, 24, 24)
+    if g is not None:
+        g = g.reshape(ne, 24)
+        K = K + (Ve * d2U)[:, None, None] * g[:, :, None] * g[:, None, :]
+    return r, K
+
+
 def group_tangents(group: ElementGroup, u, X, mat, conn):
     """Element stiffness matrices [ne, 24, 24] (N/m), local dof = 3*a + i."""
     F, dNdX, dV = deformation_gradients(u, X, conn)

@@ -24,7 +24,7 @@ import jax.numpy as jnp
 from .dirichlet import DofPartition, scatter
 from .groups import ElementGroup
 from .hex8 import check_elements
-from .kernels import group_energy, group_tangents
+from .kernels import group_energy, group_residuals_and_tangents, group_tangents
 from .sparsity import BlockMap, assemble, build_blocks
 
 
@@ -158,8 +158,14 @@ def build_system(groups: Sequence[ElementGroup], partition: DofPartition, X) -> 
         return kff(arr, element_matrices(arr, u_f, u_p, X, mats))
 
     def residual_and_tangent(arr, u_f, u_p, X, mats):
-        return (residual(arr, u_f, u_p, X, mats),
-                kff(arr, element_matrices(arr, u_f, u_p, X, mats)))
+        # one pass over the Gauss points: the element residuals come from the same stresses
+        # as the tangents (equal to jax.grad of the energy, tests)
+        _check_mats(mats)
+        u = _u(arr, u_f, u_p)
+        parts = [group_residuals_and_tangents(g, u, X, m, c) for g, m, c in zip(groups, mats, arr["conns"])]
+        r = sum(jax.ops.segment_sum(re.reshape(-1), (3 * c[:, :, None] + jnp.arange(3)).reshape(-1),
+                                    num_segments=3 * nnodes) for (re, _), c in zip(parts, arr["conns"]))
+        return r[arr["free"]], kff(arr, jnp.concatenate([K for _, K in parts]))
 
     def tangent_blocks(arr, u_f, u_p, X, mats):
         Ke = element_matrices(arr, u_f, u_p, X, mats)
