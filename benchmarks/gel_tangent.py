@@ -1,12 +1,15 @@
-"""3-D assembly throughput with the gel's structured material tangent against jax.hessian.
+"""3-D assembly throughput with the materials' closed-form stresses and tangents against autodiff.
 
     python benchmarks/gel_tangent.py [--levels 1 2 3] [--repeat 5]
 
 For the square actuator (default config, mu_e/NkT = 1) at each refinement level: the warm
 time of one residual + tangent assembly at a strained state (the converged 300 K state of
-a short ramp, so every gel point is off its reference), with the gel group's tangent from
-`materials.gel.reference_tangent` (the default) and from jax.hessian of the point energy,
-elements/s for both, and the largest difference of the two tangents relative to their size.
+a short ramp, so every gel point is off its reference): "structured" is the default (the
+groups' `stress_and_tangent` closed forms, `materials.gel.reference_stress_and_tangent` and
+`materials.elastomer.isochoric_stress_and_tangent`, residual and tangent from one pass over
+the Gauss points); "hessian" drops them (residual by jax.grad of the energy, point tangents by
+jax.hessian of the point energies).  Elements/s for both, and the largest difference of the
+two tangents relative to their size.
 """
 from __future__ import annotations
 
@@ -46,7 +49,7 @@ def main(argv=None):
         x = jnp.asarray(res.x_free)
         u_p = jnp.zeros(model.system.partition.n_prescribed)
         mats = model.mats(model.materials(300.0))
-        plain = build_system([dataclasses.replace(g, tangent=None) for g in model.system.groups],
+        plain = build_system([dataclasses.replace(g, tangent=None, stress_and_tangent=None) for g in model.system.groups],
                              model.system.partition, model.X)
         out = {}
         for name, system in (("structured", model.system), ("hessian", plain)):
