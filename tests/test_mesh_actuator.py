@@ -4,10 +4,8 @@ References are independent of the mesh code: areas from the n-gon formula and
 n b c, hex volumes from a trilinear Jacobian written here in numpy, symmetry
 and layout from GEOMETRY.md, derivatives from central finite differences.
 """
-import itertools
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 import pytest
 from scipy.spatial import cKDTree

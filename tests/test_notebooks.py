@@ -1,5 +1,4 @@
 """The notebooks run top to bottom on small settings (TWISTOPT_NOTEBOOK_SMALL=1) via nbclient."""
-import os
 from pathlib import Path
 
 import nbformat

@@ -16,7 +16,6 @@ from typing import Sequence
 
 import numpy as np
 import jax
-import jax.numpy as jnp
 
 from .dirichlet import DofPartition
 

@@ -15,7 +15,7 @@ tangents (see kernels.py) into the upper-triangle CSR data of K_ff.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Sequence
 
 import numpy as np
 import jax

@@ -12,8 +12,10 @@ is written for one element and vmapped; the two global unknowns (tau,
 lambda_z) enter every element.  Gel elements integrate their energy density
 pointwise; elastomer elements integrate the isochoric part pointwise and the
 volumetric part on the element mean dilatation (no locking), as in 3-D.
-Stresses and the z-moment come from autodiff of the element energy with
-respect to its Gauss-point F~, never from hand-derived formulas.
+The z-moment (an observable) comes from autodiff of the element energy with
+respect to its Gauss-point F~; Newton's residual and tangent come from the
+materials' closed-form stresses and tangents in one pass
+(`element_residual_and_tangent`), tested against jax.grad / jax.hessian.
 
 Units: X, p in m, tau in rad/m, energies per unit length in J/m, moments N m.
 """
@@ -218,9 +220,3 @@ def element_residual_and_tangent(energies: SectionEnergies, elastomer: bool):
             K = K + area * d2U * gth[:, None] * gth[None, :]
         return r, K
     return kernel
-
-
-def element_tangent(energies: SectionEnergies, elastomer: bool):
-    """(x_e, dNdX_e, dA_e, tau, lam, mat) -> d2E_e/dz2 [14, 14] (`element_residual_and_tangent`'s K)."""
-    kernel = element_residual_and_tangent(energies, elastomer)
-    return lambda *a: kernel(*a)[1]

@@ -20,12 +20,10 @@ Units: SI; stresses in Pa.
 """
 from __future__ import annotations
 
-import math
 from typing import NamedTuple
 
 import numpy as np
 from scipy.integrate import solve_bvp
-from scipy.optimize import brentq
 
 K_B = 1.380649e-23   # J/K
 N_A = 6.02214076e23  # 1/mol
