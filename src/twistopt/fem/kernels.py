@@ -1,13 +1,15 @@
-"""Element kernels: energy and tangent of one element group.
+"""Element kernels: energy, residual and tangent of one element group.
 
 Design: kernels are written for one quadrature point (W(F, mat)) and lifted
-over [ne, nq] with vmap.  The energy is the primary object; the residual is
-its gradient (taken by the caller with jax.grad).  The element tangent is not
-a dense Hessian of the element energy: per Gauss point the material tangent
-A = d2W/dF2 (3x3x3x3, jax.hessian of the point energy) is contracted with the
-shape gradients, K_e[a i, b k] = sum_q dV_q dN_a/dX_J A_iJkL dN_b/dX_L, one
-side first.  Mean dilatation adds U''(theta) V_e g g^T and folds
-U'(theta) d2J/dF2 into A, with g = d theta / d u_e.
+over [ne, nq] with vmap.  The energy is the primary object (the residual as
+jax.grad of it is the reference).  Newton's pass takes, per Gauss point, the
+stress P = dW/dF and the material tangent A = d2W/dF2 from one call (the
+group's closed form, else jax.grad / jax.hessian of the point energy) and
+builds r_e[a i] = sum_q dV_q P_iJ dN_a/dX_J and
+K_e[a i, b k] = sum_q dV_q dN_a/dX_J A_iJkL dN_b/dX_L (one side first) -- never
+a dense Hessian of the element energy.  Mean dilatation adds
+U''(theta) V_e g g^T and folds U'(theta) cof F and U'(theta) d2J/dF2 into P
+and A, with g = d theta / d u_e.
 """
 from __future__ import annotations
 
@@ -112,22 +114,6 @@ def group_residuals_and_tangents(group: ElementGroup, u, X, mat, conn):
 
 
 def group_tangents(group: ElementGroup, u, X, mat, conn):
-    """Element stiffness matrices [ne, 24, 24] (N/m), local dof = 3*a + i."""
-    F, dNdX, dV = deformation_gradients(u, X, conn)
-    A = _points(group.tangent or jax.hessian(group.energy))(F, mat)   # [ne, nq, 3,3,3,3]
-    g = None
-    if group.formulation == "mean_dilatation":
-        theta, Ve, _ = _mean_dilatation(F, dV)
-        dU = jax.vmap(jax.grad(group.volumetric), (0, None))(theta, mat)
-        d2U = jax.vmap(jax.grad(jax.grad(group.volumetric)), (0, None))(theta, mat)
-        dJ = cofactor3(F)                                             # [ne, nq, 3, 3]
-        d2J = det3_hessian(F)                                         # [ne, nq, 3,3,3,3]
-        A = A + dU[:, None, None, None, None, None] * d2J
-        # g_{a i} = d theta / d u_{a i} = (1/V_e) sum_q dV_q dJ/dF_iJ dN_a/dX_J
-        g = jnp.einsum("eqaJ,eqiJ->eai", dNdX * dV[..., None, None], dJ) / Ve[:, None, None]
-    ne = F.shape[0]
-    K = _contract(dNdX, dV, A).reshape(ne, 24, 24)
-    if g is not None:
-        g = g.reshape(ne, 24)
-        K = K + (Ve * d2U)[:, None, None] * g[:, :, None] * g[:, None, :]
-    return K
+    """Element stiffness matrices [ne, 24, 24] (N/m), local dof = 3*a + i
+    (`group_residuals_and_tangents`' K; XLA drops the unused residual)."""
+    return group_residuals_and_tangents(group, u, X, mat, conn)[1]

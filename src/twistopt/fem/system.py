@@ -145,11 +145,22 @@ def build_system(groups: Sequence[ElementGroup], partition: DofPartition, X) -> 
         r, dr = jax.jvp(lambda mm: residual(arr, u_f, u_p, X, mm), (mats,), (dmats,))
         return r + dr
 
+    def in_turn(kernel, u, X, mats, conns):
+        """kernel(group, u, X, mat, conn) of every group, one group after the other: without
+        the barrier XLA interleaves the groups' Gauss-point arrays, and at refinement 2 the
+        doubled working set made the pass 1.7x slower (36 against 21 ms, measured)."""
+        out, dep = [], None
+        for g, m, c in zip(groups, mats, conns):
+            if dep is not None:
+                dep, u = jax.lax.optimization_barrier((dep, u))
+            out.append(kernel(g, u, X, m, c))
+            dep = out[-1]
+        return out
+
     def element_matrices(arr, u_f, u_p, X, mats):
         _check_mats(mats)
         u = _u(arr, u_f, u_p)
-        return jnp.concatenate([group_tangents(g, u, X, m, c)
-                                for g, m, c in zip(groups, mats, arr["conns"])])
+        return jnp.concatenate(in_turn(group_tangents, u, X, mats, arr["conns"]))
 
     def kff(arr, Ke):
         return assemble(Ke, arr["ff_select"], arr["ff_target"], ff.nnz)
@@ -162,7 +173,7 @@ def build_system(groups: Sequence[ElementGroup], partition: DofPartition, X) -> 
         # as the tangents (equal to jax.grad of the energy, tests)
         _check_mats(mats)
         u = _u(arr, u_f, u_p)
-        parts = [group_residuals_and_tangents(g, u, X, m, c) for g, m, c in zip(groups, mats, arr["conns"])]
+        parts = in_turn(group_residuals_and_tangents, u, X, mats, arr["conns"])
         r = sum(jax.ops.segment_sum(re.reshape(-1), (3 * c[:, :, None] + jnp.arange(3)).reshape(-1),
                                     num_segments=3 * nnodes) for (re, _), c in zip(parts, arr["conns"]))
         return r[arr["free"]], kff(arr, jnp.concatenate([K for _, K in parts]))
