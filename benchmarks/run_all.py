@@ -118,12 +118,13 @@ def document(recs, folders, titles, mds, meta, quick) -> str:
              "full settings that are too long for the suite (mesh ladders through the transition, reduced "
              "against 3-D, the reduced model's section ladder) are recorded with their commands in "
              "`docs/measurements.md`.", ""]
-    if quick:
-        lines += ["**This is a QUICK run (tiny meshes, short ramps) on a LOADED shared machine.** The times are "
-                  "inflated and noisy (good to about 2x at best); the error tables use meshes far too coarse for the "
-                  "asymptotic regime, so the fitted rates and the 1 % / 0.1 % settings are illustrations of the "
-                  "method, not results. Re-run `python benchmarks/run_all.py` (full settings) on a quiet machine.", ""]
     loads = [v for r in recs.values() for v in (r["load_start"], r["load_end"])]
+    if quick:
+        lines += ["**This is a QUICK run (tiny meshes, short ramps).** The times are noisy on this shared 2-core "
+                  f"machine (1-min load average {min(loads):.1f}-{max(loads):.1f} during the run, the suite's own "
+                  "process included); the error tables use meshes far too coarse for the asymptotic regime, so the "
+                  "fitted rates and the 1 % / 0.1 % settings are illustrations of the method, not results. Re-run "
+                  "`python benchmarks/run_all.py` (full settings) on a quiet machine.", ""]
     if not quick and max(loads) > 1.5:
         lines += [f"**The machine was not quiet for all of this run** (1-min load average up to {max(loads):.1f} on "
                   f"{os.cpu_count()} cores; each section gives its own): times are upper bounds.", ""]
