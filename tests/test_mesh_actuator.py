@@ -292,7 +292,12 @@ def test_axial_layers_follow_the_length():
         assert mesh_resolution(lv, length_ratio=5.0).nz == 10 * lv
         assert mesh_resolution(lv, length_ratio=10.0).nz == 20 * lv
         assert mesh_resolution(lv, length_ratio=50.0).nz == 100 * lv
-    assert mesh_resolution(1, length_ratio=0.2).nz == 2             # at least one layer per half
+    assert mesh_resolution(1, length_ratio=0.2).nz == 4             # node layers at L/4, L/2, 3L/4
+    # ... so that a short rod (L = a) on the default mesh can report its mid-length twist rate
+    from twistopt.models.observables import twist_rate
+    nz = mesh_resolution(1, length_ratio=1.0).nz
+    z = np.linspace(0.0, 2e-4, nz + 1)
+    assert float(twist_rate(3.0 * z, z)) == pytest.approx(3.0, rel=1e-12)
     # a finite-difference step in L or a must not change the topology at the default L/a = 5
     assert mesh_resolution(1, length_ratio=5.0 * (1 + 1e-6)).nz == mesh_resolution(1, length_ratio=5.0 * (1 - 1e-6)).nz
     for bad in (0.0, -1.0, float("nan"), float("inf")):

@@ -147,5 +147,6 @@ def test_edge_ratio_of_a_known_box():
 
 def test_needle_mesh_case_is_refused_not_bad():
     cases = {c.name: c for c in stress.stress_cases(quick=True)}
-    assert cases["3d-L50a"].resolution[4] == 40 and cases["3d-L1a"].resolution[4] == 2
+    # L/a = 1 gets the product's minimum of 4 layers (node layers at L/4, L/2, 3L/4 for the middle)
+    assert cases["3d-L50a"].resolution[4] == 40 and cases["3d-L1a"].resolution[4] == 4
     assert cases["3d-L50a-4-layers"].resolution[4] == 4

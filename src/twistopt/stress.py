@@ -117,7 +117,7 @@ def stress_cases(quick: bool = True) -> list:
         cases.append(StressCase(f"3d-mu{mu:g}", "mu_e/NkT", "full3d",
                                 (f"material.elastomer_shear_ratio={mu}",), short, tiny))
     for la in (1.0, 50.0):     # layers as long as tiny's at L = 5a (as the product's mesh rule does)
-        res_la = tiny[:4] + (2 * max(1, round(tiny[4] / 2 * la / 5.0)),)
+        res_la = tiny[:4] + (2 * max(2, round(tiny[4] / 2 * la / 5.0)),)
         cases.append(StressCase(f"3d-L{la:g}a", "L/a", "full3d", (f"geometry.length_mm={la * 0.2}",), short,
                                 res_la))
     # the needle mesh (L/a = 50 on tiny's 4 layers) gave a silently wrong twist: it must be refused

@@ -101,7 +101,9 @@ def mesh_resolution(level: int, *, has_offset: bool = False, interface_ratio: fl
     in-plane element size at L = 5a (a = 200 um, L = 1 mm).  length_ratio = L/a
     keeps that layer size a/(2 l) for any length: nz = 2 round(l L/a) (= 10 l at
     L = 5a), so long rods do not get needle elements (stress test: L/a = 50 on 10
-    layers gave a wrong twist).  axial multiplies nz only (layers a/(2 l axial)): the
+    layers gave a wrong twist), and at least 4, so that the mid-length observables
+    have node layers at L/4, L/2 and 3L/4 (with 2 layers a rod of L = a could not
+    report its middle twist rate).  axial multiplies nz only (layers a/(2 l axial)): the
     axial discretisation of a strongly twisted rod, refined on its own.
     """
     if isinstance(level, bool) or int(level) != level or level < 1:
@@ -115,7 +117,7 @@ def mesh_resolution(level: int, *, has_offset: bool = False, interface_ratio: fl
     elif not (math.isfinite(length_ratio) and length_ratio > 0):
         raise ValueError(f"length_ratio = {length_ratio!r} must be finite and > 0 (L/a)")
     else:
-        nz = 2 * max(1, math.floor(lv * length_ratio + 0.5))   # round: L/a = 5 +- h keeps nz (FD)
+        nz = 2 * max(2, math.floor(lv * length_ratio + 0.5))   # round: L/a = 5 +- h keeps nz (FD)
     nz *= int(axial)
     return MeshResolution(m_free=2 * lv + (m_gap if has_offset else 0), m_strip=2 * lv, m_gap=m_gap,
                           m_thick=2 * lv, nz=nz,

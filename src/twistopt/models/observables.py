@@ -93,7 +93,8 @@ def twist_rate(section_angles, z, middle: tuple[float, float] = (0.25, 0.75)) ->
     keep = np.flatnonzero((z_np >= z0 + lo * (z1 - z0) - 1e-12 * (z1 - z0))
                           & (z_np <= z0 + hi * (z1 - z0) + 1e-12 * (z1 - z0)))
     if len(keep) < 2:
-        raise ValueError(f"middle = {middle!r} keeps {len(keep)} of {len(z_np)} layers; need >= 2")
+        raise ValueError(f"the middle region {middle!r} of the rod holds {len(keep)} of its {len(z_np)} node layers; "
+                         f"the mid-length twist rate needs >= 2: use >= 4 axial element layers (resolution nz)")
     theta = unwrap_angles(section_angles)[keep]
     zk = jnp.asarray(z_np[keep])
     dz = zk - zk.mean()
