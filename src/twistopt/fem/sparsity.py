@@ -56,13 +56,18 @@ def _block(rows, cols, keep, nrows, ncols) -> BlockMap:
                     inv[order].astype(np.int32))
 
 
+def element_dofs(conns: Sequence[np.ndarray]) -> np.ndarray:
+    """Flat DOF numbers [ne_total, 24] of the stacked element groups, local dof 3*a + i."""
+    return np.concatenate([(3 * np.asarray(c)[:, :, None] + np.arange(3)).reshape(-1, 24) for c in conns])
+
+
 def build_blocks(conns: Sequence[np.ndarray], partition: DofPartition):
     """(K_ff upper-triangle BlockMap, K_fp BlockMap) for element groups sharing one node set.
 
     Element matrices of all groups are stacked in order, each flattened as
     [ne, 24, 24] with local dof 3*a + i.
     """
-    dofs = np.concatenate([(3 * c[:, :, None] + np.arange(3)).reshape(-1, 24) for c in conns])
+    dofs = element_dofs(conns)
     rows = np.repeat(dofs, 24, axis=1).ravel()      # entry (e, r, c) -> dofs[e, r]
     cols = np.tile(dofs, (1, 24)).ravel()           # -> dofs[e, c]
     fr, fc = partition.free_number[rows], partition.free_number[cols]

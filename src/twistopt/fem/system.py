@@ -25,7 +25,7 @@ from .dirichlet import DofPartition, scatter
 from .groups import ElementGroup
 from .hex8 import check_elements
 from .kernels import group_energy, group_residuals_and_tangents, group_tangents
-from .sparsity import BlockMap, assemble, build_blocks
+from .sparsity import BlockMap, assemble, build_blocks, element_dofs
 
 
 @dataclass(frozen=True, eq=False)
@@ -114,6 +114,7 @@ def build_system(groups: Sequence[ElementGroup], partition: DofPartition, X) -> 
     nnodes = partition.nnodes
     arrays = dict(
         conns=tuple(jnp.asarray(g.conn) for g in groups),
+        edofs=jnp.asarray(element_dofs([g.conn for g in groups]).reshape(-1)),
         free=jnp.asarray(partition.free), prescribed=jnp.asarray(partition.prescribed),
         ff_select=jnp.asarray(ff.select), ff_target=jnp.asarray(ff.target),
         fp_select=jnp.asarray(fp.select), fp_target=jnp.asarray(fp.target),
@@ -174,8 +175,8 @@ def build_system(groups: Sequence[ElementGroup], partition: DofPartition, X) -> 
         _check_mats(mats)
         u = _u(arr, u_f, u_p)
         parts = in_turn(group_residuals_and_tangents, u, X, mats, arr["conns"])
-        r = sum(jax.ops.segment_sum(re.reshape(-1), (3 * c[:, :, None] + jnp.arange(3)).reshape(-1),
-                                    num_segments=3 * nnodes) for (re, _), c in zip(parts, arr["conns"]))
+        re = jnp.concatenate([r_e for r_e, _ in parts]).reshape(-1)
+        r = jax.ops.segment_sum(re, arr["edofs"], num_segments=3 * nnodes)
         return r[arr["free"]], kff(arr, jnp.concatenate([K for _, K in parts]))
 
     def tangent_blocks(arr, u_f, u_p, X, mats):

@@ -326,7 +326,7 @@ def _volumetric_derivatives(J, T, pH, p: GelParams, mixing: str):
     kT_v = BOLTZMANN * T / p.v
     q = _bath(pH, c_salt, v)
     s = jnp.exp(_LN10 * (pKa - pH))
-    u = _donnan_log_ratio(*jnp.broadcast_arrays(J, f, pKa, c_salt, pH, v))
+    u = donnan_log_ratio(J, pH, p)
     du_dJ = -(f / J**2) / (2.0 * q * jnp.cosh(u) + 2.0 * q * s * jnp.exp(2.0 * u))
     dG = -q * 4.0 * jnp.sinh(0.5 * u) ** 2
     d2G = -2.0 * q * jnp.sinh(u) * du_dJ

@@ -249,27 +249,25 @@ def _make_functions(energies, ndof, nn, prescribe_tau, nnz, nstrips, present):
     def residual(x, q, A):
         return jax.grad(energy)(x, q, A)
 
+    def csr_data(H, A, g):
+        """Element matrices [e, 14, 14] of group g summed into the upper-triangle CSR data [nnz]."""
+        return jax.ops.segment_sum(H.reshape(-1), A["slots_" + g].reshape(-1), num_segments=nnz + 1)[:nnz]
+
     def tangent_data(x, q, A, what="tangent"):
         z = full_vector(x, q, A)
-        data = jnp.zeros(nnz + 1, dtype=x.dtype)
-        for g in present:
-            H = group_terms(z, q, A, g, what)                       # [e, 14, 14]
-            data = data + jax.ops.segment_sum(H.reshape(-1), A["slots_" + g].reshape(-1),
-                                              num_segments=nnz + 1)
-        return data[:nnz]
+        return sum(csr_data(group_terms(z, q, A, g, what), A, g) for g in present)
 
     def residual_and_tangent(x, q, A):
         """(r, K data) in one pass over the Gauss points: the element residuals from the same
         stresses as the tangents (equal to jax.grad of the energy, tests)."""
         z = full_vector(x, q, A)
         r = jnp.zeros(ndof, dtype=x.dtype)
-        data = jnp.zeros(nnz + 1, dtype=x.dtype)
+        data = jnp.zeros(nnz, dtype=x.dtype)
         for g in present:
             re, H = group_terms(z, q, A, g, "residual_and_tangent")
             r = r + jax.ops.segment_sum(re.reshape(-1), A["edofs"][A[g]].reshape(-1), num_segments=ndof)
-            data = data + jax.ops.segment_sum(H.reshape(-1), A["slots_" + g].reshape(-1),
-                                              num_segments=nnz + 1)
-        return r[A["free"]], data[:nnz]
+            data = data + csr_data(H, A, g)
+        return r[A["free"]], data
 
     def linearised_residual(x, q, dq, A):
         """r(x, q) + dr/dq . dq (the load-stepping predictor's right-hand side)."""
