@@ -66,6 +66,10 @@ class Material:
     elastomer_shear_ratio: float = _spec(CALIBRATED_SHEAR_RATIO, lo=0.0, lo_open=True, hi=1e6,
                                          doc="mu_e / NkT at 290 K (calibrated)")
     elastomer_bulk_ratio: float = _spec(1e3, lo=10.0, hi=1e8, doc="kappa / mu_e of the elastomer penalty")
+    gradient_length_um: float = _spec(0.0, lo=0.0, hi=1e4, doc="gel gradient-regularisation length l [um]; "
+                                      "0: the local gel (reduced model only)")
+    gradient_penalty: float = _spec(20.0, lo=0.0, lo_open=True, hi=1e6,
+                                    doc="penalty H / NkT tying the regularised field to the gel's polymer fraction")
 
 
 @dataclass(frozen=True)

@@ -53,7 +53,8 @@ def reduced_inputs(cfg):
     m = cfg.material
     return (R.MaterialVector(m.elastomer_shear_ratio, m.Nv, m.f, m.pKa),
             R.Settings(mixing=m.mixing, base_params=gel_params(cfg), bulk_ratio=m.elastomer_bulk_ratio,
-                       T0=cfg.load.T_reference_K))
+                       T0=cfg.load.T_reference_K, gradient_length=m.gradient_length_um * 1e-6,
+                       gradient_penalty=m.gradient_penalty))
 
 
 def design_in_config_units(d) -> dict:

@@ -61,6 +61,8 @@ class ActuatorSpec:
     elastomer_bulk_ratio: float
     refinement: int
     axial_refinement: int = 1      # extra factor on the axial layer count (layers a/(2 l k))
+    gradient_length: float = 0.0   # gel gradient regularisation [m] (reduced model only)
+    gradient_penalty: float = 20.0
 
     @property
     def design(self):
@@ -86,7 +88,8 @@ def spec_from_config(cfg) -> ActuatorSpec:
         chirality=g.chirality, params=gel_params(cfg), mixing=m.mixing, ph=ld.ph,
         T_reference=ld.T_reference_K, elastomer_shear_ratio=m.elastomer_shear_ratio,
         elastomer_bulk_ratio=m.elastomer_bulk_ratio, refinement=cfg.mesh.refinement,
-        axial_refinement=cfg.mesh.axial_refinement)
+        axial_refinement=cfg.mesh.axial_refinement, gradient_length=m.gradient_length_um * 1e-6,
+        gradient_penalty=m.gradient_penalty)
 
 
 def actuator_topology(spec: ActuatorSpec, resolution=None) -> ActuatorTopology:
@@ -147,6 +150,9 @@ def build_full3d(spec: ActuatorSpec, *, linear: str = "auto", resolution=None,
 
     blocked=True also prescribes every DOF of the free end (the blocked-end case).
     """
+    if spec.gradient_length > 0.0:
+        raise ValueError(f"material.gradient_length_um = {spec.gradient_length * 1e6:g}: the gradient-regularised "
+                         "gel exists only in the reduced model (model.kind = 'reduced'); allowed here: 0")
     topology = actuator_topology(spec, resolution)
     X = node_coordinates(topology, spec.design)
     mask = np.zeros((X.shape[0], 3), bool)

@@ -26,6 +26,7 @@ from __future__ import annotations
 from typing import Any, NamedTuple, Optional, Sequence
 
 import numpy as np
+import jax
 import jax.numpy as jnp
 
 from twistopt import swelling
@@ -36,6 +37,7 @@ from twistopt.models import reduced_assembly as ra
 from twistopt.models import reduced_section as rs
 from twistopt.solve import continuation, implicit, stepping
 from twistopt.solve.newton import newton
+from twistopt.tensor import det3
 
 #: Clamped-end correction length l_c in units of the edge a, per polygon count n:
 #: theta = tau (L - l_c a).  PROVENANCE: placeholders (0.0), NOT results.  Measured with
@@ -72,13 +74,23 @@ class MaterialVector(NamedTuple):
     pKa: Any = 4.3
 
 
+#: Default penalty H / NkT(290 K) of the gradient-regularised gel: above the gel's non-convexity
+#: in the reference Jacobian (min h'' ~ -110 NkT at pH 2, -140 NkT at pH 7, 320 K), which the
+#: penalty's 1/J^4 growth exceeds in the collapsed range (phi / J ~ 3.5).
+GRADIENT_PENALTY = 20.0
+
+
 class Settings(NamedTuple):
     """Fixed (non-differentiated) settings: mixing (static str), base GelParams for the
-    other constants, kappa/mu_e, reference temperature T0 [K]."""
+    other constants, kappa/mu_e, reference temperature T0 [K]; the gel's gradient
+    regularisation (reduced_section.regularisation_density): length l [m] (0: none, the
+    local model), penalty H / NkT(290 K)."""
     mixing: str = "truncated"
     base_params: GelParams = GelParams()
     bulk_ratio: float = elastomer_model.default_bulk_ratio
     T0: float = REFERENCE_TEMPERATURE
+    gradient_length: float = 0.0
+    gradient_penalty: float = GRADIENT_PENALTY
 
 
 class ActuatorReduced(NamedTuple):
@@ -86,6 +98,13 @@ class ActuatorReduced(NamedTuple):
     topology: Any
     model: ra.ReducedModel
     settings: Settings
+
+
+def settings_from_spec(spec) -> Settings:
+    """The reduced model's Settings of a `full3d.ActuatorSpec` (a validated config)."""
+    return Settings(mixing=spec.mixing, base_params=spec.params, bulk_ratio=spec.elastomer_bulk_ratio,
+                    T0=spec.T_reference, gradient_length=spec.gradient_length,
+                    gradient_penalty=spec.gradient_penalty)
 
 
 def make_reduced_model(topology, settings: Settings = Settings(), *, backend: str = "auto",
@@ -100,6 +119,10 @@ def make_reduced_model(topology, settings: Settings = Settings(), *, backend: st
         raise ValueError(f"mixing must be 'truncated' or 'exact', got {settings.mixing!r}")
     if not settings.bulk_ratio >= 10.0:
         raise ValueError(f"bulk_ratio must be >= 10 (kappa/mu_e), got {settings.bulk_ratio}")
+    if not settings.gradient_length >= 0.0:
+        raise ValueError(f"gradient_length must be >= 0 m, got {settings.gradient_length}")
+    if settings.gradient_length > 0.0 and not settings.gradient_penalty > 0.0:
+        raise ValueError(f"gradient_penalty must be > 0 with a gradient length, got {settings.gradient_penalty}")
     sec = topology.section if isinstance(topology, actuator.ActuatorTopology) else topology
     if sample_design is None:
         a = 200e-6
@@ -109,7 +132,8 @@ def make_reduced_model(topology, settings: Settings = Settings(), *, backend: st
     X = np.asarray(actuator.section_coordinates(sec, sample_design))
     en = energies if energies is not None else rs.default_energies(settings.mixing)
     model = ra.build_reduced_model(sec.quads, sec.phase, sec.strip_index, X, en,
-                                   prescribe_tau=prescribe_tau, backend=backend)
+                                   prescribe_tau=prescribe_tau, backend=backend,
+                                   regularised=settings.gradient_length > 0.0)
     return ActuatorReduced(sec, model, settings)
 
 
@@ -148,7 +172,8 @@ def section_load(am: ActuatorReduced, design, material, T, pH, tau=0.0) -> ra.Lo
     NkT = stress_scale(params.Nv, params.v)
     mu_e = mv.mu_ratio * NkT
     mat = rs.SectionMaterial(GelState(jnp.asarray(T, jnp.float64), jnp.asarray(pH, jnp.float64),
-                                      lam0, params), mu_e, st.bulk_ratio * mu_e)
+                                      lam0, params), mu_e, st.bulk_ratio * mu_e,
+                             st.gradient_penalty * NkT, NkT * st.gradient_length ** 2)
     X = actuator.section_coordinates(am.topology, design)
     return ra.Load(X, mat, ra.Scales(jnp.asarray(design.edge, jnp.float64), NkT),
                    jnp.asarray(tau, jnp.float64))
@@ -176,6 +201,18 @@ def observe(am: ActuatorReduced, x, q: ra.Load) -> SectionState:
     """Observables of a (dimensionless, free) state x for Load q; a JAX function of (x, q)."""
     u, tau, lam, m, owner = am.model.fns["observables"](jnp.asarray(x), q, am.model.args)
     return SectionState(u, tau, lam, owner[:-1], owner[-1], m)
+
+
+def gel_jacobians(am: ActuatorReduced, x, q: ra.Load):
+    """(J [ng, 4], dA [ng, 4] m^2) at the Gauss points of the gel elements: the swelling ratio
+    from the free-swollen reference (~1 swollen, ~0.1 collapsed at pH 2) and the weights."""
+    u, tau, lam, _, _ = am.model.fns["observables"](jnp.asarray(x), q, am.model.args)
+    ids = np.flatnonzero(am.model.phase == 0)
+    cells = am.model.cells[ids]
+    dNdX, dA = rs.quad_geometry(q.X, jnp.asarray(cells))
+    x3 = jnp.concatenate([q.X, jnp.zeros((q.X.shape[0], 1))], axis=1) + u
+    Fq = jax.vmap(lambda xe, d: rs.gauss_kinematics(xe, d, tau, lam)[0])(x3[cells], dNdX)
+    return det3(Fq), dA
 
 
 def twist_angle(am: ActuatorReduced, tau, design):

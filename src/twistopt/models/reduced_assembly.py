@@ -49,12 +49,16 @@ class Load(NamedTuple):
     tau: Any = 0.0
 
 
-def _upper_pattern(edofs, fmap):
-    """CSR (upper triangle, diagonal first) of the free-free block and entry slots."""
+def _upper_pattern(edof_groups, fmap):
+    """CSR (upper triangle, diagonal first) of the free-free block and, per group of element
+    DOF maps [ne_g, k_g], the slot of every element-matrix entry [ne_g, k_g^2]."""
     nfree = int(fmap.max()) + 1
-    loc = fmap[edofs]                                            # [ne, k]
-    r = np.broadcast_to(loc[:, :, None], loc.shape + (loc.shape[1],)).reshape(-1)
-    c = np.broadcast_to(loc[:, None, :], loc.shape + (loc.shape[1],)).reshape(-1)
+    rs_, cs_ = [], []
+    for edofs in edof_groups:
+        loc = fmap[edofs]                                        # [ne, k]
+        rs_.append(np.broadcast_to(loc[:, :, None], loc.shape + (loc.shape[1],)).reshape(-1))
+        cs_.append(np.broadcast_to(loc[:, None, :], loc.shape + (loc.shape[1],)).reshape(-1))
+    r, c = np.concatenate(rs_), np.concatenate(cs_)
     keep = (r >= 0) & (c >= 0) & (r <= c)
     keys = r[keep].astype(np.int64) * nfree + c[keep]
     uniq, inv = np.unique(keys, return_inverse=True)
@@ -66,7 +70,12 @@ def _upper_pattern(edofs, fmap):
         raise ValueError("free-free pattern lacks a diagonal entry (a node in no element?)")
     slots = np.full(r.size, uniq.size, dtype=np.int64)          # dump slot = nnz
     slots[keep] = inv
-    return indptr.astype(np.int32), cols.astype(np.int32), slots
+    out, start = [], 0
+    for edofs in edof_groups:
+        size = edofs.shape[0] * edofs.shape[1] ** 2
+        out.append(slots[start:start + size].reshape(edofs.shape[0], edofs.shape[1] ** 2))
+        start += size
+    return indptr.astype(np.int32), cols.astype(np.int32), out
 
 
 @dataclass(frozen=True, eq=False)
@@ -75,7 +84,9 @@ class ReducedModel:
 
     cells [ne, 4] counter-clockwise quads; phase [ne] (0 gel, 1 elastomer);
     strip_index [ne] (-1 core); nstrips; energies (static callables);
-    prescribe_tau; pinned: pinned global DOF ids; free: free global DOF ids.
+    prescribe_tau; regularised: the gel carries the nodal field sbar (DOFs 3 nn .. 4 nn - 1;
+    reduced_section's gradient-regularised gel); pinned: pinned global DOF ids; free: free
+    global DOF ids.  DOF order: u (3 per node), [sbar - 1 (1 per node)], tau ell, lambda_z - 1.
     """
     cells: np.ndarray = field(repr=False)
     phase: np.ndarray = field(repr=False)
@@ -84,6 +95,7 @@ class ReducedModel:
     nnodes: int
     energies: rs.SectionEnergies = field(repr=False)
     prescribe_tau: bool
+    regularised: bool
     pinned: np.ndarray = field(repr=False)
     free: np.ndarray = field(repr=False)
     indptr: np.ndarray = field(repr=False)
@@ -94,7 +106,7 @@ class ReducedModel:
 
     @property
     def ndof(self) -> int:
-        return 3 * self.nnodes + 2
+        return (4 if self.regularised else 3) * self.nnodes + 2
 
     @property
     def nfree(self) -> int:
@@ -115,13 +127,16 @@ def _pinned_dofs(X):
 
 
 def build_reduced_model(cells, phase, strip_index, X_sample, energies: rs.SectionEnergies, *,
-                        prescribe_tau: bool = False, backend: str = "auto") -> ReducedModel:
+                        prescribe_tau: bool = False, regularised: bool = False,
+                        backend: str = "auto") -> ReducedModel:
     """Set up the reduced model of a section mesh (static; once per topology).
 
     cells [ne, 4] (int, counter-clockwise); phase [ne] (0 gel, 1 elastomer);
     strip_index [ne] (-1 in the core, else 0..nstrips-1); X_sample [nnodes, 2] (m):
     coordinates of one design, used only to pick the pinned nodes and check the
-    orientation.  backend: linear solver of twistopt.solve.linear.
+    orientation.  regularised: add the gel's nodal field sbar (its energy needs
+    SectionMaterial.reg_penalty / reg_gradient and a GelState with lam0); the sbar of nodes in
+    no gel element is pinned.  backend: linear solver of twistopt.solve.linear.
     """
     cells = np.asarray(cells, dtype=np.int64)
     phase = np.asarray(phase, dtype=np.int64)
@@ -142,12 +157,18 @@ def build_reduced_model(cells, phase, strip_index, X_sample, energies: rs.Sectio
         raise ValueError(f"cells: quad {bad} is inverted or not counter-clockwise "
                          f"(det J min {det[bad].min():.3e})")
     nn = X_sample.shape[0]
-    ndof = 3 * nn + 2
+    ndof = (4 if regularised else 3) * nn + 2
     edofs = np.concatenate([(3 * cells[:, :, None] + np.arange(3)).reshape(ne, 12),
                             np.broadcast_to([ndof - 2, ndof - 1], (ne, 2))], axis=1)
     pinned = _pinned_dofs(X_sample)
     if prescribe_tau:
         pinned = np.append(pinned, ndof - 2)
+    if regularised:
+        if not np.any(phase == 0):
+            raise ValueError("regularised: the section has no gel element")
+        in_gel = np.zeros(nn, dtype=bool)
+        in_gel[cells[phase == 0].ravel()] = True
+        pinned = np.append(pinned, 3 * nn + np.flatnonzero(~in_gel))
     fmap = np.full(ndof, -1, dtype=np.int64)
     free = np.setdiff1d(np.arange(ndof), pinned)
     fmap[free] = np.arange(free.size)
@@ -155,25 +176,26 @@ def build_reduced_model(cells, phase, strip_index, X_sample, energies: rs.Sectio
     for name, ph in (("gel", 0), ("elastomer", 1)):
         ids = np.flatnonzero(phase == ph)
         groups[name] = ids
-    order = np.concatenate([groups["gel"], groups["elastomer"]])
-    indptr, indices, slots = _upper_pattern(edofs[order], fmap)
-    slots = slots.reshape(order.size, 14 * 14)
-    ng = groups["gel"].size
+    gel_edofs = edofs[groups["gel"]]
+    if regularised:
+        gel_edofs = np.concatenate([gel_edofs, 3 * nn + cells[groups["gel"]]], axis=1)
+    indptr, indices, (slots_gel, slots_el) = _upper_pattern([gel_edofs, edofs[groups["elastomer"]]], fmap)
     nstrips = int(strip_index.max()) + 1 if strip_index.max() >= 0 else 0
     args = dict(
-        cells=jnp.asarray(cells), edofs=jnp.asarray(edofs), free=jnp.asarray(free),
+        cells=jnp.asarray(cells), free=jnp.asarray(free),
         gel=jnp.asarray(groups["gel"]), elastomer=jnp.asarray(groups["elastomer"]),
-        slots_gel=jnp.asarray(slots[:ng]), slots_elastomer=jnp.asarray(slots[ng:]),
+        edofs_gel=jnp.asarray(gel_edofs), edofs_elastomer=jnp.asarray(edofs[groups["elastomer"]]),
+        slots_gel=jnp.asarray(slots_gel), slots_elastomer=jnp.asarray(slots_el),
         owner=jnp.asarray(np.where(strip_index >= 0, strip_index, nstrips)))
     present = tuple(g for g in ("gel", "elastomer") if groups[g].size)
     fns = _make_functions(energies, ndof, nn, bool(prescribe_tau), int(indices.size), nstrips,
-                          present)
+                          present, bool(regularised))
     solver = linear.analyse(indptr, indices, backend)
     return ReducedModel(cells, phase, strip_index, nstrips, nn, energies, bool(prescribe_tau),
-                        pinned, free, indptr, indices, solver, fns, args)
+                        bool(regularised), pinned, free, indptr, indices, solver, fns, args)
 
 
-def _make_functions(energies, ndof, nn, prescribe_tau, nnz, nstrips, present):
+def _make_functions(energies, ndof, nn, prescribe_tau, nnz, nstrips, present, regularised=False):
     """Jitted pure functions of (x_free, Load, index args); closes over static sizes only."""
     kernels = {name: rs.element_energy(energies, name == "elastomer")
                for name in ("gel", "elastomer")}
@@ -193,15 +215,20 @@ def _make_functions(energies, ndof, nn, prescribe_tau, nnz, nstrips, present):
         dNdX, dA = rs.quad_geometry(q.X, A["cells"])
         return dNdX, dA
 
-    def element_vectors(z, A, ids):
-        return z[A["edofs"][ids]]                                  # [e, 14]
+    def element_vectors(z, A, name):
+        return z[A["edofs_" + name]]                               # [e, 14] (gel, regularised: 18)
 
-    def local_energy(kernel, q, X3e, dNdX_e, dA_e):
+    def sbar(ze, name):
+        """The regularised gel's nodal field sbar_e = 1 + z (None where there is none)."""
+        return 1.0 + ze[..., 14:18] if (regularised and name == "gel") else None
+
+    def local_energy(kernel, q, X3e, dNdX_e, dA_e, name):
         sc = jax.lax.stop_gradient(q.scales)
 
         def f(ze):
             x_e = X3e + sc.ell * ze[:12].reshape(4, 3)
-            return kernel(x_e, dNdX_e, dA_e, ze[12] / sc.ell, 1.0 + ze[13], q.material) / (sc.sigma * sc.ell ** 2)
+            return kernel(x_e, dNdX_e, dA_e, ze[12] / sc.ell, 1.0 + ze[13], q.material,
+                          sbar(ze, name)) / (sc.sigma * sc.ell ** 2)
         return f
 
     def group_terms(z, q, A, name, what):
@@ -209,11 +236,11 @@ def _make_functions(energies, ndof, nn, prescribe_tau, nnz, nstrips, present):
         dNdX, dA = geometry(q, A)
         X3 = jnp.concatenate([q.X, jnp.zeros((q.X.shape[0], 1), q.X.dtype)], axis=1)
         X3e = X3[A["cells"][ids]]
-        ze = element_vectors(z, A, ids)
+        ze = element_vectors(z, A, name)
         sc = jax.lax.stop_gradient(q.scales)
 
         def one(ze_, X3e_, dNdX_, dA_):
-            f = local_energy(kernels[name], q, X3e_, dNdX_, dA_)
+            f = local_energy(kernels[name], q, X3e_, dNdX_, dA_, name)
             if what == "energy":
                 return f(ze_)
             if what == "hessian":          # the dense element Hessian: the tests' reference
@@ -221,8 +248,9 @@ def _make_functions(energies, ndof, nn, prescribe_tau, nnz, nstrips, present):
             # (dE/dz, d2E/dz2) from the Gauss-point stresses and material tangents, in the
             # dimensionless unknowns: x_e = X + ell z_u, tau = z_tau / ell, lam = 1 + z_lam
             r, K = tangents[name](X3e_ + sc.ell * ze_[:12].reshape(4, 3), dNdX_, dA_, ze_[12] / sc.ell,
-                                  1.0 + ze_[13], q.material)
-            d = jnp.concatenate([jnp.full(12, sc.ell), jnp.stack([1.0 / sc.ell, 1.0])])
+                                  1.0 + ze_[13], q.material, sbar(ze_, name))
+            d = jnp.concatenate([jnp.full(12, sc.ell), jnp.stack([1.0 / sc.ell, 1.0]),
+                                 jnp.ones(ze_.shape[0] - 14)])
             e_scale = 1.0 / (sc.sigma * sc.ell ** 2)
             K = K * d[:, None] * d[None, :] * e_scale
             return K if what == "tangent" else (r * d * e_scale, K)
@@ -250,7 +278,7 @@ def _make_functions(energies, ndof, nn, prescribe_tau, nnz, nstrips, present):
         return jax.grad(energy)(x, q, A)
 
     def csr_data(H, A, g):
-        """Element matrices [e, 14, 14] of group g summed into the upper-triangle CSR data [nnz]."""
+        """Element matrices [e, k, k] of group g summed into the upper-triangle CSR data [nnz]."""
         return jax.ops.segment_sum(H.reshape(-1), A["slots_" + g].reshape(-1), num_segments=nnz + 1)[:nnz]
 
     def tangent_data(x, q, A, what="tangent"):
@@ -265,7 +293,7 @@ def _make_functions(energies, ndof, nn, prescribe_tau, nnz, nstrips, present):
         data = jnp.zeros(nnz, dtype=x.dtype)
         for g in present:
             re, H = group_terms(z, q, A, g, "residual_and_tangent")
-            r = r + jax.ops.segment_sum(re.reshape(-1), A["edofs"][A[g]].reshape(-1), num_segments=ndof)
+            r = r + jax.ops.segment_sum(re.reshape(-1), A["edofs_" + g].reshape(-1), num_segments=ndof)
             data = data + csr_data(H, A, g)
         return r[A["free"]], data
 
@@ -285,8 +313,9 @@ def _make_functions(energies, ndof, nn, prescribe_tau, nnz, nstrips, present):
         m = jnp.zeros(A["cells"].shape[0], dtype=x.dtype)
         for g in present:
             ids = A[g]
-            mg = jax.vmap(moments[g], in_axes=(0, 0, 0, None, None, None))(
-                x3[A["cells"][ids]], dNdX[ids], dA[ids], tau, lam, q.material)
+            sb = sbar(element_vectors(z, A, g), g) if (regularised and g == "gel") else None
+            mg = jax.vmap(moments[g], in_axes=(0, 0, 0, None, None, None, 0 if sb is not None else None))(
+                x3[A["cells"][ids]], dNdX[ids], dA[ids], tau, lam, q.material, sb)
             m = m.at[ids].set(mg)
         owner = jax.ops.segment_sum(m, A["owner"], num_segments=nstrips + 1)
         return u, tau, lam, m, owner
@@ -300,12 +329,12 @@ def _make_functions(energies, ndof, nn, prescribe_tau, nnz, nstrips, present):
         X3 = jnp.concatenate([q.X, jnp.zeros((nn, 1), q.X.dtype)], axis=1)
         for g in present:
             ids = A[g]
-            ze = element_vectors(z, A, ids)
+            ze = element_vectors(z, A, g)
 
             def one(ze_, X3e_, dNdX_, dA_, g=g):
                 x_e = X3e_ + sc.ell * ze_[:12].reshape(4, 3)
                 return jax.grad(kernels[g], argnums=3)(x_e, dNdX_, dA_, ze_[12] / sc.ell, 1.0 + ze_[13],
-                                                       q.material)
+                                                       q.material, sbar(ze_, g))
             out = out.at[ids].set(jax.vmap(one)(ze, X3[A["cells"][ids]], dNdX[ids], dA[ids]))
         return out
 

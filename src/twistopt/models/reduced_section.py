@@ -56,10 +56,14 @@ class SectionEnergies(NamedTuple):
 
 
 class SectionMaterial(NamedTuple):
-    """Dynamic material PyTree: gel state (e.g. materials.gel.GelState), mu_e, kappa_e in Pa."""
+    """Dynamic material PyTree: gel state (materials.gel.GelState), mu_e, kappa_e in Pa; the
+    gel's gradient regularisation (`regularisation_density`): penalty H [Pa] and gradient
+    coefficient k_grad [Pa m^2] (used only by a regularised model)."""
     gel: Any
     mu_e: Any
     kappa_e: Any
+    reg_penalty: Any = 0.0
+    reg_gradient: Any = 0.0
 
 
 def default_energies(mixing: str = "truncated") -> SectionEnergies:
@@ -123,37 +127,77 @@ def mean_dilatation_energy(Fq, dA, W_iso, U, mu, kappa):
     return jnp.sum(dA * jax.vmap(W_iso, in_axes=(0, None))(Fq, mu)) + area * U(theta, kappa)
 
 
+# ------------------------------------------------------------ gradient-regularised gel
+# NUMERICS.md 2: past ~308 K the gel's mixing energy is non-convex, so where strips hold gel
+# swollen the local model can split into swollen and collapsed regions whose size is set by
+# the mesh.  The regularised gel adds a Cahn-Hilliard energy on the polymer fraction
+# phi = 1 / (lam0^3 J) (J from the free-swollen reference), in micromorphic form: a nodal
+# field phibar tied to phi by a penalty,
+#     psi = H/2 (phi - phibar)^2 + k_grad/2 |grad_X phibar|^2     [Pa, per reference volume],
+# with k_grad = NkT l^2 (l: the stated length) and H = beta NkT.  Homogeneous states
+# (phibar = phi, no gradient) are unchanged; H above the gel's non-convexity in phi
+# makes the local problem convex at fixed phibar, so no pattern finer than ~l / sqrt(beta)
+# forms.  The unknown is sbar = lam0^3 phibar (1 in the reference state).
+
+
+def regularisation_density(J, sbar, grad_sbar, mat):
+    """psi(J, sbar, grad sbar) [Pa]: the penalty and gradient energies above in sbar = lam0^3 phibar
+    (J: the reference Jacobian; grad_sbar [2] in 1/m)."""
+    c = 1.0 / mat.gel.lam0 ** 6
+    J_safe = jnp.where(J > 0.0, J, 1.0)
+    return 0.5 * c * (mat.reg_penalty * (1.0 / J_safe - sbar) ** 2
+                      + mat.reg_gradient * jnp.sum(grad_sbar ** 2))
+
+
+def _penalty_derivatives(J, sbar, mat):
+    """(g_J, g_JJ, g_Js, g_s, g_ss) of g(J, sbar) = H c/2 (1/J - sbar)^2, c = 1/lam0^6."""
+    hc = mat.reg_penalty / mat.gel.lam0 ** 6
+    J = jnp.where(J > 0.0, J, 1.0)
+    d = 1.0 / J - sbar
+    return -hc * d / J ** 2, hc * (1.0 / J ** 4 + 2.0 * d / J ** 3), hc / J ** 2, -hc * d, hc
+
+
 def element_energy_of_F(energies: SectionEnergies, elastomer: bool):
-    """(Fq [q,3,3], dA [q], mat: SectionMaterial) -> element energy per unit length (J/m)."""
+    """(Fq [q,3,3], dA [q], mat: SectionMaterial, sbar_e [4] | None, dNdX_e) -> element energy
+    per unit length (J/m); sbar_e: the regularised gel's nodal field (None: not regularised)."""
     if elastomer:
-        return lambda Fq, dA, mat: mean_dilatation_energy(
+        return lambda Fq, dA, mat, sbar_e=None, dNdX_e=None: mean_dilatation_energy(
             Fq, dA, energies.elastomer_isochoric, energies.elastomer_volumetric,
             mat.mu_e, mat.kappa_e)
-    return lambda Fq, dA, mat: pointwise_energy(Fq, dA, energies.gel, mat.gel)
+
+    def gel(Fq, dA, mat, sbar_e=None, dNdX_e=None):
+        e = pointwise_energy(Fq, dA, energies.gel, mat.gel)
+        if sbar_e is None:
+            return e
+        s_q = jnp.asarray(_N_GAUSS) @ sbar_e
+        grad_q = jnp.einsum("a,qaj->qj", sbar_e, dNdX_e)
+        psi = jax.vmap(regularisation_density, (0, 0, 0, None))(det3(Fq), s_q, grad_q, mat)
+        return e + jnp.sum(dA * psi)
+    return gel
 
 
 def element_energy(energies: SectionEnergies, elastomer: bool):
-    """(x_e [4,3], dNdX_e, dA_e, tau, lam, mat) -> element energy per unit length (J/m)."""
+    """(x_e [4,3], dNdX_e, dA_e, tau, lam, mat, sbar_e=None) -> element energy per unit length (J/m)."""
     e_of_F = element_energy_of_F(energies, elastomer)
 
-    def energy(x_e, dNdX_e, dA_e, tau, lam, mat):
+    def energy(x_e, dNdX_e, dA_e, tau, lam, mat, sbar_e=None):
         Fq, _ = gauss_kinematics(x_e, dNdX_e, tau, lam)
-        return e_of_F(Fq, dA_e, mat)
+        return e_of_F(Fq, dA_e, mat, sbar_e, dNdX_e)
     return energy
 
 
 def element_moment(energies: SectionEnergies, elastomer: bool):
-    """(x_e, dNdX_e, dA_e, tau, lam, mat) -> z-moment of the section tractions (N m).
+    """(x_e, dNdX_e, dA_e, tau, lam, mat, sbar_e=None) -> z-moment of the section tractions (N m).
 
     M_e = sum_q [p_q x (dE_e/dF_q) e_z] . e_z, where dE_e/dF_q = dA_q P_q is the
-    first Piola stress at Gauss point q (including the mean-dilatation pressure)
-    from autodiff: int (y x P e_z) . e_z dA over the element.
+    first Piola stress at Gauss point q (including the mean-dilatation pressure and the
+    regularisation's penalty stress) from autodiff: int (y x P e_z) . e_z dA over the element.
     """
     e_of_F = element_energy_of_F(energies, elastomer)
 
-    def moment(x_e, dNdX_e, dA_e, tau, lam, mat):
+    def moment(x_e, dNdX_e, dA_e, tau, lam, mat, sbar_e=None):
         Fq, p = gauss_kinematics(x_e, dNdX_e, tau, lam)
-        P_dA = jax.grad(e_of_F)(Fq, dA_e, mat)                     # [q, 3, 3]
+        P_dA = jax.grad(e_of_F)(Fq, dA_e, mat, sbar_e, dNdX_e)    # [q, 3, 3]
         t = P_dA[:, :, 2]                                           # traction on the section
         return jnp.sum(p[:, 0] * t[:, 1] - p[:, 1] * t[:, 0])
     return moment
@@ -179,8 +223,8 @@ def kinematics_jacobian(x_e, dNdX_e, tau):
 
 
 def element_residual_and_tangent(energies: SectionEnergies, elastomer: bool):
-    """(x_e [4,3], dNdX_e, dA_e, tau, lam, mat) -> (dE_e/dz [14], d2E_e/dz2 [14, 14]) for
-    z = (x_e, tau, lam), from one evaluation of the Gauss-point stresses P_q and material
+    """(x_e [4,3], dNdX_e, dA_e, tau, lam, mat, sbar_e=None) -> (dE_e/dz [14], d2E_e/dz2 [14, 14])
+    for z = (x_e, tau, lam) (with sbar_e: [18] and [18, 18] for z = (x_e, tau, lam, sbar_e)), from one evaluation of the Gauss-point stresses P_q and material
     tangents A_q (the energies' closed forms, else jax.grad / jax.hessian of the point energy):
 
         r = sum_q dA_q B_q^T P_q,    K = sum_q dA_q B_q^T A_q B_q + P_q : d2F~_q/dz2,
@@ -189,12 +233,15 @@ def element_residual_and_tangent(energies: SectionEnergies, elastomer: bool):
     couples tau with the displacements: d2F~_i2/dtau dx_ak = N_a (e_z x e_k)_i.  Mean
     dilatation folds U'(theta) cof F and U'(theta) d2J/dF2 into P_q and A_q and adds
     A_e U''(theta) g g^T, g = d theta/dz.  Not a dense Hessian of the element energy; equal
-    to jax.grad / jax.hessian of `element_energy` (tests).
+    to jax.grad / jax.hessian of `element_energy` (tests).  The regularisation's penalty
+    g(J, sbar) folds g_J cof F and g_JJ cof (x) cof + g_J d2J/dF2 into P_q and A_q; its sbar
+    rows are sum_q dA_q [g_s N + k c grad N . grad sbar], [g_ss N N^T + k c grad N grad N^T]
+    and the coupling g_Js (cof : B) N^T (k c = k_grad / lam0^6).
     """
     def point(W, closed):
         return closed if closed is not None else (lambda F, m: (jax.grad(W)(F, m), jax.hessian(W)(F, m)))
 
-    def kernel(x_e, dNdX_e, dA_e, tau, lam, mat):
+    def kernel(x_e, dNdX_e, dA_e, tau, lam, mat, sbar_e=None):
         Fq, _ = gauss_kinematics(x_e, dNdX_e, tau, lam)
         nq = Fq.shape[0]
         B = kinematics_jacobian(x_e, dNdX_e, tau).reshape(nq, 9, 14)
@@ -209,6 +256,13 @@ def element_residual_and_tangent(energies: SectionEnergies, elastomer: bool):
             P, A = P + dU * cof, A + dU * det3_hessian(Fq)
         else:
             P, A = jax.vmap(point(energies.gel, energies.gel_stress_and_tangent), (0, None))(Fq, mat.gel)
+            if sbar_e is not None:
+                N = jnp.asarray(_N_GAUSS)
+                gJ, gJJ, gJs, gs, gss = _penalty_derivatives(det3(Fq), N @ sbar_e, mat)
+                cof = cofactor3(Fq)
+                P = P + gJ[:, None, None] * cof
+                A = (A + gJJ[:, None, None, None, None] * jnp.einsum("qij,qkl->qijkl", cof, cof)
+                     + gJ[:, None, None, None, None] * det3_hessian(Fq))
         Pw = P.reshape(nq, 9) * dA_e[:, None]
         r = jnp.einsum("qj,qjm->m", Pw, B)
         K = jnp.einsum("qjm,qjn->mn", B, jnp.matmul(A.reshape(nq, 9, 9) * dA_e[:, None, None], B))
@@ -218,5 +272,16 @@ def element_residual_and_tangent(energies: SectionEnergies, elastomer: bool):
         if elastomer:
             gth = jnp.einsum("qj,qjm->m", (cof.reshape(nq, 9) * dA_e[:, None]), B) / area
             K = K + area * d2U * gth[:, None] * gth[None, :]
+        if sbar_e is None or elastomer:
+            return r, K
+        kc = mat.reg_gradient / mat.gel.lam0 ** 6
+        grad_s = jnp.einsum("a,qaj->qj", sbar_e, dNdX_e)
+        r_s = (jnp.einsum("q,qa->a", dA_e * gs, N)
+               + kc * jnp.einsum("q,qaj,qj->a", dA_e, dNdX_e, grad_s))
+        K_ss = (jnp.einsum("q,qa,qb->ab", dA_e * gss, N, N)
+                + kc * jnp.einsum("q,qaj,qbj->ab", dA_e, dNdX_e, dNdX_e))
+        K_zs = jnp.einsum("q,qj,qjm,qb->mb", dA_e * gJs, cof.reshape(nq, 9), B, N)
+        r = jnp.concatenate([r, r_s])
+        K = jnp.block([[K, K_zs], [K_zs.T, K_ss]])
         return r, K
     return kernel

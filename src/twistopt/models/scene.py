@@ -48,8 +48,7 @@ def simulate_reduced(spec, T_start: float, T_end: float, *, step: float = 1.0, m
     has_free_face = spec.offset + spec.strip_fraction * spec.edge < spec.edge * (1 - 1e-12)
     topo = build_section_topology(spec.polygon, mesh_resolution(spec.refinement, has_offset=has_offset),
                                   chirality=spec.chirality, has_offset=has_offset, has_free_face=has_free_face)
-    settings = reduced.Settings(mixing=spec.mixing, base_params=spec.params,
-                                bulk_ratio=spec.elastomer_bulk_ratio, T0=spec.T_reference)
+    settings = reduced.settings_from_spec(spec)
     design = spec.design
     am = reduced.make_reduced_model(topo, settings, backend=linear, sample_design=design)
     material = reduced.MaterialVector(spec.elastomer_shear_ratio, spec.params.Nv, spec.params.f, spec.params.pKa)
