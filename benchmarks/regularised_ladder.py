@@ -71,7 +71,10 @@ def main(argv=None):
             print(f"| {ell:g} | {lev} | {r['dofs']} | {r['wall']:.1f} | {r['its']} | {r['snaps']} | "
                   + " | ".join(f"{r['tau'][t]:.1f}" for t in REPORT_T) + f" | {r['swollen']:.3f} |"
                   + ("" if r["ok"] else f" stopped: {r['message']}"), flush=True)
-        if len(rows) >= 2:
+        if len(rows) >= 2 and not (rows[-2]["ok"] and rows[-1]["ok"]):
+            print(f"|  | l = {ell:g} um: levels {rows[-2]['level']}/{rows[-1]['level']} not compared "
+                  "(a ramp stopped) |", flush=True)
+        elif len(rows) >= 2:
             t1, t2 = rows[-2]["tau"][320.0], rows[-1]["tau"][320.0]
             print(f"|  | l = {ell:g} um: tau(320 K) levels {rows[-2]['level']}/{rows[-1]['level']} differ by "
                   f"{abs(t2 - t1) / max(abs(t2), 1e-300):.2%} |", flush=True)

@@ -112,3 +112,24 @@ def test_ramp_snaps_past_the_collapse_whatever_the_step_floor():
     r = np.asarray(am.model.fns["residual"](jnp.asarray(snap.x), q, am.model.args))
     assert np.linalg.norm(r) < 1e-9
     assert R.negative_eigenvalues(am, snap.x, q) == 0        # a stable state
+
+
+def test_a_saddle_that_cannot_be_left_stops_the_ramp_with_its_reason(monkeypatch):
+    """If no minimisation away from a saddle converges, solve_ramp(on_failure="stop") returns
+    the converged prefix and says why (it used to escape as a bare RuntimeError); "raise" raises
+    a SolveFailure naming the temperature and the amplitudes tried."""
+    from twistopt.solve import stepping
+    real = R.newton
+
+    def failing_minimisation(*args, **kw):
+        res = real(*args, **kw)
+        return res._replace(converged=False) if kw.get("indefinite") == "positive" else res
+    monkeypatch.setattr(R, "newton", failing_minimisation)
+    am = R.make_reduced_model(actuator.build_section_topology(4, 1))
+    d = actuator.make_design(A0, 1.0, 0.5, 0.0, 1e-3)
+    temps = np.array([290.0, 300.0, 306.0, 310.0, 314.0])     # the twisting saddle: ~308-312 K
+    res = R.solve_ramp(am, d, temperatures=temps, on_failure="stop")
+    assert "leaving the unstable state" in res.message and "amplitude" in res.message
+    assert res.converged[:3].all() and not res.converged.all()
+    with pytest.raises(stepping.SolveFailure, match="leaving the unstable state at T = "):
+        R.solve_ramp(am, d, temperatures=temps)

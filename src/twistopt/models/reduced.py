@@ -452,7 +452,8 @@ def _softest_mode(K):
 
 
 def leave_unstable_state(am: ActuatorReduced, x, q, opts):
-    """Perturb x along the softest mode (|tau ell| ~ 1e-3) and minimise; (x, its, neg)."""
+    """Perturb x along the softest mode (|tau ell| ~ 1e-3) and minimise; (x, its, neg).
+    Raises `stepping.SolveFailure` naming the amplitudes tried if no minimisation converges."""
     w, v = _softest_mode(_tangent_matrix(am, x, q))
     itau = int(np.searchsorted(am.model.free, am.model.ndof - 2))
     has_tau = itau < am.model.nfree and am.model.free[itau] == am.model.ndof - 2
@@ -473,10 +474,11 @@ def leave_unstable_state(am: ActuatorReduced, x, q, opts):
         if res.converged:
             break
         tried.append(f"amplitude {scale * amp:.2e}: {res.message}")
-    else:
-        raise RuntimeError(f"reduced model: leaving the unstable state at T = "
-                           f"{float(q.material.gel.T):.6g} K (lowest eigenvalue {w:.3e}) failed: "
-                           + "; ".join(tried))
+    else:                              # a SolveFailure, so that a ramp with on_failure="stop" stops
+        T = float(q.material.gel.T)
+        raise stepping.SolveFailure(f"reduced model: leaving the unstable state at T = {T:.6g} K "
+                                    f"(lowest eigenvalue {w:.3e}) failed: " + "; ".join(tried),
+                                    load=T, step=0.0, residual_history=[], tried=tried)
     return res.x, res.iterations, negative_eigenvalues(am, res.x, q)
 
 
