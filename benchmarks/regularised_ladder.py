@@ -8,7 +8,9 @@ For each gradient length l [um] (0: the local gel) and section level it heats th
 design (a = 200 um, b/c = 1, c/a = 0.5, pH 2) from 290 to 320 K every 1 K with
 `reduced.solve_ramp` and prints the twist rate tau at 300, 306, 315, 318 and 320 K, the
 swollen share of the gel area at 320 K (Gauss points with J > 0.3; collapsed gel has
-J ~ 0.1), the snaps, the Newton iterations and the wall time (compilation included).
+J ~ 0.1), the first temperature whose state has broken the section's n-fold symmetry
+(`reduced.section_asymmetry` > 1e-6; "-": kept to 320 K), the snaps, the Newton iterations
+and the wall time (compilation included).
 Per l it prints the spread of tau(320 K) over the two finest levels.
 """
 from __future__ import annotations
@@ -44,9 +46,10 @@ def run(polygon, level, length_um, penalty, mu):
         J, dA = R.gel_jacobians(am, res.x, q)
         J, dA = np.asarray(J), np.asarray(dA)
         swollen = float(np.sum(dA * (J > 0.3)) / np.sum(dA))
+    broken = np.flatnonzero(res.asymmetry > R.ASYMMETRY_WARNING)
     return dict(level=level, dofs=am.model.nfree, wall=wall, its=int(np.sum(res.newton_iterations)),
                 snaps=len(res.snaps), tau=tau, swollen=swollen, ok=bool(res.converged.all()),
-                message=res.message)
+                message=res.message, broken=f"{res.T[broken[0]]:g}" if broken.size else "-")
 
 
 def main(argv=None):
@@ -60,7 +63,7 @@ def main(argv=None):
     print(f"n = {a.polygon}, b/c 1, c/a 0.5, a = 200 um, pH 2, mu_e/NkT = {a.mu:g}, H/NkT = {a.penalty:g}; "
           "tau in rad/m\n")
     head = ("| l [um] | level | free DOFs | time [s] | Newton | snaps | "
-            + " | ".join(f"tau {t:.0f} K" for t in REPORT_T) + " | swollen gel 320 K |")
+            + " | ".join(f"tau {t:.0f} K" for t in REPORT_T) + " | swollen gel 320 K | symmetry broken at [K] |")
     print(head)
     print("|" + "---|" * (head.count("|") - 1))
     for ell in a.lengths:
@@ -69,7 +72,7 @@ def main(argv=None):
             r = run(a.polygon, lev, ell, a.penalty, a.mu)
             rows.append(r)
             print(f"| {ell:g} | {lev} | {r['dofs']} | {r['wall']:.1f} | {r['its']} | {r['snaps']} | "
-                  + " | ".join(f"{r['tau'][t]:.1f}" for t in REPORT_T) + f" | {r['swollen']:.3f} |"
+                  + " | ".join(f"{r['tau'][t]:.1f}" for t in REPORT_T) + f" | {r['swollen']:.3f} | {r['broken']} |"
                   + ("" if r["ok"] else f" stopped: {r['message']}"), flush=True)
         if len(rows) >= 2 and not (rows[-2]["ok"] and rows[-1]["ok"]):
             print(f"|  | l = {ell:g} um: levels {rows[-2]['level']}/{rows[-1]['level']} not compared "

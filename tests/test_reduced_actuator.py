@@ -108,6 +108,9 @@ def test_ramp_snaps_past_the_collapse_whatever_the_step_floor():
     assert np.allclose(np.abs(snap.theta), np.abs(crawl.theta), rtol=1e-6, atol=1e-8)
     assert np.allclose(snap.lambda_z, crawl.lambda_z, rtol=1e-8)
     assert abs(snap.theta[-1]) > 1.0                           # twisted at 320 K
+    # on this mesh the collapse lands on a state without the section's 4-fold symmetry, and says so
+    assert np.all(snap.asymmetry[:3] < 1e-9) and snap.asymmetry[-1] > 0.1
+    assert "broke the section's 4-fold symmetry" in snap.message
     q = R.section_load(am, d, R.MaterialVector(), 320.0, 2.0)
     r = np.asarray(am.model.fns["residual"](jnp.asarray(snap.x), q, am.model.args))
     assert np.linalg.norm(r) < 1e-9
@@ -133,3 +136,22 @@ def test_a_saddle_that_cannot_be_left_stops_the_ramp_with_its_reason(monkeypatch
     assert res.converged[:3].all() and not res.converged.all()
     with pytest.raises(stepping.SolveFailure, match="leaving the unstable state at T = "):
         R.solve_ramp(am, d, temperatures=temps)
+
+
+@pytest.mark.parametrize("n, offset", [(3, 20e-6), (6, 0.0)])
+def test_rotation_map_and_asymmetry_measure(n, offset):
+    """rotation_map maps every node onto the node at R X (a permutation); section_asymmetry is 0
+    for an equivariant field u(R X) = R u(X) and O(1) for a rigid in-plane translation."""
+    d = actuator.make_design(A0, 0.7, 0.4, offset, 1e-3)
+    am = R.make_reduced_model(actuator.build_section_topology(n, 2, has_offset=offset > 0, has_free_face=True),
+                              sample_design=d)
+    X = np.asarray(actuator.section_coordinates(am.topology, d))
+    j = R.rotation_map(am, d)
+    c, s = np.cos(2 * np.pi / n), np.sin(2 * np.pi / n)
+    assert np.unique(j).size == j.size
+    assert np.allclose(X[j], X @ np.array([[c, -s], [s, c]]).T, atol=1e-12 * A0)
+    r2 = np.sum(X ** 2, axis=1)
+    u = np.c_[0.1 * X[:, 0] - 0.3 * X[:, 1], 0.1 * X[:, 1] + 0.3 * X[:, 0], 1e3 * r2]
+    assert R.section_asymmetry(am, u, j) < 1e-12
+    t = np.max(np.abs(u))                      # |t - R t| >= t against max |u + t| <= 2 t (n >= 3)
+    assert R.section_asymmetry(am, u + np.array([t, 0.0, 0.0]), j) > 0.4

@@ -115,7 +115,7 @@ def _run_reduced(cfg, out, choice) -> int:
     result = summarise(cfg, res["history"], model_kind="reduced", dofs=res["dofs"], elements=res["elements"],
                        runtime_s=time.perf_counter() - t0, newton_iterations=res["newton_iterations"],
                        converged=True, message=res["message"], snaps=res["snaps"],
-                       extra=dict(model_choice=choice.reason,
+                       extra=dict(model_choice=choice.reason, warnings=res["warnings"],
                                   clamped_end_correction_a=res["clamped_end_correction"],
                                   clamped_end_correction_provenance=res["clamped_end_correction_provenance"]))
     return _finish(cfg, out, result, res["history"])

@@ -64,6 +64,9 @@ RAMP_STEP_ITERATIONS = 12
 #: 1/5 and 1/25 of it), with this Newton budget (as the 3-D model, `solve.continuation`).
 SNAP_STEP_K = 0.25
 SNAP_ITERATIONS = 400
+#: `section_asymmetry` above which a ramp's message says the state broke the n-fold symmetry
+#: (symmetric states measure 1e-16 .. 1e-10; the square's broken ones 0.5-0.9).
+ASYMMETRY_WARNING = 1e-6
 
 
 class MaterialVector(NamedTuple):
@@ -254,7 +257,8 @@ class ReducedResult(NamedTuple):
     strip_moment [nT, nstrips] N m, core_moment [nT] N m, theta [rad], newton_iterations
     (summed over the adaptive steps to each T), negative_eigenvalues (of the last tangent),
     converged [nT] bool; x: last converged dimensionless state; message; steps: number of
-    adaptive steps taken; snaps: dict(T_before, T_after, newton_iterations) per snap."""
+    adaptive steps taken; snaps: dict(T_before, T_after, newton_iterations) per snap;
+    asymmetry [nT]: `section_asymmetry` of each state (0: the section's n-fold symmetry kept)."""
     T: np.ndarray
     tau: np.ndarray
     lambda_z: np.ndarray
@@ -269,6 +273,38 @@ class ReducedResult(NamedTuple):
     steps: int
     model: str = "reduced"
     snaps: list = []
+    asymmetry: Any = None
+
+
+def rotation_map(am: ActuatorReduced, design) -> np.ndarray:
+    """j [nn]: the node at R X_i for the rotation R by 2 pi / n about the section centre (the
+    pinwheel section is n-fold symmetric for every chirality; numpy, once per design)."""
+    X = np.asarray(actuator.section_coordinates(am.topology, as_design(design)), dtype=np.float64)
+    n = am.topology.n
+    c, s = np.cos(2 * np.pi / n), np.sin(2 * np.pi / n)
+    XR = X @ np.array([[c, -s], [s, c]]).T
+    scale = np.ptp(X, axis=0).max()
+    order = np.lexsort((np.round(X[:, 1] / scale, 9), np.round(X[:, 0] / scale, 9)))
+    keys = np.round(X[order] / scale, 9)
+    j = np.empty(X.shape[0], dtype=np.int64)
+    for i, xr in enumerate(np.round(XR / scale, 9)):
+        k = np.searchsorted(keys[:, 0], xr[0] - 1e-8)
+        hit = k + np.flatnonzero(np.max(np.abs(keys[k:k + 64] - xr), axis=1) < 1e-8)
+        if hit.size != 1:
+            raise ValueError(f"rotation_map: node {i} has no image under the {n}-fold rotation")
+        j[i] = order[hit[0]]
+    return j
+
+
+def section_asymmetry(am: ActuatorReduced, u, rot: np.ndarray) -> float:
+    """max |u(R X) - R u(X)| / max |u| of a displacement field u [nn, 3] (rot = `rotation_map`):
+    0 for a state with the section's n-fold symmetry, O(1) where the state has broken it."""
+    u = np.asarray(u, dtype=np.float64)
+    n = am.topology.n
+    c, s = np.cos(2 * np.pi / n), np.sin(2 * np.pi / n)
+    uR = np.concatenate([u[:, :2] @ np.array([[c, -s], [s, c]]).T, u[:, 2:]], axis=1)
+    scale = np.max(np.abs(u))
+    return float(np.max(np.abs(u[rot] - uR)) / scale) if scale > 0 else 0.0
 
 
 def solve_ramp(am: ActuatorReduced, design, material=MaterialVector(), pH=2.0, temperatures=None,
@@ -378,6 +414,12 @@ def solve_ramp(am: ActuatorReduced, design, material=MaterialVector(), pH=2.0, t
         rows.append(observe(am, x, q_b))
     k = len(rows)
     tau = np.array([float(r.tau) for r in rows])
+    rot = rotation_map(am, design)
+    asym = np.array([section_asymmetry(am, r.u, rot) for r in rows])
+    broken = np.flatnonzero(asym > ASYMMETRY_WARNING)
+    if broken.size:
+        events.append(f"the state broke the section's {am.topology.n}-fold symmetry by T = {T[broken[0]]:.6g} K "
+                      f"(asymmetry {asym[broken[0]]:.2g}): another mesh or path may reach a different state")
     conv = np.zeros(T.size, dtype=bool)
     conv[:k] = True
     if snaps:
@@ -389,7 +431,7 @@ def solve_ramp(am: ActuatorReduced, design, material=MaterialVector(), pH=2.0, t
                          np.array([np.asarray(r.strip_moment) for r in rows]),
                          np.array([float(r.core_moment) for r in rows]),
                          np.asarray(twist_angle(am, tau, design)), np.array(its), np.array(negs),
-                         conv, x, msg, count["steps"], snaps=snaps)
+                         conv, x, msg, count["steps"], snaps=snaps, asymmetry=asym)
 
 
 def design_path(am: ActuatorReduced, x0, design0, design1, material, T, pH, *, step: float = 0.25,

@@ -67,7 +67,13 @@ def simulate_reduced(spec, T_start: float, T_end: float, *, step: float = 1.0, m
                             core_volume_ratio=None, max_hencky=None,
                             newton_iterations=int(res.newton_iterations[i]),
                             negative_eigenvalues=int(res.negative_eigenvalues[i])))
+    broken = np.flatnonzero(res.asymmetry > reduced.ASYMMETRY_WARNING)
+    warnings = [] if not broken.size else [
+        f"the section's state broke its {spec.polygon}-fold symmetry at T = {res.T[broken[0]]:.6g} K "
+        f"(asymmetry {res.asymmetry[broken[0]]:.2g}): which state past the collapse a ramp reaches depends on "
+        "the mesh here; compare section levels (docs/measurements.md)"]
     return dict(history=history, message=res.message, newton_iterations=int(np.sum(res.newton_iterations)),
+                warnings=warnings,
                 snaps=res.snaps,
                 dofs=int(am.model.nfree), elements=int(topo.ncells), runtime_s=time.perf_counter() - t0,
                 clamped_end_correction=reduced.CLAMPED_END_CORRECTION[spec.polygon],
