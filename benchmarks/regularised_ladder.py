@@ -46,10 +46,10 @@ def run(polygon, level, length_um, penalty, mu):
         J, dA = R.gel_jacobians(am, res.x, q)
         J, dA = np.asarray(J), np.asarray(dA)
         swollen = float(np.sum(dA * (J > 0.3)) / np.sum(dA))
-    broken = np.flatnonzero(res.asymmetry > R.ASYMMETRY_WARNING)
+    broken = R.symmetry_break(res.T, res.asymmetry)
     return dict(level=level, dofs=am.model.nfree, wall=wall, its=int(np.sum(res.newton_iterations)),
                 snaps=len(res.snaps), tau=tau, swollen=swollen, ok=bool(res.converged.all()),
-                message=res.message, broken=f"{res.T[broken[0]]:g}" if broken.size else "-")
+                message=res.message, broken="-" if broken is None else f"{broken[0]:g}")
 
 
 def main(argv=None):

@@ -323,9 +323,8 @@ def _run_reduced(cfg, case, cache, checks):
     has_offset = spec.offset > 0.0
     has_free_face = spec.offset + spec.strip_fraction * spec.edge < spec.edge * (1 - 1e-12)
     settings = reduced.settings_from_spec(spec)
-    key = ("reduced", spec.polygon, spec.refinement, has_offset, has_free_face, spec.chirality, settings.mixing,
-           settings.bulk_ratio, settings.T0, tuple(settings.base_params), settings.gradient_length,
-           settings.gradient_penalty, cfg.solver.linear)
+    key = ("reduced", spec.polygon, spec.refinement, has_offset, has_free_face, spec.chirality, settings,
+           cfg.solver.linear)
 
     def build():
         topo = build_section_topology(spec.polygon, mesh_resolution(spec.refinement, has_offset=has_offset),

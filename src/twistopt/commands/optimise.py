@@ -13,7 +13,7 @@ import time
 
 import numpy as np
 
-from twistopt.commands.common import config_from_args, gel_params, progress
+from twistopt.commands.common import config_from_args, progress
 from twistopt.config import ConfigError
 from twistopt.io.files import prepare_output_dir, write_json_atomic
 
@@ -49,12 +49,11 @@ def space_and_settings(cfg):
 def reduced_inputs(cfg):
     """(MaterialVector, Settings) of the reduced model from [material] and [load]."""
     from twistopt.models import reduced as R
+    from twistopt.models.full3d import spec_from_config
 
     m = cfg.material
     return (R.MaterialVector(m.elastomer_shear_ratio, m.Nv, m.f, m.pKa),
-            R.Settings(mixing=m.mixing, base_params=gel_params(cfg), bulk_ratio=m.elastomer_bulk_ratio,
-                       T0=cfg.load.T_reference_K, gradient_length=m.gradient_length_um * 1e-6,
-                       gradient_penalty=m.gradient_penalty))
+            R.settings_from_spec(spec_from_config(cfg)))
 
 
 def design_in_config_units(d) -> dict:

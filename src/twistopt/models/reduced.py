@@ -276,23 +276,22 @@ class ReducedResult(NamedTuple):
     asymmetry: Any = None
 
 
+def _rotation(n: int) -> np.ndarray:
+    """In-plane rotation by 2 pi / n [2, 2]."""
+    c, s = np.cos(2 * np.pi / n), np.sin(2 * np.pi / n)
+    return np.array([[c, -s], [s, c]])
+
+
 def rotation_map(am: ActuatorReduced, design) -> np.ndarray:
     """j [nn]: the node at R X_i for the rotation R by 2 pi / n about the section centre (the
     pinwheel section is n-fold symmetric for every chirality; numpy, once per design)."""
+    from scipy.spatial import cKDTree
+
     X = np.asarray(actuator.section_coordinates(am.topology, as_design(design)), dtype=np.float64)
-    n = am.topology.n
-    c, s = np.cos(2 * np.pi / n), np.sin(2 * np.pi / n)
-    XR = X @ np.array([[c, -s], [s, c]]).T
-    scale = np.ptp(X, axis=0).max()
-    order = np.lexsort((np.round(X[:, 1] / scale, 9), np.round(X[:, 0] / scale, 9)))
-    keys = np.round(X[order] / scale, 9)
-    j = np.empty(X.shape[0], dtype=np.int64)
-    for i, xr in enumerate(np.round(XR / scale, 9)):
-        k = np.searchsorted(keys[:, 0], xr[0] - 1e-8)
-        hit = k + np.flatnonzero(np.max(np.abs(keys[k:k + 64] - xr), axis=1) < 1e-8)
-        if hit.size != 1:
-            raise ValueError(f"rotation_map: node {i} has no image under the {n}-fold rotation")
-        j[i] = order[hit[0]]
+    dist, j = cKDTree(X).query(X @ _rotation(am.topology.n).T)
+    bad = np.flatnonzero(dist > 1e-8 * np.ptp(X, axis=0).max())
+    if bad.size:
+        raise ValueError(f"rotation_map: node {int(bad[0])} has no image under the {am.topology.n}-fold rotation")
     return j
 
 
@@ -300,11 +299,16 @@ def section_asymmetry(am: ActuatorReduced, u, rot: np.ndarray) -> float:
     """max |u(R X) - R u(X)| / max |u| of a displacement field u [nn, 3] (rot = `rotation_map`):
     0 for a state with the section's n-fold symmetry, O(1) where the state has broken it."""
     u = np.asarray(u, dtype=np.float64)
-    n = am.topology.n
-    c, s = np.cos(2 * np.pi / n), np.sin(2 * np.pi / n)
-    uR = np.concatenate([u[:, :2] @ np.array([[c, -s], [s, c]]).T, u[:, 2:]], axis=1)
+    uR = np.concatenate([u[:, :2] @ _rotation(am.topology.n).T, u[:, 2:]], axis=1)
     scale = np.max(np.abs(u))
     return float(np.max(np.abs(u[rot] - uR)) / scale) if scale > 0 else 0.0
+
+
+def symmetry_break(T, asymmetry):
+    """(T [K], asymmetry) of the first state of a ramp (temperatures T [nT], `section_asymmetry`
+    [nT], e.g. a ReducedResult's) that broke the n-fold symmetry (> ASYMMETRY_WARNING), else None."""
+    broken = np.flatnonzero(np.asarray(asymmetry) > ASYMMETRY_WARNING)
+    return (float(T[broken[0]]), float(asymmetry[broken[0]])) if broken.size else None
 
 
 def solve_ramp(am: ActuatorReduced, design, material=MaterialVector(), pH=2.0, temperatures=None,
@@ -416,10 +420,10 @@ def solve_ramp(am: ActuatorReduced, design, material=MaterialVector(), pH=2.0, t
     tau = np.array([float(r.tau) for r in rows])
     rot = rotation_map(am, design)
     asym = np.array([section_asymmetry(am, r.u, rot) for r in rows])
-    broken = np.flatnonzero(asym > ASYMMETRY_WARNING)
-    if broken.size:
-        events.append(f"the state broke the section's {am.topology.n}-fold symmetry by T = {T[broken[0]]:.6g} K "
-                      f"(asymmetry {asym[broken[0]]:.2g}): another mesh or path may reach a different state")
+    broken = symmetry_break(T[:k], asym)
+    if broken:
+        events.append(f"the state broke the section's {am.topology.n}-fold symmetry by T = {broken[0]:.6g} K "
+                      f"(asymmetry {broken[1]:.2g}): another mesh or path may reach a different state")
     conv = np.zeros(T.size, dtype=bool)
     conv[:k] = True
     if snaps:

@@ -313,7 +313,7 @@ def _make_functions(energies, ndof, nn, prescribe_tau, nnz, nstrips, present, re
         m = jnp.zeros(A["cells"].shape[0], dtype=x.dtype)
         for g in present:
             ids = A[g]
-            sb = sbar(element_vectors(z, A, g), g) if (regularised and g == "gel") else None
+            sb = sbar(element_vectors(z, A, g), g)
             mg = jax.vmap(moments[g], in_axes=(0, 0, 0, None, None, None, 0 if sb is not None else None))(
                 x3[A["cells"][ids]], dNdX[ids], dA[ids], tau, lam, q.material, sb)
             m = m.at[ids].set(mg)
