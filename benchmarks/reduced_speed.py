@@ -5,9 +5,12 @@
 
 One 290 -> 320 K ramp (outputs every 1 K, pH 2, mu_e/NkT = 1, level-1 section) of the
 square a = 200 um, b = c = a/2, L = 1 mm (and of the other polygons asked for): first call
-(including compilation; the persistent compilation cache is off) and warm, for
+(including compilation; the persistent compilation cache is off) and warm (median of
+--repeat calls), for
 - host: `reduced.solve_ramp` (sparse factorisation, Python adaptive stepping),
-- jit:  `reduced_batch` (the same algorithm as one XLA program, dense Cholesky),
+- jit:  `reduced_batch` (the same algorithm as one XLA program, dense Cholesky), with its
+  BLAS thread limit (`reduced_batch.blas_threads`: one thread for small sections) and, in the
+  same process, with the BLAS library's default threads,
 with theta(320 K), the largest |theta_jit - theta_host| over the ramp, the Newton iterations
 and snaps.  Then designs/s for batches of random designs of the square's topology (edge
 0.8-1.2 x 200 um, b/c 0.6-1.4): host loop, compiled ramp in a loop, compiled ramp vmapped
@@ -53,20 +56,33 @@ def timed(fn):
     return out, time.perf_counter() - t0
 
 
-def single(n):
+def warm(fn, repeat):
+    """(last result, median wall time of `repeat` calls)."""
+    times = []
+    for _ in range(repeat):
+        out, t = timed(fn)
+        times.append(t)
+    return out, float(np.median(times))
+
+
+def single(n, repeat):
     d = DESIGNS[n]
     am = model_for(n, d)
     host = lambda: R.solve_ramp(am, d, temperatures=T_GRID)  # noqa: E731
     h, h_first = timed(host)
-    h, h_warm = timed(host)
+    h, h_warm = warm(host, repeat)
     f = B.make_ramp(am, T_GRID)
-    jit = lambda: B.ramp_one(am, d, temperatures=T_GRID, ramp=f)  # noqa: E731
+    jit = lambda blas="auto": B.ramp_one(am, d, temperatures=T_GRID, ramp=f, blas=blas)  # noqa: E731
     j, j_first = timed(jit)
-    j, j_warm = timed(jit)
+    j, j_warm = warm(jit, repeat)
+    jd, jd_warm = warm(lambda: jit(None), repeat)
     return dict(n=n, dofs=am.model.nfree, host_first=h_first, host_warm=h_warm, jit_first=j_first,
-                jit_warm=j_warm, theta=float(j.theta[-1]), theta_host=float(h.theta[-1]),
+                jit_warm=j_warm, jit_warm_default=jd_warm, blas=B.blas_threads(am),
+                theta=float(j.theta[-1]), theta_host=float(h.theta[-1]),
                 max_diff=float(np.max(np.abs(j.theta - h.theta))), converged=bool(j.converged.all()),
-                its_jit=int(j.newton_iterations.sum()), snaps_jit=int(j.snaps.sum()), snaps_host=len(h.snaps),
+                its_jit=int(j.newton_iterations.sum()), its_jit_default=int(jd.newton_iterations.sum()),
+                max_diff_default=float(np.max(np.abs(jd.theta - h.theta))),
+                snaps_jit=int(j.snaps.sum()), snaps_host=len(h.snaps),
                 steps_jit=int(j.steps.sum()), steps_host=int(h.steps))
 
 
@@ -116,22 +132,29 @@ def main(argv=None):
     ap.add_argument("--vmap-max", type=int, default=8, help="largest batch also run vmapped")
     ap.add_argument("--full3d", action="store_true", help="also time one 3-D ramp (refinement 1)")
     ap.add_argument("--md", type=Path, default=None, help="write the tables as markdown here")
+    ap.add_argument("--repeat", type=int, default=3, help="warm calls per timing (the median is reported)")
     a = ap.parse_args(argv)
     for n in a.polygons:
         if n not in DESIGNS:
             ap.error(f"--polygons: {n} not in {sorted(DESIGNS)}")
-    lines = ["One ramp 290 -> 320 K (outputs every 1 K), level-1 section, pH 2, mu_e/NkT = 1:", "",
-             "| n | free DOFs | host first s | host warm s | jit first s | jit warm s | warm ratio | "
-             "theta(320 K) rad | max abs(theta_jit - theta_host) rad | Newton its (jit) | steps jit/host | snaps jit/host |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    if a.repeat < 1:
+        ap.error(f"--repeat: {a.repeat} must be >= 1")
+    lines = ["One ramp 290 -> 320 K (outputs every 1 K), level-1 section, pH 2, mu_e/NkT = 1; warm = median "
+             f"of {a.repeat} calls; jit = the compiled ramp with its BLAS thread limit (BLAS column; '-' = the "
+             "library's default), jit default = the same ramp with the default BLAS threads:", "",
+             "| n | free DOFs | host first s | host warm s | jit first s | jit warm s | BLAS | jit default warm s | "
+             "host / jit warm | theta(320 K) rad | max abs(theta_jit - theta_host) rad (default BLAS) | "
+             "Newton its jit (default BLAS) | steps jit/host | snaps jit/host |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     singles = []
     for n in a.polygons:
-        s = single(n)
+        s = single(n, a.repeat)
         singles.append(s)
         lines.append(f"| {n} | {s['dofs']} | {s['host_first']:.1f} | {s['host_warm']:.2f} | {s['jit_first']:.1f} | "
-                     f"{s['jit_warm']:.2f} | {s['host_warm'] / s['jit_warm']:.2f} | {s['theta']:+.6f} | "
-                     f"{s['max_diff']:.1e} | {s['its_jit']} | {s['steps_jit']}/{s['steps_host']} | "
-                     f"{s['snaps_jit']}/{s['snaps_host']} |")
+                     f"{s['jit_warm']:.2f} | {s['blas'] or '-'} | {s['jit_warm_default']:.2f} | "
+                     f"{s['host_warm'] / s['jit_warm']:.2f} | {s['theta']:+.6f} | "
+                     f"{s['max_diff']:.1e} ({s['max_diff_default']:.1e}) | {s['its_jit']} ({s['its_jit_default']}) | "
+                     f"{s['steps_jit']}/{s['steps_host']} | {s['snaps_jit']}/{s['snaps_host']} |")
         print(lines[-1], flush=True)
     rows = batches(a.batches, a.vmap_max)
     lines += ["", "Batches of random square designs (edge 0.8-1.2 x 200 um, b/c 0.6-1.4), warm, designs/s:", "",

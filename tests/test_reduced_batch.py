@@ -47,7 +47,10 @@ def test_compiled_ramp_follows_the_host_ramp(square):
     np.testing.assert_allclose(jit.theta, host.theta, rtol=0, atol=1e-8)
     np.testing.assert_allclose(jit.lambda_z, host.lambda_z, rtol=0, atol=1e-10)
     scale = np.max(np.abs(host.strip_moment))
-    np.testing.assert_allclose(jit.strip_moment, host.strip_moment, rtol=0, atol=1e-8 * scale)
+    # past 309 K the state breaks the 4-fold symmetry and round-off (e.g. the BLAS thread count)
+    # picks one of its quarter-turn images: the strips agree up to one cyclic shift
+    err = [np.max(np.abs(np.roll(jit.strip_moment, s, axis=1) - host.strip_moment)) for s in range(4)]
+    assert min(err) <= 1e-8 * scale, err
     np.testing.assert_allclose(jit.core_moment, host.core_moment, rtol=0, atol=1e-8 * scale)
     assert int(jit.snaps.sum()) == len(host.snaps) >= 1
     assert np.all(np.isfinite(jit.x))

@@ -37,6 +37,7 @@ from typing import Any, NamedTuple
 import numpy as np
 import jax
 import jax.numpy as jnp
+from threadpoolctl import threadpool_limits
 
 from twistopt.models import reduced as R
 from twistopt.solve.continuation import SNAP_LADDER
@@ -49,6 +50,12 @@ STAGNATION = 10.0
 SEED_ITERATIONS = 400
 #: Bifurcation seeds allowed per minimisation before it is declared failed.
 MAX_SEEDS = 3
+#: Sections with at most this many free DOFs run the ramp with one BLAS thread.  The dense
+#: Cholesky factors go to OpenBLAS, whose threads spin after each call and take the cores from
+#: XLA's own threads evaluating the element kernels: on 2 cores one BLAS thread made the
+#: level-1 ramps 1.3-2x faster (145, 217, 235 DOFs) and the level-2 square (481 DOFs) 10 %
+#: slower (measured 2026-12-17; benchmarks/reduced_speed.py times both in one run).
+SINGLE_BLAS_THREAD_MAX_DOFS = 300
 
 
 class BatchRamp(NamedTuple):
@@ -345,8 +352,15 @@ def make_ramp(am: R.ActuatorReduced, temperatures, **options):
     return jax.jit(build_ramp(am, temperatures, **options)[0])
 
 
+def blas_threads(am: R.ActuatorReduced):
+    """The BLAS thread limit of this section's compiled ramp: 1 for small sections, else None
+    (the library's default); see SINGLE_BLAS_THREAD_MAX_DOFS."""
+    return 1 if am.model.nfree <= SINGLE_BLAS_THREAD_MAX_DOFS else None
+
+
 def ramp_batch(am: R.ActuatorReduced, designs, material=R.MaterialVector(), pH=2.0, temperatures=None,
-               ramp=None, *, method: str = "loop", moments: bool = True, **control_options) -> BatchRamp:
+               ramp=None, *, method: str = "loop", moments: bool = True, blas="auto",
+               **control_options) -> BatchRamp:
     """Ramps of a batch of designs [k, 5] of one topology (material and pH shared).
 
     ramp: a function from `make_ramp` for `temperatures` (pass it to reuse the compiled
@@ -354,7 +368,9 @@ def ramp_batch(am: R.ActuatorReduced, designs, material=R.MaterialVector(), pH=2
     them into one program.  On this project's 2-core CPU "loop" is faster: the adaptive
     loops of a vmapped batch run until the slowest design of each step is done and the rare
     branches (indefinite tangents, saddles) run for all designs once one needs them
-    (benchmarks/reduced_speed.py measures both).  Returns numpy arrays, leading batch axis.
+    (benchmarks/reduced_speed.py measures both).  blas: the BLAS thread limit while the ramps
+    run ("auto" = `blas_threads(am)`, None = the library's default, or a count; the limit is
+    scoped to this call and undone after it).  Returns numpy arrays, leading batch axis.
     """
     if method not in ("loop", "vmap"):
         raise ValueError(f"method must be 'loop' or 'vmap', got {method!r}")
@@ -364,18 +380,20 @@ def ramp_batch(am: R.ActuatorReduced, designs, material=R.MaterialVector(), pH=2
     if D.ndim != 2 or D.shape[1] != 5:
         raise ValueError(f"designs must have shape [k, 5] = {R.DESIGN_NAMES}, got {D.shape}")
     mv, ph, c = R.as_material_vector(material), jnp.asarray(pH, jnp.float64), controls(**control_options)
-    if method == "vmap":
-        out = jax.vmap(f, in_axes=(0, None, None, None))(jnp.asarray(D), mv, ph, c)
-        return BatchRamp(*(np.asarray(v) for v in out))
-    rows = [f(jnp.asarray(d), mv, ph, c) for d in D]
-    return BatchRamp(*(np.stack([np.asarray(r[i]) for r in rows]) for i in range(len(BatchRamp._fields))))
+    limit = blas_threads(am) if blas == "auto" else blas
+    with threadpool_limits(limits=limit, user_api="blas"):     # np.asarray waits for the results
+        if method == "vmap":
+            out = jax.vmap(f, in_axes=(0, None, None, None))(jnp.asarray(D), mv, ph, c)
+            return BatchRamp(*(np.asarray(v) for v in out))
+        rows = [[np.asarray(v) for v in f(jnp.asarray(d), mv, ph, c)] for d in D]
+    return BatchRamp(*(np.stack([r[i] for r in rows]) for i in range(len(BatchRamp._fields))))
 
 
 def ramp_one(am: R.ActuatorReduced, design, material=R.MaterialVector(), pH=2.0, temperatures=None,
-             ramp=None, *, moments: bool = True, **control_options) -> BatchRamp:
+             ramp=None, *, moments: bool = True, blas="auto", **control_options) -> BatchRamp:
     """One design's ramp as numpy arrays (no batch axis); arguments as `ramp_batch`."""
     out = ramp_batch(am, np.asarray(R.as_design_vector(design))[None], material, pH, temperatures, ramp,
-                     moments=moments, **control_options)
+                     moments=moments, blas=blas, **control_options)
     return BatchRamp(*(v[0] for v in out))
 
 
