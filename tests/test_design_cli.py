@@ -63,7 +63,7 @@ def test_sweep_writes_a_row_per_design(tmp_path):
     assert main(["sweep", "--out", str(out), "--set", "sweep.strip_aspect=[0.9, 1.0]", "--set", "sweep.path=continuation"]) == 0
     rows = list(csv.DictReader(open(out / "sweep.csv")))
     assert [float(r["strip_aspect"]) for r in rows] == [0.9, 1.0]
-    assert all(r["converged"] == "True" and r["message"] == "" for r in rows)
+    assert all(r["converged"] == "True" for r in rows)
     tw = [float(r["twist_rad"]) for r in rows]
     assert all(t > 0.5 for t in tw)                    # past the bifurcation at 320 K, chirality's sign
     # the same design through the reduced model's own ramp (the sweep reaches it by design continuation)
@@ -79,6 +79,8 @@ def test_sweep_writes_a_row_per_design(tmp_path):
     ref = R.solve_ramp(am, d, R.MaterialVector(mu_ratio=cfg.material.elastomer_shear_ratio), cfg.load.ph,
                        np.arange(290.0, 320.0 + 1e-9, 1.0))
     assert tw[1] == pytest.approx(float(ref.theta[-1]), rel=1e-8)
+    # a state that broke the section's symmetry says so in its row (and only then)
+    assert ("4-fold symmetry" in rows[1]["message"]) == (ref.asymmetry[-1] > R.ASYMMETRY_WARNING)
     assert json.loads((out / "sweep.json").read_text())["model"] == "reduced"
 
 
@@ -93,7 +95,7 @@ def test_sweep_by_ramp_heats_every_design_and_matches_the_host_ramp(tmp_path):
     out = tmp_path / "sweep"
     assert main(["sweep", "--out", str(out), "--set", "sweep.strip_aspect=[0.8, 1.0]", "--set", "sweep.path=ramp"]) == 0
     rows = list(csv.DictReader(open(out / "sweep.csv")))
-    assert all(r["converged"] == "True" and r["message"] == "" for r in rows)
+    assert all(r["converged"] == "True" for r in rows)
     cfg = load_config()
     am = R.make_reduced_model(actuator.build_section_topology(4, 1))
     g = cfg.geometry
@@ -103,4 +105,7 @@ def test_sweep_by_ramp_heats_every_design_and_matches_the_host_ramp(tmp_path):
                            np.arange(290.0, 320.0 + 1e-9, 1.0))
         assert float(r["twist_rad"]) == pytest.approx(float(ref.theta[-1]), rel=1e-8)
         assert float(r["max_twist_rad"]) == pytest.approx(float(ref.theta[np.argmax(np.abs(ref.theta))]), rel=1e-8)
+        broken = R.symmetry_break(ref.T, ref.asymmetry)        # the compiled ramp measures it as the host does
+        assert r["message"] == ("" if broken is None else f"the state broke the section's 4-fold symmetry at "
+                                                          f"T = {broken[0]:.6g} K (asymmetry {broken[1]:.2g})")
     assert json.loads((out / "sweep.json").read_text())["path"] == "ramp"

@@ -141,7 +141,8 @@ def test_a_saddle_that_cannot_be_left_stops_the_ramp_with_its_reason(monkeypatch
 @pytest.mark.parametrize("n, offset", [(3, 20e-6), (6, 0.0)])
 def test_rotation_map_and_asymmetry_measure(n, offset):
     """rotation_map maps every node onto the node at R X (a permutation); section_asymmetry is 0
-    for an equivariant field u(R X) = R u(X) and O(1) for a rigid in-plane translation."""
+    for an equivariant field u(R X) = R u(X), with or without a rigid motion added (it measures
+    the deformation), and O(0.1) for a deformation without the symmetry."""
     d = actuator.make_design(A0, 0.7, 0.4, offset, 1e-3)
     am = R.make_reduced_model(actuator.build_section_topology(n, 2, has_offset=offset > 0, has_free_face=True),
                               sample_design=d)
@@ -152,6 +153,13 @@ def test_rotation_map_and_asymmetry_measure(n, offset):
     assert np.allclose(X[j], X @ np.array([[c, -s], [s, c]]).T, atol=1e-12 * A0)
     r2 = np.sum(X ** 2, axis=1)
     u = np.c_[0.1 * X[:, 0] - 0.3 * X[:, 1], 0.1 * X[:, 1] + 0.3 * X[:, 0], 1e3 * r2]
-    assert R.section_asymmetry(am, u, j) < 1e-12
-    t = np.max(np.abs(u))                      # |t - R t| >= t against max |u + t| <= 2 t (n >= 3)
-    assert R.section_asymmetry(am, u + np.array([t, 0.0, 0.0]), j) > 0.4
+    assert R.section_asymmetry(am, u, j, X) < 1e-12
+    t = np.max(np.abs(u))
+    # the same state moved rigidly (0.7 rad about the axis and a translation): still symmetric
+    x = np.c_[X, np.zeros(len(X))] + u
+    cr, sr = np.cos(0.7), np.sin(0.7)
+    moved = np.c_[cr * x[:, 0] - sr * x[:, 1] + t, sr * x[:, 0] + cr * x[:, 1] - 0.5 * t, x[:, 2] + 0.3 * t]
+    assert R.section_asymmetry(am, moved - np.c_[X, np.zeros(len(X))], j, X) < 1e-12
+    # a stretch along x alone: d = u(RX) - R u(X) is a pure strain, no rigid motion removes it
+    stretch = np.c_[t * X[:, 0] / A0, np.zeros(len(X)), np.zeros(len(X))]
+    assert R.section_asymmetry(am, u + stretch, j, X) > 0.1

@@ -54,6 +54,10 @@ def test_compiled_ramp_follows_the_host_ramp(square):
     np.testing.assert_allclose(jit.core_moment, host.core_moment, rtol=0, atol=1e-8 * scale)
     assert int(jit.snaps.sum()) == len(host.snaps) >= 1
     assert np.all(np.isfinite(jit.x))
+    # the compiled ramp's states measure the section's symmetry as the host's: kept to 308 K,
+    # broken from 309 K on (the measure is invariant under the quarter-turn images)
+    np.testing.assert_allclose(jit.asymmetry, host.asymmetry, rtol=0, atol=1e-6)
+    assert R.symmetry_break(jit.T, jit.asymmetry)[0] == R.symmetry_break(host.T, host.asymmetry)[0] == 309.0
     # the state is a usable warm start for the implicit gradients: Newton converges at once
     q = R.section_load(am, SQUARE, R.MaterialVector(), T_GRID[-1], 2.0)
     assert R.solve_at(am, q, jit.x[-1]).iterations <= 1

@@ -74,7 +74,10 @@ def run(args) -> int:
         if not res.converged.all():
             return None, B.failure_message(res)
         k = int(np.argmax(np.abs(res.theta)))
-        return (float(res.theta[-1]), float(res.tau[-1]), float(res.strip_moment[-1][0]), float(res.theta[k])), ""
+        broken = R.symmetry_break(res.T, res.asymmetry)
+        note = "" if broken is None else (f"the state broke the section's {n}-fold symmetry at T = {broken[0]:.6g} K "
+                                          f"(asymmetry {broken[1]:.2g})")
+        return (float(res.theta[-1]), float(res.tau[-1]), float(res.strip_moment[-1][0]), float(res.theta[k])), note
 
     def continued(n, am, d):
         """(twist, twist rate, strip moment, "") at T from the previous point's state (Newton,
@@ -96,7 +99,11 @@ def run(args) -> int:
                 return None, str(err).splitlines()[0]
         warm[n] = (np.asarray(x), d)
         st = R.observe(am, x, q)
-        return (float(R.twist_angle(am, st.tau, d)), float(st.tau), float(st.strip_moment[0]), ""), ""
+        asym = R.section_asymmetry(am, st.u, R.rotation_map(am, R.as_design(d)),
+                                   actuator.section_coordinates(am.topology, R.as_design(d)))
+        note = "" if asym <= R.ASYMMETRY_WARNING else (f"the state at T = {T:g} K has broken the section's "
+                                                       f"{n}-fold symmetry (asymmetry {asym:.2g})")
+        return (float(R.twist_angle(am, st.tau, d)), float(st.tau), float(st.strip_moment[0]), ""), note
 
     evaluate = heated if cfg.sweep.path == "ramp" else continued
     for p in pts:
@@ -111,7 +118,7 @@ def run(args) -> int:
             failed.append(p)
             row = [p[k] for k in KEYS] + ["", "", "", "", False, message]
         else:
-            row = [p[k] for k in KEYS] + list(values) + [True, ""]
+            row = [p[k] for k in KEYS] + list(values) + [True, message]
         rows.append(row)
         progress("  ".join(f"{k} = {v}" for k, v in zip(COLUMNS, row)))
         write_csv_atomic(out / "sweep.csv", COLUMNS, rows)          # rewritten as it goes

@@ -295,13 +295,33 @@ def rotation_map(am: ActuatorReduced, design) -> np.ndarray:
     return j
 
 
-def section_asymmetry(am: ActuatorReduced, u, rot: np.ndarray) -> float:
-    """max |u(R X) - R u(X)| / max |u| of a displacement field u [nn, 3] (rot = `rotation_map`):
-    0 for a state with the section's n-fold symmetry, O(1) where the state has broken it."""
+def _rigid_fit_residual(P, Q) -> np.ndarray:
+    """Q - g(P) [nn, 3] for the least-squares rigid motion g of the section (rotation about the
+    axis by any angle, translation) that carries the points P [nn, 3] onto Q [nn, 3]."""
+    Pc, Qc = P - P.mean(axis=0), Q - Q.mean(axis=0)
+    th = np.arctan2(np.sum(Pc[:, 0] * Qc[:, 1] - Pc[:, 1] * Qc[:, 0]), np.sum(Pc[:, 0] * Qc[:, 0] + Pc[:, 1] * Qc[:, 1]))
+    c, s = np.cos(th), np.sin(th)
+    return Qc - np.c_[c * Pc[:, 0] - s * Pc[:, 1], s * Pc[:, 0] + c * Pc[:, 1], Pc[:, 2]]
+
+
+def section_asymmetry(am: ActuatorReduced, u, rot: np.ndarray, X) -> float:
+    """How far a state is from the section's n-fold symmetry: with the deformed section
+    x = X + u [nn, 3] (X [nn, 2] the nodes, rot = `rotation_map`) and its view from the rotated
+    frame x'(X) = R^-1 x(R X), max_i |x_i - g(x'_i)| / max_i |x_i - h(X_i)| (Euclidean distances
+    of the nodes) with g, h the best-fit rigid
+    motions (rotation about the axis, translation).  0 for a symmetric state, O(1) where the
+    state has broken the symmetry.  Rigid motions are removed, at any angle, so the measure
+    sees the deformation only: every image of a state under the section's rotations (they
+    differ by a rigid motion where the pinned DOFs are not symmetric) measures the same."""
     u = np.asarray(u, dtype=np.float64)
-    uR = np.concatenate([u[:, :2] @ _rotation(am.topology.n).T, u[:, 2:]], axis=1)
-    scale = np.max(np.abs(u))
-    return float(np.max(np.abs(u[rot] - uR)) / scale) if scale > 0 else 0.0
+    X3 = np.c_[np.asarray(X, dtype=np.float64), np.zeros(len(u))]
+    x = X3 + u
+    Ri = _rotation(am.topology.n).T                     # R^-1
+    x_view = np.c_[x[rot][:, :2] @ Ri.T, x[rot][:, 2:]]
+    scale = np.max(np.linalg.norm(_rigid_fit_residual(X3, x), axis=1))     # node distances: rotation invariant
+    if scale == 0:
+        return 0.0
+    return float(np.max(np.linalg.norm(_rigid_fit_residual(x_view, x), axis=1)) / scale)
 
 
 def symmetry_break(T, asymmetry):
@@ -418,8 +438,8 @@ def solve_ramp(am: ActuatorReduced, design, material=MaterialVector(), pH=2.0, t
         rows.append(observe(am, x, q_b))
     k = len(rows)
     tau = np.array([float(r.tau) for r in rows])
-    rot = rotation_map(am, design)
-    asym = np.array([section_asymmetry(am, r.u, rot) for r in rows])
+    rot, X = rotation_map(am, design), actuator.section_coordinates(am.topology, design)
+    asym = np.array([section_asymmetry(am, r.u, rot, X) for r in rows])
     broken = symmetry_break(T[:k], asym)
     if broken:
         events.append(f"the state broke the section's {am.topology.n}-fold symmetry by T = {broken[0]:.6g} K "

@@ -39,6 +39,7 @@ import jax
 import jax.numpy as jnp
 from threadpoolctl import threadpool_limits
 
+from twistopt.mesh import actuator
 from twistopt.models import reduced as R
 from twistopt.solve.continuation import SNAP_LADDER
 
@@ -64,7 +65,8 @@ class BatchRamp(NamedTuple):
     newton_iterations [nT] (summed over the steps to each T, failed attempts included),
     steps [nT] and snaps [nT] (accepted steps and snaps to each T), converged [nT] bool,
     residual [nT] (||r|| of the last Newton iterate to each T), x [nT, nfree] (the states,
-    warm starts for gradients)."""
+    warm starts for gradients), asymmetry [nT] (`reduced.section_asymmetry` of each state,
+    measured on the host after the run; None inside the compiled program)."""
     T: Any
     theta: Any
     tau: Any
@@ -77,6 +79,7 @@ class BatchRamp(NamedTuple):
     converged: Any
     residual: Any
     x: Any
+    asymmetry: Any = None
 
 
 def _run_if(pred, fn, default):
@@ -381,12 +384,30 @@ def ramp_batch(am: R.ActuatorReduced, designs, material=R.MaterialVector(), pH=2
         raise ValueError(f"designs must have shape [k, 5] = {R.DESIGN_NAMES}, got {D.shape}")
     mv, ph, c = R.as_material_vector(material), jnp.asarray(pH, jnp.float64), controls(**control_options)
     limit = blas_threads(am) if blas == "auto" else blas
+    arrays = len(BatchRamp._fields) - 1                       # all but the host's asymmetry
     with threadpool_limits(limits=limit, user_api="blas"):     # np.asarray waits for the results
         if method == "vmap":
             out = jax.vmap(f, in_axes=(0, None, None, None))(jnp.asarray(D), mv, ph, c)
-            return BatchRamp(*(np.asarray(v) for v in out))
-        rows = [[np.asarray(v) for v in f(jnp.asarray(d), mv, ph, c)] for d in D]
-    return BatchRamp(*(np.stack([r[i] for r in rows]) for i in range(len(BatchRamp._fields))))
+            out = [np.asarray(v) for v in out[:arrays]]
+        else:
+            rows = [[np.asarray(v) for v in f(jnp.asarray(d), mv, ph, c)[:arrays]] for d in D]
+            out = [np.stack([r[i] for r in rows]) for i in range(arrays)]
+    res = BatchRamp(*out)
+    return res._replace(asymmetry=state_asymmetry(am, D, res.x, R.as_material(mv), pH, T))
+
+
+def state_asymmetry(am: R.ActuatorReduced, designs, xs, material, pH, T) -> np.ndarray:
+    """`reduced.section_asymmetry` [k, nT] of the states xs [k, nT, nfree] of designs [k, 5]
+    at the temperatures T [nT] (as the host ramp measures them, on the physical displacements)."""
+    out = np.zeros(xs.shape[:2])
+    for b, d in enumerate(np.asarray(designs)):
+        design = R.as_design(d)
+        rot, X = R.rotation_map(am, design), actuator.section_coordinates(am.topology, design)
+        q0 = R.section_load(am, design, material, T[0], pH)
+        for k, x in enumerate(xs[b]):
+            u = R.observe(am, x, R.at_temperature(q0, float(T[k]))).u
+            out[b, k] = R.section_asymmetry(am, u, rot, X)
+    return out
 
 
 def ramp_one(am: R.ActuatorReduced, design, material=R.MaterialVector(), pH=2.0, temperatures=None,
