@@ -265,8 +265,15 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
              max_step: float = 2.0, rtol: float = 1e-8, max_newton: int = 30,
              progress: Optional[Callable[[str], None]] = None, on_step: Optional[Callable] = None,
              stop_when: Optional[Callable[[dict], bool]] = None, snap_step: float = 0.25,
-             snap_iterations: int = 1000, x0=None, twist0: float = 0.0, u_p=None) -> RampResult:
+             snap_iterations: int = 1000, x0=None, twist0: float = 0.0, u_p=None,
+             leave_saddles: bool = True) -> RampResult:
     """Quasi-static temperature ramp T_start -> T_end from the reference state.
+
+    leave_saddles: a converged step whose tangent has negative eigenvalues (PARDISO's inertia;
+    the path crossed a bifurcation) is left along its softest mode by `leave_saddle` (the
+    lower-energy side) before it is recorded, and the ramp goes on from there; the message
+    lists where.  If no minimisation from the saddle converges, the saddle is recorded and
+    followed as without the option (and no later saddle is seeded).
 
     stop_when(obs) -> True ends the ramp after that step (scene-aware early stop).
     snap_iterations: Newton budget of one snap's energy minimisation (the square at L/a = 10,
@@ -280,7 +287,7 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
     history: list = []
     snaps: list = []
     t0 = time.perf_counter()
-    state = dict(twist=0.0)
+    state = dict(twist=0.0, seed=leave_saddles)
 
     def load(T):
         return model.mats(model.materials(T))
@@ -295,7 +302,14 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
     class _Stop(Exception):
         pass
 
+    class _Unstable(Exception):       # a converged step is a saddle: leave it before recording it
+        def __init__(self, T, x_, res):
+            super().__init__()
+            self.T, self.x, self.res = float(T), np.array(x_), res
+
     def callback(T, x, res):
+        if state["seed"] and res.negative_eigenvalues and not state.get("snapping"):
+            raise _Unstable(T, x, res)
         u = system.displacement(jnp.asarray(x), u_p)
         o = observe(model, u, model.materials(T), state["twist"])
         o.update(T=float(T), newton_iterations=int(res.iterations),
@@ -319,7 +333,7 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
         # The mesh is the free-swollen state at T_reference: walk there first, unrecorded.
         pre = run_ramp(model, model.spec.T_reference, T_start, step=step, min_step=min_step,
                        max_step=max_step, rtol=rtol, max_newton=max_newton, snap_step=snap_step,
-                       snap_iterations=snap_iterations)
+                       snap_iterations=snap_iterations, leave_saddles=leave_saddles)
         x0, twist0 = pre.x_free, pre.history[-1]["twist"]
     x = np.zeros(part.n_free) if x0 is None else np.asarray(x0, dtype=np.float64)
     state["twist"] = twist0
@@ -328,23 +342,85 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
     o0.update(T=float(T_start), newton_iterations=0, negative_eigenvalues=None, residual=0.0)
     history.append(o0)
     msg = "reached T_end"
+    left = []
     try:
-        ramp_res = continuation.ramp(problem, model.solver, x, T_start, T_end, step=step, min_step=min_step,
-                                     max_step=max_step, force_scale=_force_scale(model), rtol=rtol,
-                                     max_newton=max_newton, snap_step=snap_step,
-                                     snap_iterations=snap_iterations, callback=callback,
-                                     on_snap=lambda sn: state.update(snapping=True))
+        x_a, T_a = x, T_start
+        while True:
+            try:
+                ramp_res = continuation.ramp(problem, model.solver, x_a, T_a, T_end, step=step, min_step=min_step,
+                                             max_step=max_step, force_scale=_force_scale(model), rtol=rtol,
+                                             max_newton=max_newton, snap_step=snap_step,
+                                             snap_iterations=snap_iterations, callback=callback,
+                                             on_snap=lambda sn: state.update(snapping=True))
+                break
+            except _Unstable as un:
+                # the path crossed a bifurcation: leave the saddle along its softest mode to the
+                # lower-energy side (a shifted Newton drifts off a saddle only slowly, and the
+                # branch it follows ends in a fold where no snap converges: the square at L/a = 10)
+                res = leave_saddle(model, problem, un.x, un.T, rtol=rtol, max_iter=snap_iterations)
+                if res is None or res.negative_eigenvalues:      # do not seed again: follow it as before
+                    state["seed"] = False
+                left.append(un.T if res is not None else None)
+                x_a, T_a = (un.x, un.T) if res is None else (np.array(res.x), un.T)
+                callback(un.T, x_a, un.res if res is None else res)
         x, timings = ramp_res.x, ramp_res.timings
     except _Stop:
         x, timings, msg = state["stop_x"], {}, "stopped: requested end point reached"
     except SolveFailure as fail:      # keep the path walked (the same records as a finished ramp's)
         fail.path = history
         raise
+    if left:
+        msg += "; " + "; ".join(f"left a saddle at T = {T_:.6g} K along its softest mode" if T_ is not None else
+                                "a saddle could not be left (followed on)" for T_ in left)
     x_final = x
     u = np.asarray(system.displacement(jnp.asarray(x_final), u_p))
     its = int(sum(h["newton_iterations"] for h in history))
     return RampResult(history, u, np.asarray(x_final), True, msg, time.perf_counter() - t0, its,
                       timings, snaps)
+
+
+def leave_saddle(model: Full3D, problem, x, T: float, *, rtol: float, max_iter: int):
+    """Leave the saddle x at T along the eigenvector of the tangent's lowest (negative)
+    eigenvalue: push both ways (amplitude 1e-3 a, then 1e-4 a where it inverts an element or
+    does not converge), minimise each with Newton in pure-minimisation mode, and return the
+    converged result of lower energy (`NewtonResult`), or None if the lowest eigenvalue is not
+    negative or no minimisation converged."""
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as spla
+    from twistopt.solve.newton import newton
+
+    q = problem.load(float(T))
+    _, data = problem.residual_and_tangent(x, q)
+    sol = model.solver
+    U = sp.csr_matrix((np.asarray(data), sol.indices, sol.indptr), shape=(sol.n, sol.n))
+    K = (U + sp.triu(U, 1).T).tocsc()
+    if sol.n <= 200:
+        w, v = np.linalg.eigh(K.toarray())
+    else:
+        # eigenvalues nearest zero (shift-invert): soft positive modes can lie nearer than the
+        # negative one (the square at 308.18 K: -4.4e-3 behind 1.2e-4 and 2.1e-4 twice), so widen
+        for k in (6, 24):
+            w, v = spla.eigsh(K, k=min(k, sol.n - 2), sigma=0.0, which="LM")
+            if w.min() < 0:
+                break
+    if w.min() >= 0:
+        return None
+    v = v[:, int(np.argmin(w))]
+    amp = 1e-3 * model.spec.edge / np.max(np.abs(v))
+    energy = lambda z: problem.energy(z, q)                                # noqa: E731
+    best = None
+    for sign in (1.0, -1.0):
+        for scale in (1.0, 0.1):
+            seed = np.asarray(x) + sign * scale * amp * v
+            if not np.isfinite(float(energy(seed))):
+                continue
+            res = newton(energy, lambda z: problem.residual_and_tangent(z, q), sol, seed, rtol=rtol,
+                         force_scale=_force_scale(model), max_iter=max_iter, indefinite="positive")
+            if res.converged:
+                if best is None or res.energy < best.energy:
+                    best = res
+                break
+    return best
 
 
 def simulate(spec: ActuatorSpec, T_start: float, T_end: float, *, block_at: Optional[float] = None,
