@@ -355,8 +355,8 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
                 break
             except _Unstable as un:
                 # the path crossed a bifurcation: leave the saddle along its softest mode to the
-                # lower-energy side (a shifted Newton drifts off a saddle only slowly, and the
-                # branch it follows ends in a fold where no snap converges: the square at L/a = 10)
+                # lower-energy side (a state with negative eigenvalues is not one a slow heating
+                # experiment sees, and a shifted Newton drifts off it only slowly)
                 res = leave_saddle(model, problem, un.x, un.T, rtol=rtol, max_iter=snap_iterations)
                 if res is None or res.negative_eigenvalues:      # do not seed again: follow it as before
                     state["seed"] = False
