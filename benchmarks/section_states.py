@@ -31,7 +31,7 @@ def states(level, length_um, T_end):
     topo = actuator.build_section_topology(4, level)
     loc = R.make_reduced_model(topo, sample_design=d)
     reg = R.make_reduced_model(topo, R.Settings(gradient_length=length_um * 1e-6), sample_design=d)
-    rot, X = R.rotation_map(loc, d), actuator.section_coordinates(loc.topology, d)
+    rot, X = R.symmetry_frame(loc, d)
     ql, qr = R.section_load(loc, d, mv, T[-1], 2.0), R.section_load(reg, d, mv, T[-1], 2.0)
     own = R.solve_ramp(loc, d, mv, 2.0, T)
     regularised = R.solve_ramp(reg, d, mv, 2.0, T)

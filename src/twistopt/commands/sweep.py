@@ -99,8 +99,7 @@ def run(args) -> int:
                 return None, str(err).splitlines()[0]
         warm[n] = (np.asarray(x), d)
         st = R.observe(am, x, q)
-        asym = R.section_asymmetry(am, st.u, R.rotation_map(am, R.as_design(d)),
-                                   actuator.section_coordinates(am.topology, R.as_design(d)))
+        asym = R.section_asymmetry(am, st.u, *R.symmetry_frame(am, d))
         note = "" if asym <= R.ASYMMETRY_WARNING else (f"the state at T = {T:g} K has broken the section's "
                                                        f"{n}-fold symmetry (asymmetry {asym:.2g})")
         return (float(R.twist_angle(am, st.tau, d)), float(st.tau), float(st.strip_moment[0]), ""), note

@@ -361,8 +361,8 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
                 if res is None or res.negative_eigenvalues:      # do not seed again: follow it as before
                     state["seed"] = False
                 left.append(un.T if res is not None else None)
-                x_a, T_a = (un.x, un.T) if res is None else (np.array(res.x), un.T)
-                callback(un.T, x_a, un.res if res is None else res)
+                T_a, x_a = un.T, (un.x if res is None else np.array(res.x))
+                callback(T_a, x_a, un.res if res is None else res)
         x, timings = ramp_res.x, ramp_res.timings
     except _Stop:
         x, timings, msg = state["stop_x"], {}, "stopped: requested end point reached"
@@ -385,15 +385,14 @@ def leave_saddle(model: Full3D, problem, x, T: float, *, rtol: float, max_iter: 
     does not converge), minimise each with Newton in pure-minimisation mode, and return the
     converged result of lower energy (`NewtonResult`), or None if the lowest eigenvalue is not
     negative or no minimisation converged."""
-    import scipy.sparse as sp
     import scipy.sparse.linalg as spla
+    from twistopt.solve.linear import symmetric_matrix
     from twistopt.solve.newton import newton
 
     q = problem.load(float(T))
     _, data = problem.residual_and_tangent(x, q)
     sol = model.solver
-    U = sp.csr_matrix((np.asarray(data), sol.indices, sol.indptr), shape=(sol.n, sol.n))
-    K = (U + sp.triu(U, 1).T).tocsc()
+    K = symmetric_matrix(sol.indptr, sol.indices, data).tocsc()
     if sol.n <= 200:
         w, v = np.linalg.eigh(K.toarray())
     else:

@@ -36,6 +36,7 @@ from twistopt.mesh import actuator
 from twistopt.models import reduced_assembly as ra
 from twistopt.models import reduced_section as rs
 from twistopt.solve import continuation, implicit, stepping
+from twistopt.solve.linear import symmetric_matrix
 from twistopt.solve.newton import newton
 from twistopt.tensor import det3
 
@@ -282,17 +283,24 @@ def _rotation(n: int) -> np.ndarray:
     return np.array([[c, -s], [s, c]])
 
 
-def rotation_map(am: ActuatorReduced, design) -> np.ndarray:
-    """j [nn]: the node at R X_i for the rotation R by 2 pi / n about the section centre (the
-    pinwheel section is n-fold symmetric for every chirality; numpy, once per design)."""
+def symmetry_frame(am: ActuatorReduced, design):
+    """(rot [nn], X [nn, 2]) of a design, the arguments `section_asymmetry` needs besides the
+    state: rot[i] is the node at R X_i for the rotation R by 2 pi / n about the section centre
+    (the pinwheel section is n-fold symmetric for every chirality), X the section's nodes
+    (numpy, once per design)."""
     from scipy.spatial import cKDTree
 
     X = np.asarray(actuator.section_coordinates(am.topology, as_design(design)), dtype=np.float64)
     dist, j = cKDTree(X).query(X @ _rotation(am.topology.n).T)
     bad = np.flatnonzero(dist > 1e-8 * np.ptp(X, axis=0).max())
     if bad.size:
-        raise ValueError(f"rotation_map: node {int(bad[0])} has no image under the {am.topology.n}-fold rotation")
-    return j
+        raise ValueError(f"symmetry_frame: node {int(bad[0])} has no image under the {am.topology.n}-fold rotation")
+    return j, X
+
+
+def rotation_map(am: ActuatorReduced, design) -> np.ndarray:
+    """j [nn]: the node at R X_i (`symmetry_frame`'s first part)."""
+    return symmetry_frame(am, design)[0]
 
 
 def _rigid_fit_residual(P, Q) -> np.ndarray:
@@ -438,7 +446,7 @@ def solve_ramp(am: ActuatorReduced, design, material=MaterialVector(), pH=2.0, t
         rows.append(observe(am, x, q_b))
     k = len(rows)
     tau = np.array([float(r.tau) for r in rows])
-    rot, X = rotation_map(am, design), actuator.section_coordinates(am.topology, design)
+    rot, X = symmetry_frame(am, design)
     asym = np.array([section_asymmetry(am, r.u, rot, X) for r in rows])
     broken = symmetry_break(T[:k], asym)
     if broken:
@@ -488,12 +496,9 @@ def design_path(am: ActuatorReduced, x0, design0, design1, material, T, pH, *, s
 
 def _tangent_matrix(am: ActuatorReduced, x, q):
     """Full symmetric free-free tangent (scipy CSR) at x."""
-    import scipy.sparse as sp
     m = am.model
     _, data = m.fns["residual_and_tangent"](jnp.asarray(x), q, m.args)
-    n = m.nfree
-    U = sp.csr_matrix((np.asarray(data), m.indices, m.indptr), shape=(n, n))
-    return U + sp.triu(U, 1).T
+    return symmetric_matrix(m.indptr, m.indices, data)
 
 
 def negative_eigenvalues(am: ActuatorReduced, x, q) -> int:

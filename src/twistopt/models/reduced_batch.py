@@ -39,7 +39,6 @@ import jax
 import jax.numpy as jnp
 from threadpoolctl import threadpool_limits
 
-from twistopt.mesh import actuator
 from twistopt.models import reduced as R
 from twistopt.solve.continuation import SNAP_LADDER
 
@@ -402,7 +401,7 @@ def state_asymmetry(am: R.ActuatorReduced, designs, xs, material, pH, T) -> np.n
     out = np.zeros(xs.shape[:2])
     for b, d in enumerate(np.asarray(designs)):
         design = R.as_design(d)
-        rot, X = R.rotation_map(am, design), actuator.section_coordinates(am.topology, design)
+        rot, X = R.symmetry_frame(am, design)
         q0 = R.section_load(am, design, material, T[0], pH)
         for k, x in enumerate(xs[b]):
             u = R.observe(am, x, R.at_temperature(q0, float(T[k]))).u

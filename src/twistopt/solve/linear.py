@@ -168,6 +168,14 @@ class ScipyFactor(_Factor):
         return x
 
 
+def symmetric_matrix(indptr, indices, data) -> sp.csr_matrix:
+    """The full symmetric matrix (scipy CSR) of upper-triangle CSR data on a pattern of this
+    protocol (for eigen-analyses; the solvers keep their own layouts)."""
+    n = len(indptr) - 1
+    U = sp.csr_matrix((np.asarray(data, dtype=np.float64), indices, indptr), shape=(n, n))
+    return (U + sp.triu(U, 1).T).tocsr()
+
+
 class ScipySolver:
     """SuperLU on the full symmetric matrix expanded from the upper triangle."""
     backend = "scipy"
