@@ -199,9 +199,69 @@ def test_new_values_do_not_recompile():
     mask[np.isclose(X[:, 2], 0.0)] = True
     part = DofPartition(mask)
     s = build_system([ElementGroup(conn, "pointwise", neo_hookean)], part, X)
-    fn = s._fns["residual_and_tangent"]
     for k in range(3):   # new displacements, coordinates and moduli: same compiled code
         mats = ({"mu": jnp.float64(1.0 + k), "lam": jnp.float64(3.0 * k + 1.0)},)
         s.residual_and_tangent(jnp.full(part.n_free, 0.01 * k), jnp.zeros(part.n_prescribed),
                                jnp.asarray(X) * (1.0 + 0.1 * k), mats)
-    assert fn._cache_size() == 1
+    counts = s.compiled_counts()
+    assert counts["group_pass[0]"] == 1 and counts["finish_residual_and_tangent"] == 1, counts
+    assert max(counts.values()) == 1, counts
+
+
+def _neo_hookean_terms(F, mat):
+    """`neo_hookean`'s (P, TangentTerms): P = mu F + h C, h = (lam ln J - mu)/J, cc = dh/dJ."""
+    from twistopt.tensor import TangentTerms, cofactor3
+    J = det3(F)
+    h = (mat["lam"] * jnp.log(J) - mat["mu"]) / J
+    cc = (mat["lam"] + mat["mu"] - mat["lam"] * jnp.log(J)) / J**2
+    return mat["mu"] * F + h * cofactor3(F), TangentTerms(ii=mat["mu"], cc=cc, h=h)
+
+
+@pytest.mark.parametrize("form", ["pointwise", "mean_dilatation"])
+def test_structured_tangent_terms_match_autodiff_assembly(form):
+    """A group that gives its tangent as TangentTerms (no [3,3,3,3] array; the cf term in the
+    elastomer's) assembles the same residual and tangent as jax.grad / jax.hessian of its
+    energy, on a distorted block at a large random deformation."""
+    from twistopt.materials import elastomer as el
+    X, conn, _ = distorted_block(3, seed=5)
+    part = DofPartition(np.isclose(X[:, 2], 0.0)[:, None] & np.ones((1, 3), bool))
+    if form == "pointwise":
+        plain, mat = ElementGroup(conn, form, neo_hookean), MAT_NH
+        terms = ElementGroup(conn, form, neo_hookean, stress_and_tangent_terms=_neo_hookean_terms)
+    else:
+        mat = {"mu": 1.3, "kappa": 50.0}
+        iso = lambda F, m: el.isochoric_energy(F, m["mu"])  # noqa: E731
+        plain = ElementGroup(conn, form, iso, u_vol)
+        terms = ElementGroup(conn, form, iso, u_vol,
+                             stress_and_tangent_terms=lambda F, m: el.isochoric_stress_and_tangent_terms(F, m["mu"]))
+    rng = np.random.default_rng(6)
+    u = 0.04 * rng.standard_normal(X.shape)          # ~12 % of an element: large, not inverted
+    Xj = jnp.asarray(X)
+    u_f, u_p = jnp.asarray(u.ravel()[part.free]), jnp.asarray(u.ravel()[part.prescribed])
+    r0, k0 = map(np.asarray, build_system([plain], part, X).residual_and_tangent(u_f, u_p, Xj, (mat,)))
+    r1, k1 = map(np.asarray, build_system([terms], part, X).residual_and_tangent(u_f, u_p, Xj, (mat,)))
+    assert np.all(np.isfinite(k0)) and np.abs(k0).max() > 0
+    np.testing.assert_allclose(r1, r0, rtol=0, atol=1e-12 * np.abs(r0).max())
+    np.testing.assert_allclose(k1, k0, rtol=0, atol=1e-12 * np.abs(k0).max())
+
+
+@pytest.mark.parametrize("with_cf", [False, True])
+def test_structured_contraction_equals_general_contraction(with_cf):
+    """`_contract_terms` equals `_contract` of the written-out tangent, including points with
+    det F < 0 (the identity behind its h term holds for any invertible F)."""
+    from twistopt.fem.kernels import _contract, _contract_terms
+    from twistopt.tensor import TangentTerms, tangent_from_terms
+    rng = np.random.default_rng(7)
+    ne, nq = 5, 8
+    dNdX = jnp.asarray(rng.normal(size=(ne, nq, 8, 3)))
+    dV = jnp.asarray(rng.uniform(0.5, 1.0, size=(ne, nq)))
+    F = np.eye(3) + 0.4 * rng.normal(size=(ne, nq, 3, 3))
+    F[0, 0] = np.diag([1.0, 1.0, -0.7])
+    F = jnp.asarray(F)
+    ii, cc, h, cf = (jnp.asarray(rng.normal(size=(ne, nq))) for _ in range(4))
+    t = TangentTerms(ii, cc, h, cf if with_cf else None)
+    A = jax.vmap(jax.vmap(tangent_from_terms))(F, t)
+    ref = np.asarray(_contract(dNdX, dV, A)).reshape(ne, 24, 24)
+    got = np.asarray(_contract_terms(dNdX, dV, F, t))
+    assert np.min(np.asarray(det3(F))) < 0
+    np.testing.assert_allclose(got, ref, rtol=0, atol=1e-13 * np.abs(ref).max())

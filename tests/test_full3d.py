@@ -124,7 +124,7 @@ def test_fused_residual_and_tangent_equal_autodiff_of_the_energy():
     spec = spec_from_config(load_config(overrides=[]))
     model = build_full3d(spec, resolution=TINY)
     s = model.system
-    plain = build_system([dataclasses.replace(g, stress_and_tangent=None, tangent=None) for g in s.groups],
+    plain = build_system([dataclasses.replace(g, stress_and_tangent=None, tangent=None, stress_and_tangent_terms=None) for g in s.groups],
                          s.partition, model.X)
     rng = np.random.default_rng(3)
     u_f = jnp.asarray(rng.normal(size=s.partition.n_free)) * 2e-6

@@ -35,7 +35,8 @@ def test_gauss_point_tangent_equals_the_element_hessian(n, offset):
     r, data = m.fns["residual_and_tangent"](x, q, m.args)
     g = m.fns["residual"](x, q, m.args)
     assert float(jnp.max(jnp.abs(r - g))) <= 1e-12 * float(jnp.max(jnp.abs(g)))
-    assert float(jnp.max(jnp.abs(data - fast))) == 0.0
+    # the same formulas in two compiled programs: XLA may fuse them differently (round-off only)
+    assert float(jnp.max(jnp.abs(data - fast))) <= 1e-14 * float(jnp.max(jnp.abs(fast)))
 
 
 def test_compiled_ramp_follows_the_host_ramp(square):

@@ -7,6 +7,8 @@ cleanly.  Energy callables should use `det3` for J = det F. (Layer 0: materials 
 """
 from __future__ import annotations
 
+from typing import Any, NamedTuple, Optional
+
 import jax.numpy as jnp
 
 
@@ -45,3 +47,27 @@ def det3_hessian(F):
     """d^2 det F / dF_iJ dF_kL = eps_ikm eps_JLN F_mN of [..., 3, 3] -> [..., 3, 3, 3, 3]."""
     e = jnp.asarray(_LEVI_CIVITA)
     return jnp.einsum("ikm,JLN,...mN->...iJkL", e, e, F)
+
+
+class TangentTerms(NamedTuple):
+    """Scalar coefficients of a point tangent with the structure of isotropic hyperelasticity,
+
+        d^2W/dF^2 = ii I(x)I + cc C(x)C + cf (C(x)F + F(x)C) + h d^2J/dF^2,   C = cof F,
+
+    ((X(x)Y)_iJkL = X_iJ Y_kL, (I(x)I)_iJkL = delta_ik delta_JL).  cf = None: that term is
+    absent (a static fact, so the FE contraction skips it)."""
+    ii: Any
+    cc: Any
+    h: Any
+    cf: Optional[Any] = None
+
+
+def tangent_from_terms(F, t: TangentTerms):
+    """The [3, 3, 3, 3] tangent that TangentTerms t describe at F [3, 3]."""
+    C = cofactor3(F)
+    eye = jnp.eye(3)
+    outer = lambda X, Y: jnp.einsum("iJ,kL->iJkL", X, Y)  # noqa: E731
+    A = t.ii * jnp.einsum("ik,JL->iJkL", eye, eye) + t.cc * outer(C, C) + t.h * det3_hessian(F)
+    if t.cf is not None:
+        A = A + t.cf * (outer(C, F) + outer(F, C))
+    return A

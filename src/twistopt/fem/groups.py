@@ -38,6 +38,10 @@ class ElementGroup:
     stress_and_tangent: optional (dW/dF, d^2W/dF^2) (F, mat) -> ([3,3], [3,3,3,3]) in one
         call (e.g. `materials.gel.reference_stress_and_tangent`): the residual and the
         tangent then come from one pass over the Gauss points.
+    stress_and_tangent_terms: optional (dW/dF, `tensor.TangentTerms`) (F, mat) in one call
+        (e.g. `materials.gel.reference_stress_and_tangent_terms`): the tangent's isotropic
+        structure, which the element contraction uses instead of the [3,3,3,3] array
+        (preferred over `stress_and_tangent` when both are given).
     """
     conn: np.ndarray
     formulation: str
@@ -46,6 +50,7 @@ class ElementGroup:
     name: str = "group"
     tangent: Optional[Callable[[Any, Any], Any]] = None
     stress_and_tangent: Optional[Callable[[Any, Any], Any]] = None
+    stress_and_tangent_terms: Optional[Callable[[Any, Any], Any]] = None
 
     def __post_init__(self):
         conn = np.asarray(self.conn)
@@ -60,7 +65,7 @@ class ElementGroup:
                              f"got {self.formulation!r}")
         if not callable(self.energy):
             raise ValueError(f"energy must be callable, got {type(self.energy)}")
-        for name in ("tangent", "stress_and_tangent"):
+        for name in ("tangent", "stress_and_tangent", "stress_and_tangent_terms"):
             if getattr(self, name) is not None and not callable(getattr(self, name)):
                 raise ValueError(f"{name} must be None or callable, got {type(getattr(self, name))}")
         if self.formulation == "mean_dilatation" and not callable(self.volumetric):

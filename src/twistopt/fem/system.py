@@ -87,6 +87,16 @@ class FESystem:
         """Stacked element tangents of all groups [ne_total, 24, 24]."""
         return self._fns["element_matrices"](self.arrays, u_f, u_p, X, mats)
 
+    def compiled_counts(self) -> dict:
+        """{name: number of compiled versions} of every jitted function behind the methods
+        (new values of the same shapes must not add any)."""
+        out = {}
+        for name, f in self._fns.items():
+            for i, g in enumerate(f if isinstance(f, tuple) else (f,)):
+                if hasattr(g, "_cache_size"):
+                    out[name if not isinstance(f, tuple) else f"{name}[{i}]"] = g._cache_size()
+        return out
+
 
 def build_system(groups: Sequence[ElementGroup], partition: DofPartition, X) -> FESystem:
     """Validate the mesh, build the pattern and compile-ready functions.
@@ -146,47 +156,59 @@ def build_system(groups: Sequence[ElementGroup], partition: DofPartition, X) -> 
         r, dr = jax.jvp(lambda mm: residual(arr, u_f, u_p, X, mm), (mats,), (dmats,))
         return r + dr
 
-    def in_turn(kernel, u, X, mats, conns):
-        """kernel(group, u, X, mat, conn) of every group, one group after the other: without
-        the barrier XLA interleaves the groups' Gauss-point arrays, and at refinement 2 the
-        doubled working set made the pass 1.7x slower (36 against 21 ms, measured)."""
-        out, dep = [], None
-        for g, m, c in zip(groups, mats, conns):
-            if dep is not None:
-                dep, u = jax.lax.optimization_barrier((dep, u))
-            out.append(kernel(g, u, X, m, c))
-            dep = out[-1]
-        return out
+    # Each group's Gauss-point pass is its own compiled call, and the assembly a third. One
+    # executable for all of it ran 2x slower before the kernels' barriers (refinement 2:
+    # 41-57 ms against 22-24 ms) and still ran 10-35 % slower at refinement 3 after them
+    # (71-77 ms against 48-66 ms); at refinement 1 the extra dispatch costs ~0.4 ms
+    # (/tmp/s19/ab2.py, 2026-12-17).
+    group_pass = tuple(jax.jit(lambda u, X, m, c, g=g: group_residuals_and_tangents(g, u, X, m, c))
+                       for g in groups)
+    group_tangent = tuple(jax.jit(lambda u, X, m, c, g=g: group_tangents(g, u, X, m, c)) for g in groups)
+    scatter_jit = jax.jit(_u)
 
-    def element_matrices(arr, u_f, u_p, X, mats):
+    def per_group(passes, arr, u_f, u_p, X, mats):
         _check_mats(mats)
-        u = _u(arr, u_f, u_p)
-        return jnp.concatenate(in_turn(group_tangents, u, X, mats, arr["conns"]))
+        u = scatter_jit(arr, u_f, u_p)
+        return [f(u, X, m, c) for f, m, c in zip(passes, mats, arr["conns"])]
 
     def kff(arr, Ke):
         return assemble(Ke, arr["ff_select"], arr["ff_target"], ff.nnz)
 
-    def tangent(arr, u_f, u_p, X, mats):
-        return kff(arr, element_matrices(arr, u_f, u_p, X, mats))
-
-    def residual_and_tangent(arr, u_f, u_p, X, mats):
-        # one pass over the Gauss points: the element residuals come from the same stresses
-        # as the tangents (equal to jax.grad of the energy, tests)
-        _check_mats(mats)
-        u = _u(arr, u_f, u_p)
-        parts = in_turn(group_residuals_and_tangents, u, X, mats, arr["conns"])
+    @jax.jit
+    def finish_residual_and_tangent(arr, parts):
         re = jnp.concatenate([r_e for r_e, _ in parts]).reshape(-1)
         r = jax.ops.segment_sum(re, arr["edofs"], num_segments=3 * nnodes)
         return r[arr["free"]], kff(arr, jnp.concatenate([K for _, K in parts]))
 
-    def tangent_blocks(arr, u_f, u_p, X, mats):
-        Ke = element_matrices(arr, u_f, u_p, X, mats)
+    concat = jax.jit(lambda parts: jnp.concatenate(parts))
+    finish_tangent = jax.jit(lambda arr, parts: kff(arr, jnp.concatenate(parts)))
+
+    @jax.jit
+    def finish_blocks(arr, parts):
+        Ke = jnp.concatenate(parts)
         return kff(arr, Ke), assemble(Ke, arr["fp_select"], arr["fp_target"], fp.nnz)
+
+    def element_matrices(arr, u_f, u_p, X, mats):
+        return concat(per_group(group_tangent, arr, u_f, u_p, X, mats))
+
+    def tangent(arr, u_f, u_p, X, mats):
+        return finish_tangent(arr, per_group(group_tangent, arr, u_f, u_p, X, mats))
+
+    def residual_and_tangent(arr, u_f, u_p, X, mats):
+        # one pass over the Gauss points: the element residuals come from the same stresses
+        # as the tangents (equal to jax.grad of the energy, tests)
+        return finish_residual_and_tangent(arr, per_group(group_pass, arr, u_f, u_p, X, mats))
+
+    def tangent_blocks(arr, u_f, u_p, X, mats):
+        return finish_blocks(arr, per_group(group_tangent, arr, u_f, u_p, X, mats))
 
     fns = dict(scatter=jax.jit(_u), energy=jax.jit(energy), total_energy=jax.jit(energy_full),
                full_residual=jax.jit(full_residual), residual=jax.jit(residual),
                linearised_residual=jax.jit(linearised_residual),
-               tangent=jax.jit(tangent), residual_and_tangent=jax.jit(residual_and_tangent),
-               tangent_blocks=jax.jit(tangent_blocks),
-               element_matrices=jax.jit(element_matrices))
+               tangent=tangent, residual_and_tangent=residual_and_tangent,
+               tangent_blocks=tangent_blocks, element_matrices=element_matrices,
+               group_pass=group_pass, group_tangent=group_tangent,
+               finish_residual_and_tangent=finish_residual_and_tangent, finish_tangent=finish_tangent,
+               finish_blocks=finish_blocks, concat=concat,
+               scatter_jit=scatter_jit)
     return FESystem(groups, partition, ff, fp, arrays, fns)

@@ -19,7 +19,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from twistopt.tensor import cofactor3, det3, det3_hessian
+from twistopt.tensor import TangentTerms, cofactor3, det3, tangent_from_terms
 
 default_bulk_ratio = 1.0e3  # kappa / mu; MODEL.md asks for >= 1e3
 
@@ -37,25 +37,29 @@ def isochoric_energy(F, mu):
     return jnp.where(ok, W, jnp.inf)
 
 
-def isochoric_stress_and_tangent(F, mu):
-    """(P, A): dW_iso/dF [Pa] (3, 3) and d^2 W_iso / dF^2 [Pa] (3, 3, 3, 3) of
-    `isochoric_energy`, W = mu/2 (a(J) I1 - 3) with a = J^(-2/3), C = cof F:
+def isochoric_stress_and_tangent_terms(F, mu):
+    """(P, TangentTerms): dW_iso/dF [Pa] (3, 3) of `isochoric_energy` and its tangent as
+    `tensor.TangentTerms` [Pa]. With W = mu/2 (a(J) I1 - 3), a = J^(-2/3), C = cof F:
         P = mu/2 (a' I1 C + 2 a F),
-        A = mu/2 [a'' I1 C(x)C + a' I1 d2J/dF2 + 2 a' (C(x)F + F(x)C) + 2 a I(x)I]
-    (closed form; equal to jax.grad / jax.hessian of isochoric_energy, tests).  Both 0 for
-    det F <= 0."""
+        A = mu/2 [a'' I1 C(x)C + a' I1 d2J/dF2 + 2 a' (C(x)F + F(x)C) + 2 a I(x)I],
+    so ii = mu a, cc = mu/2 a'' I1, h = mu/2 a' I1, cf = mu a'.  All 0 for det F <= 0."""
     F = jnp.asarray(F, dtype=float)
     ok, J = _safe_jacobian(det3(F))
     a = jnp.exp(-2.0 / 3.0 * jnp.log(J))
     da, d2a = -2.0 / 3.0 * a / J, 10.0 / 9.0 * a / J ** 2
     I1 = jnp.sum(F * F)
-    C = cofactor3(F)
-    eye = jnp.eye(3)
-    outer = lambda X, Y: jnp.einsum("iJ,kL->iJkL", X, Y)  # noqa: E731
-    P = 0.5 * mu * (da * I1 * C + 2.0 * a * F)
-    A = 0.5 * mu * (d2a * I1 * outer(C, C) + da * I1 * det3_hessian(F) + 2.0 * da * (outer(C, F) + outer(F, C))
-                    + 2.0 * a * jnp.einsum("ik,JL->iJkL", eye, eye))
-    return jnp.where(ok, P, 0.0), jnp.where(ok, A, 0.0)
+    P = 0.5 * mu * (da * I1 * cofactor3(F) + 2.0 * a * F)
+    mask = lambda x: jnp.where(ok, x, 0.0)  # noqa: E731
+    return mask(P), TangentTerms(ii=mask(mu * a), cc=mask(0.5 * mu * d2a * I1),
+                                 h=mask(0.5 * mu * da * I1), cf=mask(mu * da))
+
+
+def isochoric_stress_and_tangent(F, mu):
+    """(P, A): `isochoric_stress_and_tangent_terms` with the tangent written out as the
+    (3, 3, 3, 3) array d^2 W_iso / dF^2 [Pa] (equal to jax.grad / jax.hessian, tests)."""
+    F = jnp.asarray(F, dtype=float)
+    P, t = isochoric_stress_and_tangent_terms(F, mu)
+    return P, tangent_from_terms(F, t)
 
 
 def isochoric_tangent(F, mu):

@@ -27,7 +27,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from twistopt.tensor import cofactor3, det3, det3_hessian
+from twistopt.tensor import TangentTerms, cofactor3, det3, tangent_from_terms
 import numpy as np
 
 BOLTZMANN = 1.380649e-23  # J/K
@@ -336,17 +336,17 @@ def _volumetric_derivatives(J, T, pH, p: GelParams, mixing: str):
     return dh, d2h
 
 
-def reference_stress_and_tangent(Fp, state: GelState, mixing: str):
-    """(P, A): the first Piola stress dW_ref/dFp [Pa] (3, 3) and the tangent d^2W_ref/dFp^2
-    [Pa] (3, 3, 3, 3) of `reference_energy`, from its structure W = NkT/2 |F|^2 + h(J)
-    (F = lam0 Fp):
+def reference_stress_and_tangent_terms(Fp, state: GelState, mixing: str):
+    """(P, TangentTerms): the first Piola stress dW_ref/dFp [Pa] (3, 3) of `reference_energy`
+    and its tangent d^2W_ref/dFp^2 as `tensor.TangentTerms` [Pa], from the structure
+    W = NkT/2 |F|^2 + h(J) (F = lam0 Fp):
 
         dW/dF = NkT F + h'(J) cof F,
         d^2W/dF^2 = NkT I (x) I + h''(J) cof F (x) cof F + h'(J) d^2J/dF^2,
 
-    with h', h'' from one Donnan root (`_volumetric_derivatives`); P = dW/dF / lam0^2 and
-    A = d^2W/dF^2 / lam0.  Equal to jax.grad / jax.hessian of `reference_energy` (tests);
-    both zero where J is inadmissible (W = inf, whose gradient is 0 too).
+    with h', h'' from one Donnan root (`_volumetric_derivatives`).  In Fp (cof F = lam0^2
+    cof Fp, d^2J/dF^2 linear in F): P = dW/dF / lam0^2, ii = NkT / lam0, cc = h'' lam0^3,
+    h = h', no cf term.  All zero where J is inadmissible (W = inf, whose gradient is 0 too).
     """
     lam0, p, T = state.lam0, state.params, state.T
     F = lam0 * jnp.asarray(Fp, dtype=float)
@@ -355,12 +355,18 @@ def reference_stress_and_tangent(Fp, state: GelState, mixing: str):
     J_safe = jnp.where(ok, J, admissible_jacobian_bound(mixing) + 1.0)
     dh, d2h = _volumetric_derivatives(J_safe, T, state.pH, p, mixing)
     NkT = p.Nv * BOLTZMANN * T / p.v
-    C = cofactor3(F)
-    eye = jnp.eye(3)
-    P = NkT * F + dh * C
-    A = (NkT * jnp.einsum("ik,JL->iJkL", eye, eye) + d2h * jnp.einsum("iJ,kL->iJkL", C, C)
-         + dh * det3_hessian(F))
-    return jnp.where(ok, P / lam0**2, 0.0), jnp.where(ok, A / lam0, 0.0)
+    P = (NkT * F + dh * cofactor3(F)) / lam0**2
+    mask = lambda x: jnp.where(ok, x, 0.0)  # noqa: E731
+    return mask(P), TangentTerms(ii=mask(NkT / lam0), cc=mask(d2h * lam0**3), h=mask(dh))
+
+
+def reference_stress_and_tangent(Fp, state: GelState, mixing: str):
+    """(P, A): `reference_stress_and_tangent_terms` with the tangent written out as the
+    (3, 3, 3, 3) array d^2W_ref/dFp^2 [Pa].  Equal to jax.grad / jax.hessian of
+    `reference_energy` (tests)."""
+    Fp = jnp.asarray(Fp, dtype=float)
+    P, t = reference_stress_and_tangent_terms(Fp, state, mixing)
+    return P, tangent_from_terms(Fp, t)
 
 
 def reference_tangent(Fp, state: GelState, mixing: str):

@@ -26,7 +26,8 @@ import numpy as np
 from twistopt.fem import DofPartition, ElementGroup, build_system
 from twistopt.fem.kernels import group_energy
 from twistopt.materials import elastomer as elast
-from twistopt.materials.gel import BOLTZMANN, GelParams, GelState, reference_energy, reference_stress_and_tangent
+from twistopt.materials.gel import (BOLTZMANN, GelParams, GelState, reference_energy,
+                                    reference_stress_and_tangent_terms)
 from twistopt.mesh.actuator import (ELASTOMER, GEL, ActuatorTopology, build_topology, make_design,
                                     mesh_resolution, node_coordinates)
 from twistopt.mesh.export import cell_deformation_gradient
@@ -136,11 +137,11 @@ def _groups(topology: ActuatorTopology, mixing: str):
     phase = np.asarray(topology.phase)
     gel = ElementGroup(cells[phase == GEL], "pointwise",
                        lambda F, st: reference_energy(F, st, mixing), name="gel",
-                       stress_and_tangent=lambda F, st: reference_stress_and_tangent(F, st, mixing))
+                       stress_and_tangent_terms=lambda F, st: reference_stress_and_tangent_terms(F, st, mixing))
     rubber = ElementGroup(cells[phase == ELASTOMER], "mean_dilatation",
                           lambda F, p: elast.isochoric_energy(F, p.mu),
                           lambda th, p: elast.volumetric_energy(th, p.kappa), name="elastomer",
-                          stress_and_tangent=lambda F, p: elast.isochoric_stress_and_tangent(F, p.mu))
+                          stress_and_tangent_terms=lambda F, p: elast.isochoric_stress_and_tangent_terms(F, p.mu))
     return gel, rubber
 
 
