@@ -238,8 +238,14 @@ def test_structured_tangent_terms_match_autodiff_assembly(form):
     u = 0.04 * rng.standard_normal(X.shape)          # ~12 % of an element: large, not inverted
     Xj = jnp.asarray(X)
     u_f, u_p = jnp.asarray(u.ravel()[part.free]), jnp.asarray(u.ravel()[part.prescribed])
-    r0, k0 = map(np.asarray, build_system([plain], part, X).residual_and_tangent(u_f, u_p, Xj, (mat,)))
-    r1, k1 = map(np.asarray, build_system([terms], part, X).residual_and_tangent(u_f, u_p, Xj, (mat,)))
+    s0, s1 = build_system([plain], part, X), build_system([terms], part, X)
+    r0, k0 = map(np.asarray, s0.residual_and_tangent(u_f, u_p, Xj, (mat,)))
+    r1, k1 = map(np.asarray, s1.residual_and_tangent(u_f, u_p, Xj, (mat,)))
+    g = np.asarray(s1.energy_gradient(u_f, u_p, Xj, (mat,)))          # jax.grad of the energy
+    for s in (s0, s1):                                                # the stress-pass residual
+        np.testing.assert_allclose(np.asarray(s.residual(u_f, u_p, Xj, (mat,))), g, rtol=0,
+                                   atol=1e-12 * np.abs(g).max())
+    np.testing.assert_allclose(r0, g, rtol=0, atol=1e-12 * np.abs(g).max())
     assert np.all(np.isfinite(k0)) and np.abs(k0).max() > 0
     np.testing.assert_allclose(r1, r0, rtol=0, atol=1e-12 * np.abs(r0).max())
     np.testing.assert_allclose(k1, k0, rtol=0, atol=1e-12 * np.abs(k0).max())

@@ -8,9 +8,10 @@ are jit-compiled pure functions of the dynamic values
     u_f [n_free], u_p [n_prescribed], X [nnodes, 3] (m), mats (tuple of PyTrees, one per group).
 
 Index arrays are passed to the compiled functions as ARGUMENTS (closing over
-them makes XLA constant-fold them for minutes).  The residual is jax.grad of
-the total energy; the tangent is assembled from the per-point material
-tangents (see kernels.py) into the upper-triangle CSR data of K_ff.
+them makes XLA constant-fold them for minutes).  The residual comes from the
+Gauss-point stresses (equal to jax.grad of the total energy, `energy_gradient`);
+the tangent is assembled from the per-point material tangents (see kernels.py)
+into the upper-triangle CSR data of K_ff.
 """
 from __future__ import annotations
 
@@ -63,8 +64,12 @@ class FESystem:
         return self._fns["full_residual"](self.arrays, u, X, mats)
 
     def residual(self, u_f, u_p, X, mats):
-        """dE/du_f [n_free] (N)."""
+        """dE/du_f [n_free] (N), from the Gauss-point stresses (equal to `energy_gradient`)."""
         return self._fns["residual"](self.arrays, u_f, u_p, X, mats)
+
+    def energy_gradient(self, u_f, u_p, X, mats):
+        """dE/du_f [n_free] (N) by jax.grad of the energy (the reference for `residual`)."""
+        return self._fns["energy_gradient"](self.arrays, u_f, u_p, X, mats)
 
     def linearised_residual(self, u_f, u_p, X, mats, dmats):
         """r_f + dr_f/dmats . dmats [n_free] (N): the load-stepping predictor's right-hand
@@ -149,11 +154,11 @@ def build_system(groups: Sequence[ElementGroup], partition: DofPartition, X) -> 
     def full_residual(arr, u, X, mats):
         return jax.grad(energy_full, argnums=1)(arr, u, X, mats)
 
-    def residual(arr, u_f, u_p, X, mats):
+    def energy_gradient(arr, u_f, u_p, X, mats):
         return jax.grad(energy, argnums=1)(arr, u_f, u_p, X, mats)
 
     def linearised_residual(arr, u_f, u_p, X, mats, dmats):
-        r, dr = jax.jvp(lambda mm: residual(arr, u_f, u_p, X, mm), (mats,), (dmats,))
+        r, dr = jax.jvp(lambda mm: energy_gradient(arr, u_f, u_p, X, mm), (mats,), (dmats,))
         return r + dr
 
     # Each group's Gauss-point pass is its own compiled call, and the assembly a third. One
@@ -164,6 +169,11 @@ def build_system(groups: Sequence[ElementGroup], partition: DofPartition, X) -> 
     group_pass = tuple(jax.jit(lambda u, X, m, c, g=g: group_residuals_and_tangents(g, u, X, m, c))
                        for g in groups)
     group_tangent = tuple(jax.jit(lambda u, X, m, c, g=g: group_tangents(g, u, X, m, c)) for g in groups)
+    # the residual alone from the Gauss-point stresses (XLA drops the tangent): half the time of
+    # jax.grad of the energy, whose gel part solves the Donnan root once more in its custom
+    # JVP (refinement 1: 0.85 against 1.74 ms; refinement 2: 7.1 against 12.1 ms; /tmp/s19/fac.py)
+    group_residual = tuple(jax.jit(lambda u, X, m, c, g=g: group_residuals_and_tangents(g, u, X, m, c)[0])
+                           for g in groups)
     scatter_jit = jax.jit(_u)
 
     def per_group(passes, arr, u_f, u_p, X, mats):
@@ -181,6 +191,14 @@ def build_system(groups: Sequence[ElementGroup], partition: DofPartition, X) -> 
         return r[arr["free"]], kff(arr, jnp.concatenate([K for _, K in parts]))
 
     concat = jax.jit(lambda parts: jnp.concatenate(parts))
+
+    @jax.jit
+    def finish_residual(arr, parts):
+        r = jax.ops.segment_sum(jnp.concatenate(parts).reshape(-1), arr["edofs"], num_segments=3 * nnodes)
+        return r[arr["free"]]
+
+    def residual(arr, u_f, u_p, X, mats):
+        return finish_residual(arr, per_group(group_residual, arr, u_f, u_p, X, mats))
     finish_tangent = jax.jit(lambda arr, parts: kff(arr, jnp.concatenate(parts)))
 
     @jax.jit
@@ -203,11 +221,13 @@ def build_system(groups: Sequence[ElementGroup], partition: DofPartition, X) -> 
         return finish_blocks(arr, per_group(group_tangent, arr, u_f, u_p, X, mats))
 
     fns = dict(scatter=jax.jit(_u), energy=jax.jit(energy), total_energy=jax.jit(energy_full),
-               full_residual=jax.jit(full_residual), residual=jax.jit(residual),
+               full_residual=jax.jit(full_residual), residual=residual,
+               energy_gradient=jax.jit(energy_gradient),
                linearised_residual=jax.jit(linearised_residual),
                tangent=tangent, residual_and_tangent=residual_and_tangent,
                tangent_blocks=tangent_blocks, element_matrices=element_matrices,
-               group_pass=group_pass, group_tangent=group_tangent,
+               group_pass=group_pass, group_tangent=group_tangent, group_residual=group_residual,
+               finish_residual=finish_residual,
                finish_residual_and_tangent=finish_residual_and_tangent, finish_tangent=finish_tangent,
                finish_blocks=finish_blocks, concat=concat,
                scatter_jit=scatter_jit)

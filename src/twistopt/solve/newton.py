@@ -6,7 +6,8 @@ r = dE/dx, K data on the pattern of an analysed linear solver (solve.linear),
 optionally a cheaper ``residual(x) -> r`` for the convergence check (then the
 tangent is assembled only when another step is needed).  Each iteration:
 stop if ||r|| <= max(rtol * force_scale, atol); factor K, dx = -K^{-1} r; if dx is not a descent direction (K
-indefinite), shift the diagonal, K + sigma I, until it is; backtrack on the
+indefinite), shift the diagonal, K + sigma I, until it is (from a decade below
+the last shift that worked); backtrack on the
 energy until Armijo holds, rejecting non-finite energies (inverted elements);
 a full step that fails Armijo is still taken if it halves ||r|| (energy
 round-off near the solution).
@@ -89,6 +90,7 @@ def newton(energy: Callable, residual_and_tangent: Callable, solver, x0, *,
     E = float(_timed(timings, "energy", energy, x))
     hist: list = []
     factor, neg, shifted = None, None, 0
+    last_sigma = 0.0          # the last shift that gave a descent step (warm start of the next)
 
     def result(converged, msg, at_x=False):
         return NewtonResult(x, converged, len(hist) - 1 if hist else 0, hist, E, neg, msg,
@@ -137,7 +139,10 @@ def newton(energy: Callable, residual_and_tangent: Callable, solver, x0, *,
             indefinite == "positive" and neg is not None and neg > 0)
         if want_shift and indefinite != "none":
             dmax = float(np.max(np.abs(data[solver.diagonal]))) or 1.0
-            sigma = 1e-6 * dmax
+            # start a decade below the last successful shift: along one minimisation the needed
+            # shift changes slowly, and each try is a factorisation (a cold start from 1e-6 dmax
+            # took ~5 per iteration through the 3-D square's snaps; /tmp/s19/ramp_prof.py)
+            sigma = max(1e-6 * dmax, 0.1 * last_sigma)
             for _ in range(max_shifts):
                 shifted_data = data.copy()
                 shifted_data[solver.diagonal] += sigma
@@ -150,6 +155,7 @@ def newton(energy: Callable, residual_and_tangent: Callable, solver, x0, *,
                     slope, neg_s = np.nan, None
                 if np.isfinite(slope) and slope < 0 and not (
                         indefinite == "positive" and neg_s is not None and neg_s > 0):
+                    last_sigma = sigma
                     break
                 sigma *= 10.0
             else:
