@@ -204,7 +204,7 @@ def test_new_values_do_not_recompile():
         s.residual_and_tangent(jnp.full(part.n_free, 0.01 * k), jnp.zeros(part.n_prescribed),
                                jnp.asarray(X) * (1.0 + 0.1 * k), mats)
     counts = s.compiled_counts()
-    assert counts["group_pass[0]"] == 1 and counts["finish_residual_and_tangent"] == 1, counts
+    assert counts["residual_and_tangent"] == 1, counts
     assert max(counts.values()) == 1, counts
 
 
@@ -271,3 +271,26 @@ def test_structured_contraction_equals_general_contraction(with_cf):
     got = np.asarray(_contract_terms(dNdX, dV, F, t))
     assert np.min(np.asarray(det3(F))) < 0
     np.testing.assert_allclose(got, ref, rtol=0, atol=1e-13 * np.abs(ref).max())
+
+
+def test_split_and_fused_assembly_agree():
+    """Above FUSED_MAX_ELEMENTS the assembling methods run as separately compiled parts: the
+    same numbers as the one-executable form (forced here on a small two-group mesh)."""
+    X, conn, _ = distorted_block(3, seed=8)
+    part = DofPartition(np.isclose(X[:, 2], 0.0)[:, None] & np.ones((1, 3), bool))
+    half = conn.shape[0] // 2
+    groups = [ElementGroup(conn[:half], "pointwise", neo_hookean, stress_and_tangent_terms=_neo_hookean_terms),
+              ElementGroup(conn[half:], "mean_dilatation", w_iso, u_vol)]
+    mats = (MAT_NH, MAT_INC)
+    rng = np.random.default_rng(9)
+    u = 0.03 * rng.standard_normal(X.shape)
+    u_f, u_p, Xj = jnp.asarray(u.ravel()[part.free]), jnp.asarray(u.ravel()[part.prescribed]), jnp.asarray(X)
+    fused = build_system(groups, part, X)
+    split = build_system(groups, part, X, fused_max_elements=0)
+    for name in ("residual", "residual_and_tangent", "tangent", "tangent_blocks", "element_matrices"):
+        a = jax.tree_util.tree_leaves(getattr(fused, name)(u_f, u_p, Xj, mats))
+        b = jax.tree_util.tree_leaves(getattr(split, name)(u_f, u_p, Xj, mats))
+        for x, y in zip(a, b):
+            np.testing.assert_allclose(np.asarray(y), np.asarray(x), rtol=0, atol=1e-13 * np.abs(np.asarray(x)).max())
+    counts = split.compiled_counts()
+    assert counts["residual_and_tangent"] == 1 and counts["residual_and_tangent[1]"] == 1, counts

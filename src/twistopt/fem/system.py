@@ -97,18 +97,29 @@ class FESystem:
         (new values of the same shapes must not add any)."""
         out = {}
         for name, f in self._fns.items():
-            for i, g in enumerate(f if isinstance(f, tuple) else (f,)):
+            for i, g in enumerate(getattr(f, "parts", (f,))):
                 if hasattr(g, "_cache_size"):
-                    out[name if not isinstance(f, tuple) else f"{name}[{i}]"] = g._cache_size()
+                    out[name if i == 0 else f"{name}[{i}]"] = g._cache_size()
         return out
 
 
-def build_system(groups: Sequence[ElementGroup], partition: DofPartition, X) -> FESystem:
+#: Up to this many elements an assembling method is one compiled executable; above it each
+#: group's Gauss-point pass is compiled on its own and the assembly apart.  Measured on this
+#: 2-core machine (/tmp/s19/ab2.py, 2026-12-17): one executable is 0.3-0.5 ms faster at
+#: refinement 1 (320 elements), equal at 2 (2,560), 10-35 % slower at 3 (8,640; 71-77 against
+#: 48-66 ms), where XLA's schedule of the larger arrays in one program loses.
+FUSED_MAX_ELEMENTS = 4000
+
+
+def build_system(groups: Sequence[ElementGroup], partition: DofPartition, X, *,
+                 fused_max_elements: int = FUSED_MAX_ELEMENTS) -> FESystem:
     """Validate the mesh, build the pattern and compile-ready functions.
 
     groups: element groups sharing the node set of X [nnodes, 3] (m);
     partition: DofPartition of the same nnodes.  X is used only to check
     the elements here; every method takes the (dynamic) coordinates again.
+    fused_max_elements: above this many elements the assembling methods run as separately
+    compiled parts (`FUSED_MAX_ELEMENTS`).
     """
     groups = tuple(groups)
     if not groups:
@@ -161,74 +172,69 @@ def build_system(groups: Sequence[ElementGroup], partition: DofPartition, X) -> 
         r, dr = jax.jvp(lambda mm: energy_gradient(arr, u_f, u_p, X, mm), (mats,), (dmats,))
         return r + dr
 
-    # Each group's Gauss-point pass is its own compiled call, and the assembly a third. One
-    # executable for all of it ran 2x slower before the kernels' barriers (refinement 2:
-    # 41-57 ms against 22-24 ms) and still ran 10-35 % slower at refinement 3 after them
-    # (71-77 ms against 48-66 ms); at refinement 1 the extra dispatch costs ~0.4 ms
-    # (/tmp/s19/ab2.py, 2026-12-17).
-    group_pass = tuple(jax.jit(lambda u, X, m, c, g=g: group_residuals_and_tangents(g, u, X, m, c))
-                       for g in groups)
-    group_tangent = tuple(jax.jit(lambda u, X, m, c, g=g: group_tangents(g, u, X, m, c)) for g in groups)
-    # the residual alone from the Gauss-point stresses (XLA drops the tangent): half the time of
-    # jax.grad of the energy, whose gel part solves the Donnan root once more in its custom
-    # JVP (refinement 1: 0.85 against 1.74 ms; refinement 2: 7.1 against 12.1 ms; /tmp/s19/fac.py)
-    group_residual = tuple(jax.jit(lambda u, X, m, c, g=g: group_residuals_and_tangents(g, u, X, m, c)[0])
-                           for g in groups)
-    scatter_jit = jax.jit(_u)
+    def in_turn(kernel, u, X, mats, conns):
+        """kernel(group, u, X, mat, conn) of every group inside one executable, one group after
+        the other, the results materialised before the assembly reads them: without the
+        barriers XLA interleaves the groups' Gauss-point arrays and fuses the assembly into
+        their loops (refinement 2: 41-57 ms against 22-24 ms for separately compiled groups)."""
+        out, dep = [], None
+        for g, m, c in zip(groups, mats, conns):
+            if dep is not None:
+                dep, u = jax.lax.optimization_barrier((dep, u))
+            out.append(kernel(g, u, X, m, c))
+            dep = out[-1]
+        return jax.lax.optimization_barrier(out)
 
-    def per_group(passes, arr, u_f, u_p, X, mats):
-        _check_mats(mats)
-        u = scatter_jit(arr, u_f, u_p)
-        return [f(u, X, m, c) for f, m, c in zip(passes, mats, arr["conns"])]
+    def element_residuals(group, u, X, mat, conn):
+        return group_residuals_and_tangents(group, u, X, mat, conn)[0]
 
+    # Finishing steps: element arrays of all groups -> assembled vectors / CSR data.
     def kff(arr, Ke):
         return assemble(Ke, arr["ff_select"], arr["ff_target"], ff.nnz)
 
-    @jax.jit
-    def finish_residual_and_tangent(arr, parts):
-        re = jnp.concatenate([r_e for r_e, _ in parts]).reshape(-1)
-        r = jax.ops.segment_sum(re, arr["edofs"], num_segments=3 * nnodes)
-        return r[arr["free"]], kff(arr, jnp.concatenate([K for _, K in parts]))
-
-    concat = jax.jit(lambda parts: jnp.concatenate(parts))
-
-    @jax.jit
     def finish_residual(arr, parts):
-        r = jax.ops.segment_sum(jnp.concatenate(parts).reshape(-1), arr["edofs"], num_segments=3 * nnodes)
-        return r[arr["free"]]
+        re = jnp.concatenate(parts).reshape(-1)
+        return jax.ops.segment_sum(re, arr["edofs"], num_segments=3 * nnodes)[arr["free"]]
 
-    def residual(arr, u_f, u_p, X, mats):
-        return finish_residual(arr, per_group(group_residual, arr, u_f, u_p, X, mats))
-    finish_tangent = jax.jit(lambda arr, parts: kff(arr, jnp.concatenate(parts)))
+    def finish_residual_and_tangent(arr, parts):
+        return (finish_residual(arr, [r_e for r_e, _ in parts]),
+                kff(arr, jnp.concatenate([K for _, K in parts])))
 
-    @jax.jit
     def finish_blocks(arr, parts):
         Ke = jnp.concatenate(parts)
         return kff(arr, Ke), assemble(Ke, arr["fp_select"], arr["fp_target"], fp.nnz)
 
-    def element_matrices(arr, u_f, u_p, X, mats):
-        return concat(per_group(group_tangent, arr, u_f, u_p, X, mats))
-
-    def tangent(arr, u_f, u_p, X, mats):
-        return finish_tangent(arr, per_group(group_tangent, arr, u_f, u_p, X, mats))
-
-    def residual_and_tangent(arr, u_f, u_p, X, mats):
-        # one pass over the Gauss points: the element residuals come from the same stresses
-        # as the tangents (equal to jax.grad of the energy, tests)
-        return finish_residual_and_tangent(arr, per_group(group_pass, arr, u_f, u_p, X, mats))
-
-    def tangent_blocks(arr, u_f, u_p, X, mats):
-        return finish_blocks(arr, per_group(group_tangent, arr, u_f, u_p, X, mats))
+    finishes = dict(
+        residual=(element_residuals, finish_residual),
+        residual_and_tangent=(group_residuals_and_tangents, finish_residual_and_tangent),
+        tangent=(group_tangents, lambda arr, parts: kff(arr, jnp.concatenate(parts))),
+        tangent_blocks=(group_tangents, finish_blocks),
+        element_matrices=(group_tangents, lambda arr, parts: jnp.concatenate(parts)))
 
     fns = dict(scatter=jax.jit(_u), energy=jax.jit(energy), total_energy=jax.jit(energy_full),
-               full_residual=jax.jit(full_residual), residual=residual,
-               energy_gradient=jax.jit(energy_gradient),
-               linearised_residual=jax.jit(linearised_residual),
-               tangent=tangent, residual_and_tangent=residual_and_tangent,
-               tangent_blocks=tangent_blocks, element_matrices=element_matrices,
-               group_pass=group_pass, group_tangent=group_tangent, group_residual=group_residual,
-               finish_residual=finish_residual,
-               finish_residual_and_tangent=finish_residual_and_tangent, finish_tangent=finish_tangent,
-               finish_blocks=finish_blocks, concat=concat,
-               scatter_jit=scatter_jit)
+               full_residual=jax.jit(full_residual), energy_gradient=jax.jit(energy_gradient),
+               linearised_residual=jax.jit(linearised_residual))
+    if sum(g.n_elements for g in groups) <= fused_max_elements:
+        # one executable per method
+        def fused(kernel, finish):
+            def method(arr, u_f, u_p, X, mats):
+                _check_mats(mats)
+                return finish(arr, in_turn(kernel, _u(arr, u_f, u_p), X, mats, arr["conns"]))
+            return jax.jit(method)
+        fns.update({name: fused(k, f) for name, (k, f) in finishes.items()})
+    else:
+        # each group's pass compiled on its own, the assembly apart, composed on the host
+        passes = {k: tuple(jax.jit(lambda u, X, m, c, g=g, k=k: k(g, u, X, m, c)) for g in groups)
+                  for k in {k for k, _ in finishes.values()}}
+
+        def split(kernel, finish):
+            finish = jax.jit(finish)
+
+            def method(arr, u_f, u_p, X, mats):
+                _check_mats(mats)
+                u = fns["scatter"](arr, u_f, u_p)
+                return finish(arr, [f(u, X, m, c) for f, m, c in zip(passes[kernel], mats, arr["conns"])])
+            method.parts = (finish,) + passes[kernel]
+            return method
+        fns.update({name: split(k, f) for name, (k, f) in finishes.items()})
     return FESystem(groups, partition, ff, fp, arrays, fns)
