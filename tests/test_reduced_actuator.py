@@ -139,15 +139,16 @@ def test_a_saddle_that_cannot_be_left_stops_the_ramp_with_its_reason(monkeypatch
 
 
 @pytest.mark.parametrize("n, offset", [(3, 20e-6), (6, 0.0)])
-def test_rotation_map_and_asymmetry_measure(n, offset):
-    """rotation_map maps every node onto the node at R X (a permutation); section_asymmetry is 0
+def test_symmetry_frame_and_asymmetry_measure(n, offset):
+    """symmetry_frame's rotation map maps every node onto the node at R X (a permutation); section_asymmetry is 0
     for an equivariant field u(R X) = R u(X), with or without a rigid motion added (it measures
     the deformation), and O(0.1) for a deformation without the symmetry."""
     d = actuator.make_design(A0, 0.7, 0.4, offset, 1e-3)
     am = R.make_reduced_model(actuator.build_section_topology(n, 2, has_offset=offset > 0, has_free_face=True),
                               sample_design=d)
     X = np.asarray(actuator.section_coordinates(am.topology, d))
-    j = R.rotation_map(am, d)
+    j, X_frame = R.symmetry_frame(am, d)
+    assert np.array_equal(X_frame, X)
     c, s = np.cos(2 * np.pi / n), np.sin(2 * np.pi / n)
     assert np.unique(j).size == j.size
     assert np.allclose(X[j], X @ np.array([[c, -s], [s, c]]).T, atol=1e-12 * A0)

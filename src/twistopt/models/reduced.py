@@ -298,11 +298,6 @@ def symmetry_frame(am: ActuatorReduced, design):
     return j, X
 
 
-def rotation_map(am: ActuatorReduced, design) -> np.ndarray:
-    """j [nn]: the node at R X_i (`symmetry_frame`'s first part)."""
-    return symmetry_frame(am, design)[0]
-
-
 def _rigid_fit_residual(P, Q) -> np.ndarray:
     """Q - g(P) [nn, 3] for the least-squares rigid motion g of the section (rotation about the
     axis by any angle, translation) that carries the points P [nn, 3] onto Q [nn, 3]."""
@@ -314,7 +309,7 @@ def _rigid_fit_residual(P, Q) -> np.ndarray:
 
 def section_asymmetry(am: ActuatorReduced, u, rot: np.ndarray, X) -> float:
     """How far a state is from the section's n-fold symmetry: with the deformed section
-    x = X + u [nn, 3] (X [nn, 2] the nodes, rot = `rotation_map`) and its view from the rotated
+    x = X + u [nn, 3] (rot, X [nn, 2] the nodes: `symmetry_frame`) and its view from the rotated
     frame x'(X) = R^-1 x(R X), max_i |x_i - g(x'_i)| / max_i |x_i - h(X_i)| (Euclidean distances
     of the nodes) with g, h the best-fit rigid
     motions (rotation about the axis, translation).  0 for a symmetric state, O(1) where the
