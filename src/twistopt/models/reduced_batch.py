@@ -10,8 +10,9 @@ design or `jax.vmap`-ed over designs of one topology (issue 4, "Batched evaluati
 Method: the algorithm of `solve_ramp` (`solve.continuation.ramp`), written with lax loops:
 - between output temperatures, adaptive steps (start `step`, x1.5 after a step that took
   <= 4 Newton iterations, /2 after a failed one, up to `max_step`); each step is tried from
-  the quadratic predictor, the tangent predictor K dx = -(r + dr/dT dT) and no predictor in
-  turn (`stepping.load_path`); an attempt whose Newton needs more than `step_iterations` fails;
+  the quadratic predictor, then the tangent predictor K dx = -(r + dr/dT dT)
+  (`stepping.load_path`'s default: no unpredicted retry); an attempt whose Newton needs more
+  than `step_iterations` fails;
 - below `min_step` a snap: energy minimisation from the last equilibrium at T + 0.25 K
   (then 0.05, 0.01 K: `continuation.SNAP_LADDER`) with `snap_iterations`;
 - Newton on the energy as `solve.newton` ("shift"): the Newton step when it is a descent
@@ -258,7 +259,7 @@ def build_ramp(am: R.ActuatorReduced, temperatures, *, rtol: float = RTOL, momen
 
     def interval(q0, c: Controls, x, T, L, alive, T_b):
         """`continuation.ramp` from the equilibrium (x, T) (L: Cholesky factor of K there) to
-        T_b: adaptive steps, each tried from the quadratic, the tangent and no predictor in turn
+        T_b: adaptive steps, each tried from the quadratic, then the tangent predictor
         (as `stepping.load_path`), then snaps past a limit point.
         Returns (x, T, L, alive, Newton iterations, snaps, accepted steps, last ||r||)."""
         zero = jnp.zeros(n)
@@ -280,13 +281,13 @@ def build_ramp(am: R.ActuatorReduced, temperatures, *, rtol: float = RTOL, momen
             ratio = (Tn - T) / s["e1_dT"]
             corr = ratio ** 2 * s["e1"] + jnp.where(
                 s["e2_ok"], ratio ** 2 * s["e1"] - ((Tn - T) / s["e2_dT"]) ** 2 * s["e2"], zero)
-            start = jnp.where(snapping | (s["start"] == 2), x,
+            start = jnp.where(snapping, x,
                               jnp.where(s["start"] == 0, x_lin + corr, x_lin))
             start = jnp.where(jnp.isfinite(energy(start, qn)), start, x)
             x1, it1, rn1, ok, L1 = minimise(start, qn, jnp.where(snapping, c.snap_iterations, c.step_iterations),
                                             s["alive"])
             h_cut = 0.5 * jnp.minimum(s["h"], sgn * (T_b - T))
-            retry = ~ok & ~snapping & (s["start"] < 2)
+            retry = ~ok & ~snapping & (s["start"] < 1)      # quadratic -> tangent, then cut
             cut = ~ok & ~snapping & ~retry
             to_snap = cut & (h_cut < c.min_step)
             mode = jnp.where(ok, 0, jnp.where(snapping, s["mode"] + 1, jnp.where(to_snap, 1, 0)))

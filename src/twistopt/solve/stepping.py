@@ -17,7 +17,12 @@ predictor error scaled by (dlam / dlam_prev)^2 (the default) -- the error of a f
 predictor is c dlam^2 with c varying slowly along the path, so this removes
 its leading term and typically saves one Newton iteration per step.
 "secant" extrapolates the last two converged states; "none" starts from the
-last state.  A start that fails falls back to the next simpler one.
+last state.  A start that fails falls back to the next simpler predicted one
+(quadratic -> tangent); the unpredicted start (the last state) is a fallback only
+with retry_unpredicted=True.  Off by default because it rarely rescues a step that
+the halved step does not, and costs a full Newton budget each time it fails
+(measured 2026-12-17: 3 of 22 rescues for 228 of 925 Newton iterations on the reduced
+square's ramp; 63 -> 47 s on the level-1 3-D square, the same twist).
 """
 from __future__ import annotations
 
@@ -99,13 +104,15 @@ def load_path(problem: EquilibriumProblem, solver, x0, lam0: float, lam1: float,
               grow: float = 1.5, cut: float = 0.5, easy_iterations: int = 4,
               predictor: str = "quadratic", force_scale: Optional[float] = None,
               callback: Optional[Callable] = None, newton_options: Optional[dict] = None,
-              ) -> PathResult:
+              retry_unpredicted: bool = False) -> PathResult:
     """Follow equilibria from (x0, lam0) to lam1; x0 must be in equilibrium at lam0.
 
     step, min_step, max_step: load increments (same units as lam, > 0).
     force_scale: Newton's residual scale; None uses, per step, the norm of the
         linearised out-of-balance force of the increment, |r + dr/dq dq|.
     callback(lam, x, newton_result) is called after every converged step.
+    retry_unpredicted: after the predicted starts fail, also try from the last state before
+        cutting the step (module docstring).
     """
     if predictor not in PREDICTORS:
         raise ValueError(f"predictor must be one of {PREDICTORS}, got {predictor!r}")
@@ -162,7 +169,8 @@ def load_path(problem: EquilibriumProblem, solver, x0, lam0: float, lam1: float,
             starts.append(("tangent", x_lin))
         elif predictor == "secant" and prev is not None:
             starts.append(("secant", x + (x - prev[1]) * (lam_new - lam) / (lam - prev[0])))
-        starts.append(("none", x))
+        if not starts or retry_unpredicted:
+            starts.append(("none", x))
         timings["predictor"] = timings.get("predictor", 0.0) + time.perf_counter() - t0
         res = None
         x_lin_start = dict(starts).get("tangent")
