@@ -113,6 +113,13 @@ def test_load_path_raises_solve_failure_with_history():
     assert err.load == 0.0 and err.step < 2.0
     assert len(err.tried) >= 2 and "not converged" in err.tried[0]
     assert all(len(h) == 2 for h in err.residual_history)
+    # the unpredicted start is a fallback only when asked for (or when it is the only start)
+    assert not any(t.startswith("none predictor") for t in err.tried)
+    for kw in (dict(retry_unpredicted=True), dict(predictor="none")):
+        with pytest.raises(SolveFailure) as info:
+            load_path(prob, analyse(INDPTR, INDICES), np.zeros(N), 0.0, 5.0, step=2.0, min_step=0.6,
+                      newton_options=dict(max_iter=1, rtol=1e-14), **kw)
+        assert any(t.startswith("none predictor") for t in info.value.tried)
     with pytest.raises(ValueError, match="predictor"):
         load_path(prob, analyse(INDPTR, INDICES), np.zeros(N), 0.0, 1.0, step=0.5, predictor="cubic")
 
