@@ -45,14 +45,32 @@ def test_compiled_ramp_follows_the_host_ramp(square):
     jit = B.ramp_one(am, SQUARE, temperatures=T_GRID, ramp=f)
     assert jit.converged.all() and host.converged.all()
     assert abs(host.theta[-1]) > 1.0                      # past the bifurcation: a real twist
-    np.testing.assert_allclose(jit.theta, host.theta, rtol=0, atol=1e-8)
+    # Equal to 1e-8 rad except at a nearly critical state: two states with residuals r1, r2 may
+    # differ by up to (|r1| + |r2|) / lambda_min(K).  At 312 K, below the second saddle,
+    # lambda_min = 1.05e-4 and the host's state (|r| = 9.8e-12) was 2.6e-8 rad from the
+    # compiled one, which was within 1e-15 of the equilibrium polished to |r| = 3e-13
+    # (/tmp/s20/t312b.py, 2026-12-17); elsewhere lambda_min = 0.001-0.007.
+    m, A = am.model, am.model.args
+    rows, cols = jnp.asarray(np.repeat(np.arange(m.nfree), np.diff(m.indptr))), jnp.asarray(m.indices)
+    q0 = R.section_load(am, SQUARE, R.MaterialVector(), T_GRID[0], 2.0)
+    lam_min = np.array([np.linalg.eigvalsh(np.asarray(B._dense_tangent(
+        m.fns["residual_and_tangent"](jnp.asarray(x), R.at_temperature(q0, T), A)[1], rows, cols, m.nfree)))[0]
+        for x, T in zip(jit.x, T_GRID)])
+    theta_per_unknown = float(R.twist_angle(am, 1.0, SQUARE)) / float(q0.scales.ell)   # d theta / d z_tau
+    assert host.residual.shape == jit.residual.shape and np.all(host.residual <= B.RTOL)
+    tol = np.maximum(1e-8, (host.residual + np.asarray(jit.residual)) / lam_min * theta_per_unknown)
+    assert np.all(np.abs(jit.theta - host.theta) <= tol), (np.abs(jit.theta - host.theta), tol)
+    assert tol.max() < 1e-6, tol          # the bound stays tight (1e-8 to 7e-7 rad measured)
     np.testing.assert_allclose(jit.lambda_z, host.lambda_z, rtol=0, atol=1e-10)
     scale = np.max(np.abs(host.strip_moment))
     # past 309 K the state breaks the 4-fold symmetry and round-off (e.g. the BLAS thread count)
-    # picks one of its quarter-turn images: the strips agree up to one cyclic shift
-    err = [np.max(np.abs(np.roll(jit.strip_moment, s, axis=1) - host.strip_moment)) for s in range(4)]
-    assert min(err) <= 1e-8 * scale, err
-    np.testing.assert_allclose(jit.core_moment, host.core_moment, rtol=0, atol=1e-8 * scale)
+    # picks one of its quarter-turn images: the strips agree up to one cyclic shift; to 1e-8 of
+    # the largest moment, loosened by the same conditioning factor as theta
+    mtol = 1e-8 * scale * tol / 1e-8
+    err = [np.max(np.abs(np.roll(jit.strip_moment, s, axis=1) - host.strip_moment) / mtol[:, None])
+           for s in range(4)]
+    assert min(err) <= 1.0, err
+    assert np.all(np.abs(jit.core_moment - host.core_moment) <= mtol)
     assert int(jit.snaps.sum()) == len(host.snaps) >= 1
     assert np.all(np.isfinite(jit.x))
     # the compiled ramp's states measure the section's symmetry as the host's: kept to 308 K,

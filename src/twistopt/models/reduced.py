@@ -259,7 +259,8 @@ class ReducedResult(NamedTuple):
     (summed over the adaptive steps to each T), negative_eigenvalues (of the last tangent),
     converged [nT] bool; x: last converged dimensionless state; message; steps: number of
     adaptive steps taken; snaps: dict(T_before, T_after, newton_iterations) per snap;
-    asymmetry [nT]: `section_asymmetry` of each state (0: the section's n-fold symmetry kept)."""
+    asymmetry [nT]: `section_asymmetry` of each state (0: the section's n-fold symmetry kept);
+    residual [nT]: ||r|| (dimensionless) at each state (as `reduced_batch.BatchRamp.residual`)."""
     T: np.ndarray
     tau: np.ndarray
     lambda_z: np.ndarray
@@ -275,6 +276,7 @@ class ReducedResult(NamedTuple):
     model: str = "reduced"
     snaps: list = []
     asymmetry: Any = None
+    residual: Any = None
 
 
 def _rotation(n: int) -> np.ndarray:
@@ -409,7 +411,11 @@ def solve_ramp(am: ActuatorReduced, design, material=MaterialVector(), pH=2.0, t
             except _Unstable as u:
                 x_, T_a = leave(u.lam, u.x), u.lam
 
+    def residual_norm(x_, q_):
+        return float(np.linalg.norm(np.asarray(am.model.fns["residual"](jnp.asarray(x_), q_, am.model.args))))
+
     rows.append(observe(am, x, q0)), its.append(0), negs.append(0)
+    res_norms = [residual_norm(x, q0)]
     for T_a, T_b in zip(T[:-1], T[1:]):
         path = None
         # fast attempt first; a segment that fails is walked again with NEWTON_OPTIONS' full budget
@@ -439,6 +445,7 @@ def solve_ramp(am: ActuatorReduced, design, material=MaterialVector(), pH=2.0, t
         count["its"] = 0
         negs.append(neg)
         rows.append(observe(am, x, q_b))
+        res_norms.append(residual_norm(x, q_b))
     k = len(rows)
     tau = np.array([float(r.tau) for r in rows])
     rot, X = symmetry_frame(am, design)
@@ -458,7 +465,8 @@ def solve_ramp(am: ActuatorReduced, design, material=MaterialVector(), pH=2.0, t
                          np.array([np.asarray(r.strip_moment) for r in rows]),
                          np.array([float(r.core_moment) for r in rows]),
                          np.asarray(twist_angle(am, tau, design)), np.array(its), np.array(negs),
-                         conv, x, msg, count["steps"], snaps=snaps, asymmetry=asym)
+                         conv, x, msg, count["steps"], snaps=snaps, asymmetry=asym,
+                         residual=np.array(res_norms))
 
 
 def design_path(am: ActuatorReduced, x0, design0, design1, material, T, pH, *, step: float = 0.25,

@@ -109,8 +109,10 @@ def gauss_kinematics(x_e, dNdX_e, tau, lam):
     x_e [4, 3]: current positions p of the element's nodes (m);
     dNdX_e [4q, 4a, 2]; tau (rad/m); lam (axial stretch).
     """
-    grad = jnp.einsum("ai,qaj->qij", x_e, dNdX_e)                  # [q, 3, 2]
-    p = jnp.asarray(_N_GAUSS) @ x_e                                 # [q, 3]
+    # broadcast multiply-adds, not einsum: XLA runs these tiny contractions (4 terms) as fused
+    # loops, while dot_generals under the element vmap cost a call each
+    grad = sum(x_e[a][None, :, None] * dNdX_e[:, a, None, :] for a in range(4))     # [q, 3, 2]
+    p = sum(jnp.asarray(_N_GAUSS)[:, a, None] * x_e[a][None, :] for a in range(4))  # [q, 3]
     third = tau * jnp.stack([-p[:, 1], p[:, 0], jnp.zeros_like(p[:, 0])], -1) + lam * _EZ
     return jnp.concatenate([grad, third[:, :, None]], axis=2), p
 
@@ -263,14 +265,22 @@ def element_residual_and_tangent(energies: SectionEnergies, elastomer: bool):
                 P = P + gJ[:, None, None] * cof
                 A = (A + gJJ[:, None, None, None, None] * jnp.einsum("qij,qkl->qijkl", cof, cof)
                      + gJ[:, None, None, None, None] * det3_hessian(Fq))
+        # The barriers materialise the point values and A B: without them XLA fuses the
+        # material law into each of the unrolled multiply-adds below and recomputes it (as in
+        # fem.kernels).  The contractions are unrolled for the same reason as gauss_kinematics'.
+        P, A, B = jax.lax.optimization_barrier((P, A, B))
         Pw = P.reshape(nq, 9) * dA_e[:, None]
-        r = jnp.einsum("qj,qjm->m", Pw, B)
-        K = jnp.einsum("qjm,qjn->mn", B, jnp.matmul(A.reshape(nq, 9, 9) * dA_e[:, None, None], B))
-        g = jnp.einsum("qi,ik,qa->ak", Pw.reshape(nq, 3, 3)[:, :, 2], jnp.asarray(_EZ_CROSS),
-                       jnp.asarray(_N_GAUSS)).reshape(12)
+        r = sum(Pw[:, j, None] * B[:, j, :] for j in range(9)).sum(axis=0)
+        Aw = A.reshape(nq, 9, 9) * dA_e[:, None, None]
+        AB = jax.lax.optimization_barrier(sum(Aw[:, :, l, None] * B[:, None, l, :] for l in range(9)))
+        K = sum(B[q, j, :, None] * AB[q, j, None, :] for q in range(nq) for j in range(9))
+        Pz = Pw.reshape(nq, 3, 3)[:, :, 2]                                     # [q, i]
+        WtP = sum(Pz[:, i, None] * jnp.asarray(_EZ_CROSS)[i][None, :] for i in range(3))   # [q, k]
+        g = sum(jnp.asarray(_N_GAUSS)[q][:, None] * WtP[q][None, :] for q in range(nq)).reshape(12)
         K = K.at[12, :12].add(g).at[:12, 12].add(g)
         if elastomer:
-            gth = jnp.einsum("qj,qjm->m", (cof.reshape(nq, 9) * dA_e[:, None]), B) / area
+            cw = cof.reshape(nq, 9) * dA_e[:, None]
+            gth = sum(cw[:, j, None] * B[:, j, :] for j in range(9)).sum(axis=0) / area
             K = K + area * d2U * gth[:, None] * gth[None, :]
         if sbar_e is None or elastomer:
             return r, K
