@@ -40,6 +40,10 @@ def test_ramp_twists_and_section_is_in_equilibrium(paper_square):
     # all strips carry the same moment (n-fold symmetry)
     assert np.ptp(h["strip_moments"]) <= 1e-6 * abs(h["strip_moment"])
     assert h["core_volume_ratio"] < 1.0  # the gel shrinks on heating
+    # the Newton work record holds every solve: at least the recorded steps' iterations
+    w = res.work
+    assert w["attempts"] >= len(res.history) - 1 and w["iterations"] >= res.newton_iterations > 0
+    assert w["iterations"] - w["failed_iterations"] == res.newton_iterations
 
 
 def test_mirror_image_twists_the_other_way(paper_square):

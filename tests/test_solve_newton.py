@@ -124,6 +124,20 @@ def test_load_path_raises_solve_failure_with_history():
         load_path(prob, analyse(INDPTR, INDICES), np.zeros(N), 0.0, 1.0, step=0.5, predictor="cubic")
 
 
+def test_load_path_work_record_counts_failed_attempts():
+    # steps of 5 fail within 4 iterations and are cut: the record holds those attempts too
+    E, g, rt = make(lambda x, lam: jnp.cosh(x) - lam * B * x)
+    prob = equilibrium_problem(lambda x, q: E(x, q), lambda x, q: g(x, q),
+                               lambda x, q: rt(x, q), lambda lam: jnp.float64(lam))
+    work = {}
+    out = load_path(prob, analyse(INDPTR, INDICES), np.zeros(N), 0.0, 5.0, step=5.0, min_step=1e-3,
+                    newton_options=dict(max_iter=4, rtol=1e-10), work=work)
+    converged = sum(s.iterations for s in out.steps)
+    assert work["failed_attempts"] >= 1 and work["failed_iterations"] == 4 * work["failed_attempts"]
+    assert work["iterations"] == converged + work["failed_iterations"]
+    assert work["attempts"] == len(out.steps) + work["failed_attempts"]
+
+
 def test_round_off_floor_is_accepted_only_when_stagnated(solver):
     # r = x - b + floor(x): a residual with a deterministic noise floor of ~1e-9, as the
     # assembled residual of a large mesh has; Newton cannot go below it.

@@ -171,7 +171,10 @@ def run(args) -> int:
                        runtime_s=time.perf_counter() - t0, newton_iterations=res["newton_iterations"],
                        converged=True, message=res["message"], snaps=res["snaps"],
                        blocked_at=res["blocked_at"],
-                       extra=dict(model_choice=choice.reason, warnings=res["warnings"]))
+                       extra=dict(model_choice=choice.reason, warnings=res["warnings"],
+                                  # every Newton solve, failed attempts included (newton_iterations
+                                  # counts the recorded steps' only)
+                                  newton_work=res["newton_work"]))
     if tracker is not None:
         from twistopt.models.full3d_gradient import max_twist_gradient_report
 

@@ -34,6 +34,7 @@ from twistopt.mesh.export import cell_deformation_gradient
 from twistopt.mesh.quality import check_edge_ratio
 from twistopt.models import observables as obs
 from twistopt.solve import SolveFailure, analyse, continuation, equilibrium_problem
+from twistopt.solve.stepping import WORK_KEYS, count_newton
 from twistopt.swelling import reference_stretch
 from twistopt.tensor import det3
 
@@ -252,9 +253,10 @@ class RampResult(NamedTuple):
     converged: bool
     message: str
     runtime_s: float
-    newton_iterations: int
+    newton_iterations: int     # of the recorded (converged) steps, as in history
     timings: dict
     snaps: list                # detected snaps: dict(T_before, T_after, twist_before, twist_after)
+    work: dict = {}            # all Newton solves, failed ones included (stepping.count_newton)
 
 
 def _force_scale(model: Full3D) -> float:
@@ -267,8 +269,11 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
              progress: Optional[Callable[[str], None]] = None, on_step: Optional[Callable] = None,
              stop_when: Optional[Callable[[dict], bool]] = None, snap_step: float = 0.25,
              snap_iterations: int = 1000, x0=None, twist0: float = 0.0, u_p=None,
-             leave_saddles: bool = True) -> RampResult:
+             leave_saddles: bool = True, work: Optional[dict] = None) -> RampResult:
     """Quasi-static temperature ramp T_start -> T_end from the reference state.
+
+    work: the Newton work record (`stepping.count_newton`) to add to (None: a new one); the
+    result's .work is it.  On a SolveFailure it holds the work done up to the failure.
 
     leave_saddles: a converged step whose tangent has negative eigenvalues (PARDISO's inertia;
     the path crossed a bifurcation) is left along its softest mode by `leave_saddle` (the
@@ -289,6 +294,7 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
     snaps: list = []
     t0 = time.perf_counter()
     state = dict(twist=0.0, seed=leave_saddles)
+    work = {k: 0 for k in WORK_KEYS} if work is None else work
 
     def load(T):
         return model.mats(model.materials(T))
@@ -334,7 +340,7 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
         # The mesh is the free-swollen state at T_reference: walk there first, unrecorded.
         pre = run_ramp(model, model.spec.T_reference, T_start, step=step, min_step=min_step,
                        max_step=max_step, rtol=rtol, max_newton=max_newton, snap_step=snap_step,
-                       snap_iterations=snap_iterations, leave_saddles=leave_saddles)
+                       snap_iterations=snap_iterations, leave_saddles=leave_saddles, work=work)
         x0, twist0 = pre.x_free, pre.history[-1]["twist"]
     x = np.zeros(part.n_free) if x0 is None else np.asarray(x0, dtype=np.float64)
     state["twist"] = twist0
@@ -352,13 +358,13 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
                                              max_step=max_step, force_scale=_force_scale(model), rtol=rtol,
                                              max_newton=max_newton, snap_step=snap_step,
                                              snap_iterations=snap_iterations, callback=callback,
-                                             on_snap=lambda sn: state.update(snapping=True))
+                                             on_snap=lambda sn: state.update(snapping=True), work=work)
                 break
             except _Unstable as un:
                 # the path crossed a bifurcation: leave the saddle along its softest mode to the
                 # lower-energy side (a state with negative eigenvalues is not one a slow heating
                 # experiment sees, and a shifted Newton drifts off it only slowly)
-                res = leave_saddle(model, problem, un.x, un.T, rtol=rtol, max_iter=snap_iterations)
+                res = leave_saddle(model, problem, un.x, un.T, rtol=rtol, max_iter=snap_iterations, work=work)
                 if res is None or res.negative_eigenvalues:      # do not seed again: follow it as before
                     state["seed"] = False
                 left.append(un.T if res is not None else None)
@@ -377,15 +383,16 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
     u = np.asarray(system.displacement(jnp.asarray(x_final), u_p))
     its = int(sum(h["newton_iterations"] for h in history))
     return RampResult(history, u, np.asarray(x_final), True, msg, time.perf_counter() - t0, its,
-                      timings, snaps)
+                      timings, snaps, work)
 
 
-def leave_saddle(model: Full3D, problem, x, T: float, *, rtol: float, max_iter: int):
+def leave_saddle(model: Full3D, problem, x, T: float, *, rtol: float, max_iter: int,
+                 work: Optional[dict] = None):
     """Leave the saddle x at T along the eigenvector of the tangent's lowest (negative)
     eigenvalue: push both ways (amplitude 1e-3 a, then 1e-4 a where it inverts an element or
     does not converge), minimise each with Newton in pure-minimisation mode, and return the
     converged result of lower energy (`NewtonResult`), or None if the lowest eigenvalue is not
-    negative or no minimisation converged."""
+    negative or no minimisation converged.  work: Newton work record (`stepping.count_newton`)."""
     import scipy.sparse.linalg as spla
     from twistopt.solve.linear import symmetric_matrix
     from twistopt.solve.newton import newton
@@ -416,6 +423,7 @@ def leave_saddle(model: Full3D, problem, x, T: float, *, rtol: float, max_iter: 
                 continue
             res = newton(energy, lambda z: problem.residual_and_tangent(z, q), sol, seed, rtol=rtol,
                          force_scale=_force_scale(model), max_iter=max_iter, indefinite="positive")
+            count_newton(work, res)
             if res.converged:
                 if best is None or res.energy < best.energy:
                     best = res
@@ -438,7 +446,8 @@ def simulate(spec: ActuatorSpec, T_start: float, T_end: float, *, block_at: Opti
         if stop is not None:
             raise ValueError("simulate: stop_when and block_at exclude each other")
         stop = lambda o: abs(o["twist"]) >= block_at  # noqa: E731
-    first = run_ramp(model, T_start, T_end, progress=progress, on_step=on_step, stop_when=stop,
+    work = {k: 0 for k in WORK_KEYS}
+    first = run_ramp(model, T_start, T_end, progress=progress, on_step=on_step, stop_when=stop, work=work,
                      **ramp_options)
     history, snaps, its = list(first.history), list(first.snaps), first.newton_iterations
     message, blocked_at = first.message, None
@@ -450,7 +459,7 @@ def simulate(spec: ActuatorSpec, T_start: float, T_end: float, *, block_at: Opti
         try:
             second = run_ramp(bmodel, history[-1]["T"], T_end, progress=progress, on_step=on_step,
                               x0=u_flat[part.free], twist0=history[-1]["twist"], u_p=u_flat[part.prescribed],
-                              **ramp_options)
+                              work=work, **ramp_options)
         except SolveFailure as fail:  # the free part of the path belongs to it too
             fail.path = history + fail.path[1:]
             raise
@@ -461,7 +470,7 @@ def simulate(spec: ActuatorSpec, T_start: float, T_end: float, *, block_at: Opti
         final_u = second.u
     else:
         final_u = first.u
-    return dict(model=model, history=history, snaps=snaps, newton_iterations=its, message=message,
+    return dict(model=model, history=history, snaps=snaps, newton_iterations=its, newton_work=work, message=message,
                 blocked_at=blocked_at, u=final_u, runtime_s=time.perf_counter() - t0,
                 warnings=path_warnings(history))
 

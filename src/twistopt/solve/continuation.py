@@ -17,7 +17,7 @@ from typing import Callable, NamedTuple, Optional
 import numpy as np
 
 from .newton import newton
-from .stepping import EquilibriumProblem, SolveFailure, load_path
+from .stepping import EquilibriumProblem, SolveFailure, count_newton, load_path
 
 
 #: Fractions of snap_step tried in turn by a snap (the first minimisation that converges wins).
@@ -42,14 +42,15 @@ def ramp(problem: EquilibriumProblem, solver, x0, lam0: float, lam1: float, *, s
          min_step: float, max_step: float, force_scale: Optional[float], rtol: float = 1e-8,
          max_newton: int = 30, snap_step: float = 0.25, snap_iterations: int = 300,
          callback: Optional[Callable] = None, on_snap: Optional[Callable] = None,
-         newton_options: Optional[dict] = None, retry_unpredicted: bool = False) -> RampResult:
+         newton_options: Optional[dict] = None, retry_unpredicted: bool = False,
+         work: Optional[dict] = None) -> RampResult:
     """Follow equilibria from (x0, lam0) to lam1, snapping past limit points.
 
     callback(lam, x, newton_result) after every converged state (snaps included);
     on_snap(Snap) after each snap, before its callback.
     newton_options: extra options of the stepping's Newton (default indefinite = "positive":
     pure minimisation); a snap always minimises (indefinite = "positive").
-    retry_unpredicted: `stepping.load_path`'s option.
+    retry_unpredicted, work: `stepping.load_path`'s options (work also counts the snaps' Newton).
     """
     if not (snap_step > 0 and math.isfinite(snap_step)):
         raise ValueError(f"snap_step must be finite and > 0, got {snap_step}")
@@ -68,7 +69,7 @@ def ramp(problem: EquilibriumProblem, solver, x0, lam0: float, lam1: float, *, s
         try:
             path = load_path(problem, solver, last["x"], last["lam"], lam1, step=step, min_step=min_step,
                              max_step=max_step, force_scale=force_scale, callback=record,
-                             newton_options=opts, retry_unpredicted=retry_unpredicted)
+                             newton_options=opts, retry_unpredicted=retry_unpredicted, work=work)
             for k, v in path.timings.items():
                 timings[k] = timings.get(k, 0.0) + v
             last.update(lam=float(path.load), x=np.array(path.x))
@@ -83,6 +84,7 @@ def ramp(problem: EquilibriumProblem, solver, x0, lam0: float, lam1: float, *, s
                 res = newton(lambda z: problem.energy(z, q), lambda z: problem.residual_and_tangent(z, q),
                              solver, last["x"], rtol=rtol, force_scale=force_scale, max_iter=snap_iterations,
                              indefinite="positive")
+                count_newton(work, res)
                 attempts.append(f"energy minimisation at load {lam_new:.6g}: {res.message}")
                 if res.converged:
                     break

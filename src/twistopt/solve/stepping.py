@@ -99,12 +99,31 @@ def _add(t, more):
         t[k] = t.get(k, 0.0) + v
 
 
+#: Keys of a Newton work record (`count_newton`).
+WORK_KEYS = ("attempts", "failed_attempts", "iterations", "failed_iterations")
+
+
+def count_newton(work: Optional[dict], res: NewtonResult) -> None:
+    """Add one Newton solve to the work record `work` (in place; None: nothing): attempts and
+    iterations, and of those the ones of solves that did not converge (the price of a step cut
+    or a snap, which per-step iteration counts leave out)."""
+    if work is None:
+        return
+    for k in WORK_KEYS:
+        work.setdefault(k, 0)
+    work["attempts"] += 1
+    work["iterations"] += int(res.iterations)
+    if not res.converged:
+        work["failed_attempts"] += 1
+        work["failed_iterations"] += int(res.iterations)
+
+
 def load_path(problem: EquilibriumProblem, solver, x0, lam0: float, lam1: float, *,
               step: float, min_step: Optional[float] = None, max_step: Optional[float] = None,
               grow: float = 1.5, cut: float = 0.5, easy_iterations: int = 4,
               predictor: str = "quadratic", force_scale: Optional[float] = None,
               callback: Optional[Callable] = None, newton_options: Optional[dict] = None,
-              retry_unpredicted: bool = False) -> PathResult:
+              retry_unpredicted: bool = False, work: Optional[dict] = None) -> PathResult:
     """Follow equilibria from (x0, lam0) to lam1; x0 must be in equilibrium at lam0.
 
     step, min_step, max_step: load increments (same units as lam, > 0).
@@ -113,6 +132,8 @@ def load_path(problem: EquilibriumProblem, solver, x0, lam0: float, lam1: float,
     callback(lam, x, newton_result) is called after every converged step.
     retry_unpredicted: after the predicted starts fail, also try from the last state before
         cutting the step (module docstring).
+    work: optional dict the Newton work is added to as it is done (`count_newton`), failed
+        attempts included -- so that it survives a SolveFailure or a callback's exception.
     """
     if predictor not in PREDICTORS:
         raise ValueError(f"predictor must be one of {PREDICTORS}, got {predictor!r}")
@@ -180,6 +201,7 @@ def load_path(problem: EquilibriumProblem, solver, x0, lam0: float, lam1: float,
                          solver, xs, residual=lambda z: problem.residual(z, q_new),
                          force_scale=scale or None, **opts)
             _add(timings, res.timings)
+            count_newton(work, res)
             tried.append(f"{name} predictor at lam={lam_new:.6g}: {res.message}")
             hist.append(res.residual_history)
             if res.converged:
@@ -210,4 +232,5 @@ def load_path(problem: EquilibriumProblem, solver, x0, lam0: float, lam1: float,
         last = newton(lambda z: problem.energy(z, q),
                       lambda z: problem.residual_and_tangent(z, q),
                       solver, x, force_scale=force_scale, **opts)
+        count_newton(work, last)
     return PathResult(x, lam, steps, last, timings)
