@@ -40,12 +40,13 @@ def _levi_civita():
     return e
 
 
-_LEVI_CIVITA = _levi_civita()
+#: The permutation symbol eps_ijk [3, 3, 3] (numpy; shared with fem.kernels' h-term contraction).
+LEVI_CIVITA = _levi_civita()
 
 
 def det3_hessian(F):
     """d^2 det F / dF_iJ dF_kL = eps_ikm eps_JLN F_mN of [..., 3, 3] -> [..., 3, 3, 3, 3]."""
-    e = jnp.asarray(_LEVI_CIVITA)
+    e = jnp.asarray(LEVI_CIVITA)
     return jnp.einsum("ikm,JLN,...mN->...iJkL", e, e, F)
 
 

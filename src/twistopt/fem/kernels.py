@@ -28,7 +28,7 @@ import jax.numpy as jnp
 from .groups import ElementGroup
 from .hex8 import element_geometry
 from .kinematics import cofactor3, det3, det3_hessian
-from twistopt.tensor import _LEVI_CIVITA, TangentTerms
+from twistopt.tensor import LEVI_CIVITA, TangentTerms
 
 _EYE = jnp.eye(3)
 
@@ -126,7 +126,7 @@ def _contract_terms(dNdX, dV, F, t: TangentTerms):
                                          - p[:, q, :, None, (m + 2) % 3] * p[:, q, None, :, (m + 1) % 3])
                  for q in range(nq)) for m in range(3)]
     K, nn, cross = jax.lax.optimization_barrier((K, nn, cross))
-    eps = jnp.asarray(_LEVI_CIVITA)
+    eps = jnp.asarray(LEVI_CIVITA)
     B = nn[:, :, None, :, None] * _EYE[None, None, :, None, :] + sum(
         cross[m][:, :, None, :, None] * eps[None, None, :, None, :, m] for m in range(3))
     return K + B.reshape(ne, 24, 24)
