@@ -256,7 +256,8 @@ class RampResult(NamedTuple):
     newton_iterations: int     # of the recorded (converged) steps, as in history
     timings: dict
     snaps: list                # detected snaps: dict(T_before, T_after, twist_before, twist_after)
-    work: dict = {}            # all Newton solves, failed ones included (stepping.count_newton)
+    work: dict = {}            # all Newton solves (stepping.count_newton): failed ones, and converged ones
+                               # not recorded (leave_saddle's other side of a saddle), included
 
 
 def _force_scale(model: Full3D) -> float:
