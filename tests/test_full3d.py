@@ -44,6 +44,8 @@ def test_ramp_twists_and_section_is_in_equilibrium(paper_square):
     w = res.work
     assert w["attempts"] >= len(res.history) - 1 and w["iterations"] >= res.newton_iterations > 0
     assert w["iterations"] - w["failed_iterations"] == res.newton_iterations
+    # and the timings cover every solve of the ramp, within its wall time
+    assert 0 < sum(res.timings.values()) <= res.runtime_s and res.timings["factor"] > 0
 
 
 def test_mirror_image_twists_the_other_way(paper_square):

@@ -129,9 +129,10 @@ def test_load_path_work_record_counts_failed_attempts():
     E, g, rt = make(lambda x, lam: jnp.cosh(x) - lam * B * x)
     prob = equilibrium_problem(lambda x, q: E(x, q), lambda x, q: g(x, q),
                                lambda x, q: rt(x, q), lambda lam: jnp.float64(lam))
-    work = {}
+    work, timings = {}, {"factor": 1.0}
     out = load_path(prob, analyse(INDPTR, INDICES), np.zeros(N), 0.0, 5.0, step=5.0, min_step=1e-3,
-                    newton_options=dict(max_iter=4, rtol=1e-10), work=work)
+                    newton_options=dict(max_iter=4, rtol=1e-10), work=work, timings=timings)
+    assert out.timings is timings and timings["factor"] > 1.0      # added to in place
     converged = sum(s.iterations for s in out.steps)
     assert work["failed_attempts"] >= 1 and work["failed_iterations"] == 4 * work["failed_attempts"]
     assert work["iterations"] == converged + work["failed_iterations"]

@@ -296,6 +296,7 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
     t0 = time.perf_counter()
     state = dict(twist=0.0, seed=leave_saddles)
     work = {k: 0 for k in WORK_KEYS} if work is None else work
+    timings: dict = {}             # seconds of every Newton solve of this ramp (snaps, restarts included)
 
     def load(T):
         return model.mats(model.materials(T))
@@ -359,7 +360,8 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
                                              max_step=max_step, force_scale=_force_scale(model), rtol=rtol,
                                              max_newton=max_newton, snap_step=snap_step,
                                              snap_iterations=snap_iterations, callback=callback,
-                                             on_snap=lambda sn: state.update(snapping=True), work=work)
+                                             on_snap=lambda sn: state.update(snapping=True), work=work,
+                                             timings=timings)
                 break
             except _Unstable as un:
                 # the path crossed a bifurcation: leave the saddle along its softest mode to the
@@ -371,9 +373,9 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
                 left.append(un.T if res is not None else None)
                 T_a, x_a = un.T, (un.x if res is None else np.array(res.x))
                 callback(T_a, x_a, un.res if res is None else res)
-        x, timings = ramp_res.x, ramp_res.timings
+        x = ramp_res.x
     except _Stop:
-        x, timings, msg = state["stop_x"], {}, "stopped: requested end point reached"
+        x, msg = state["stop_x"], "stopped: requested end point reached"
     except SolveFailure as fail:      # keep the path walked (the same records as a finished ramp's)
         fail.path = history
         raise

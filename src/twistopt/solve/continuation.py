@@ -43,21 +43,22 @@ def ramp(problem: EquilibriumProblem, solver, x0, lam0: float, lam1: float, *, s
          max_newton: int = 30, snap_step: float = 0.25, snap_iterations: int = 300,
          callback: Optional[Callable] = None, on_snap: Optional[Callable] = None,
          newton_options: Optional[dict] = None, retry_unpredicted: bool = False,
-         work: Optional[dict] = None) -> RampResult:
+         work: Optional[dict] = None, timings: Optional[dict] = None) -> RampResult:
     """Follow equilibria from (x0, lam0) to lam1, snapping past limit points.
 
     callback(lam, x, newton_result) after every converged state (snaps included);
     on_snap(Snap) after each snap, before its callback.
     newton_options: extra options of the stepping's Newton (default indefinite = "positive":
     pure minimisation); a snap always minimises (indefinite = "positive").
-    retry_unpredicted, work: `stepping.load_path`'s options (work also counts the snaps' Newton).
+    retry_unpredicted, work, timings: `stepping.load_path`'s options (work and timings also
+    count the snaps' Newton, and keep the work of paths that ended in a snap).
     """
     if not (snap_step > 0 and math.isfinite(snap_step)):
         raise ValueError(f"snap_step must be finite and > 0, got {snap_step}")
     sign = 1.0 if lam1 >= lam0 else -1.0
     last = dict(lam=float(lam0), x=np.array(x0, dtype=np.float64))
     snaps: list = []
-    timings: dict = {}
+    timings = {} if timings is None else timings
     opts = {"indefinite": "positive", **(newton_options or {}), "rtol": rtol, "max_iter": max_newton}
 
     def record(lam, x, res):
@@ -69,9 +70,8 @@ def ramp(problem: EquilibriumProblem, solver, x0, lam0: float, lam1: float, *, s
         try:
             path = load_path(problem, solver, last["x"], last["lam"], lam1, step=step, min_step=min_step,
                              max_step=max_step, force_scale=force_scale, callback=record,
-                             newton_options=opts, retry_unpredicted=retry_unpredicted, work=work)
-            for k, v in path.timings.items():
-                timings[k] = timings.get(k, 0.0) + v
+                             newton_options=opts, retry_unpredicted=retry_unpredicted, work=work,
+                             timings=timings)
             last.update(lam=float(path.load), x=np.array(path.x))
         except SolveFailure as fail:
             # Snap: minimise the energy a little further on.  If the minimisation does not
@@ -85,6 +85,8 @@ def ramp(problem: EquilibriumProblem, solver, x0, lam0: float, lam1: float, *, s
                              solver, last["x"], rtol=rtol, force_scale=force_scale, max_iter=snap_iterations,
                              indefinite="positive")
                 count_newton(work, res)
+                for k, v in res.timings.items():
+                    timings[k] = timings.get(k, 0.0) + v
                 attempts.append(f"energy minimisation at load {lam_new:.6g}: {res.message}")
                 if res.converged:
                     break

@@ -123,7 +123,8 @@ def load_path(problem: EquilibriumProblem, solver, x0, lam0: float, lam1: float,
               grow: float = 1.5, cut: float = 0.5, easy_iterations: int = 4,
               predictor: str = "quadratic", force_scale: Optional[float] = None,
               callback: Optional[Callable] = None, newton_options: Optional[dict] = None,
-              retry_unpredicted: bool = False, work: Optional[dict] = None) -> PathResult:
+              retry_unpredicted: bool = False, work: Optional[dict] = None,
+              timings: Optional[dict] = None) -> PathResult:
     """Follow equilibria from (x0, lam0) to lam1; x0 must be in equilibrium at lam0.
 
     step, min_step, max_step: load increments (same units as lam, > 0).
@@ -134,6 +135,7 @@ def load_path(problem: EquilibriumProblem, solver, x0, lam0: float, lam1: float,
         cutting the step (module docstring).
     work: optional dict the Newton work is added to as it is done (`count_newton`), failed
         attempts included -- so that it survives a SolveFailure or a callback's exception.
+    timings: optional dict the seconds are added to in the same way (the result's .timings is it).
     """
     if predictor not in PREDICTORS:
         raise ValueError(f"predictor must be one of {PREDICTORS}, got {predictor!r}")
@@ -154,7 +156,7 @@ def load_path(problem: EquilibriumProblem, solver, x0, lam0: float, lam1: float,
     factor = None
     pred_error = None                # (dlam, x_converged - x_linear) of the last step
     older_error = None               # the same, one step earlier
-    timings: dict = {}
+    timings = {} if timings is None else timings
     steps: list = []
     last = None
     dlam = min(step, max_step)
