@@ -34,7 +34,7 @@ from twistopt.mesh.export import cell_deformation_gradient
 from twistopt.mesh.quality import check_edge_ratio
 from twistopt.models import observables as obs
 from twistopt.solve import SolveFailure, analyse, continuation, equilibrium_problem
-from twistopt.solve.stepping import WORK_KEYS, count_newton
+from twistopt.solve.stepping import count_newton, work_record
 from twistopt.swelling import reference_stretch
 from twistopt.tensor import det3
 
@@ -295,7 +295,7 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
     snaps: list = []
     t0 = time.perf_counter()
     state = dict(twist=0.0, seed=leave_saddles)
-    work = {k: 0 for k in WORK_KEYS} if work is None else work
+    work = work_record() if work is None else work
     timings: dict = {}             # seconds of every Newton solve of this ramp (snaps, restarts included)
 
     def load(T):
@@ -449,7 +449,7 @@ def simulate(spec: ActuatorSpec, T_start: float, T_end: float, *, block_at: Opti
         if stop is not None:
             raise ValueError("simulate: stop_when and block_at exclude each other")
         stop = lambda o: abs(o["twist"]) >= block_at  # noqa: E731
-    work = {k: 0 for k in WORK_KEYS}
+    work = work_record()
     first = run_ramp(model, T_start, T_end, progress=progress, on_step=on_step, stop_when=stop, work=work,
                      **ramp_options)
     history, snaps, its = list(first.history), list(first.snaps), first.newton_iterations

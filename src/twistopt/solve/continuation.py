@@ -17,7 +17,7 @@ from typing import Callable, NamedTuple, Optional
 import numpy as np
 
 from .newton import newton
-from .stepping import EquilibriumProblem, SolveFailure, count_newton, load_path
+from .stepping import EquilibriumProblem, SolveFailure, add_timings, count_newton, load_path
 
 
 #: Fractions of snap_step tried in turn by a snap (the first minimisation that converges wins).
@@ -85,8 +85,7 @@ def ramp(problem: EquilibriumProblem, solver, x0, lam0: float, lam1: float, *, s
                              solver, last["x"], rtol=rtol, force_scale=force_scale, max_iter=snap_iterations,
                              indefinite="positive")
                 count_newton(work, res)
-                for k, v in res.timings.items():
-                    timings[k] = timings.get(k, 0.0) + v
+                add_timings(timings, res.timings)
                 attempts.append(f"energy minimisation at load {lam_new:.6g}: {res.message}")
                 if res.converged:
                     break

@@ -94,13 +94,19 @@ class PathResult(NamedTuple):
     timings: dict
 
 
-def _add(t, more):
+def add_timings(t: dict, more: dict) -> None:
+    """Add the seconds of `more` to the timings dict t, key by key (in place)."""
     for k, v in more.items():
         t[k] = t.get(k, 0.0) + v
 
 
 #: Keys of a Newton work record (`count_newton`).
 WORK_KEYS = ("attempts", "failed_attempts", "iterations", "failed_iterations")
+
+
+def work_record() -> dict:
+    """An empty Newton work record (every key of WORK_KEYS at 0)."""
+    return dict.fromkeys(WORK_KEYS, 0)
 
 
 def count_newton(work: Optional[dict], res: NewtonResult) -> None:
@@ -202,7 +208,7 @@ def load_path(problem: EquilibriumProblem, solver, x0, lam0: float, lam1: float,
                          lambda z: problem.residual_and_tangent(z, q_new),
                          solver, xs, residual=lambda z: problem.residual(z, q_new),
                          force_scale=scale or None, **opts)
-            _add(timings, res.timings)
+            add_timings(timings, res.timings)
             count_newton(work, res)
             tried.append(f"{name} predictor at lam={lam_new:.6g}: {res.message}")
             hist.append(res.residual_history)
