@@ -1,13 +1,20 @@
 """The 3-D mesh ladder before the limit point only: 290 -> T_end (default 306 K) on refinement levels.
 
-    python benchmarks/pre_transition_ladder.py [--levels 1 2 3] [--T-end 306] [--out DIR]
+    python benchmarks/pre_transition_ladder.py [--levels 1 2 3] [--T-end 306] [--at 300]
+        [--grading G | --grading-per-level K] [--nz NZ] [--out DIR] [--md FILE]
 
 The paper's square (a = 200 um, b = c = a/2, L = 1 mm, pH 2, truncated mixing, mu_e/NkT = 1), the
 solver settings of `twistopt simulate`.  Up to ~306 K the path is smooth (NUMERICS.md 1: the limit
 point is near 307.4 K), so the twist there is a mesh-convergence observable that the snaps past it
-do not scramble; `error_vs_time.py` runs the whole 290 -> 320 K ramp.  Writes DIR/LEVEL.json
-(history, DOFs, wall time incl. compilation) and prints the Richardson table of twist at 300 K and
-at T_end.
+do not scramble; `error_vs_time.py` runs the whole 290 -> 320 K ramp.
+
+Mesh families: uniform (default); --grading G: `mesh.grading` = G on every level (largest/smallest
+section element, smallest at the strip corners and bonded faces); --grading-per-level K: grading
+K l on level l, so the corner elements shrink faster than h.  --nz NZ fixes the axial layer count
+(a section-only ladder: before the transition the axial layers barely change the twist).
+Writes DIR/<setting>.json per level (history, DOFs, wall time incl. compilation) and prints the
+Richardson table (observed rate from the three finest levels) of the twist at each --at
+temperature and at T_end.
 """
 from __future__ import annotations
 
@@ -25,7 +32,11 @@ import twistopt  # noqa: F401  (float64)
 from twistopt.convergence import richardson
 
 
-def run(level, T_end):
+def grading_of(level, grading, per_level):
+    return per_level * level if per_level else grading
+
+
+def run(level, T_end, grading=1.0, nz=None):
     from error_vs_time import _spec        # the same pinned problem (mu_e/NkT = 1) as the whole-ramp ladder
     from twistopt.config import Solver
     from twistopt.mesh.actuator import mesh_resolution
@@ -33,58 +44,82 @@ def run(level, T_end):
 
     spec = _spec(quick=False)
     s = Solver()
+    res = mesh_resolution(level, interface_ratio=grading)
+    if nz is not None:
+        res = res._replace(nz=nz)
     t0 = time.perf_counter()
-    model = build_full3d(spec, resolution=mesh_resolution(level))
+    model = build_full3d(spec, resolution=res)
     r = run_ramp(model, 290.0, T_end, step=s.step_K, max_step=s.max_step_K, min_step=s.min_step_K, rtol=s.rtol,
                  max_newton=s.max_newton)
     T = [h["T"] for h in r.history]
     tw = [h["twist"] for h in r.history]
     sm = [h["strip_moment"] for h in r.history]
-    return dict(level=level, dofs=model.dofs, elements=model.elements, seconds=time.perf_counter() - t0,
-                newton=r.newton_iterations, snaps=len(r.snaps), T=T, twist=tw, strip_moment=sm,
-                load_average=os.getloadavg()[0])
+    return dict(level=level, grading=grading, nz=res.nz, dofs=model.dofs, elements=model.elements,
+                seconds=time.perf_counter() - t0, newton=r.newton_iterations, snaps=len(r.snaps), T=T, twist=tw,
+                strip_moment=sm, load_average=os.getloadavg()[0])
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--levels", type=int, nargs="+", default=[1, 2, 3])
     ap.add_argument("--T-end", type=float, default=306.0)
+    ap.add_argument("--at", type=float, nargs="+", default=[300.0], help="temperatures read off the path [K]")
+    g = ap.add_mutually_exclusive_group()
+    g.add_argument("--grading", type=float, default=1.0, help="mesh.grading on every level (1: uniform)")
+    g.add_argument("--grading-per-level", type=float, default=None, help="grading K l on level l")
+    ap.add_argument("--nz", type=int, default=None, help="axial layers on every level (default: 10 l)")
     ap.add_argument("--out", default="benchmarks/out/pre_transition")
     ap.add_argument("--md", default=None, help="also write the tables as markdown to this file")
     a = ap.parse_args(argv)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
+    family = (f"grading {a.grading_per_level:g} l" if a.grading_per_level else
+              "uniform" if a.grading == 1.0 else f"grading {a.grading:g}") + \
+        (f", nz = {a.nz}" if a.nz is not None else ", nz = 10 l")
     rows, md = [], []
     for lv in a.levels:
-        f = out / f"{lv}.json"
+        gr = grading_of(lv, a.grading, a.grading_per_level)
+        f = out / f"l{lv}_g{gr:g}_nz{a.nz if a.nz is not None else 10 * lv}_T{a.T_end:g}.json"
         if f.exists():
             rows.append(json.loads(f.read_text()))
         else:
-            rows.append(run(lv, a.T_end))
-            f.write_text(json.dumps(rows[-1]))
+            rows.append(run(lv, a.T_end, gr, a.nz))
+            tmp = f.with_suffix(".tmp")
+            tmp.write_text(json.dumps(rows[-1]))
+            tmp.replace(f)
         r = rows[-1]
-        print(f"level {lv}: {r['dofs']} DOFs, {r['seconds']:.1f} s, {r['newton']} Newton, {r['snaps']} snaps, "
-              f"twist(300 K) = {np.interp(300.0, r['T'], r['twist']):.6e}, twist({a.T_end:g} K) = {r['twist'][-1]:.6e}",
+        at = ", ".join(f"twist({t:g} K) = {np.interp(t, r['T'], r['twist']):.6e}" for t in a.at)
+        print(f"level {lv} (grading {gr:g}, nz {r['nz']}): {r['dofs']} DOFs, {r['seconds']:.1f} s, "
+              f"{r['newton']} Newton, {r['snaps']} snaps, {at}, twist({a.T_end:g} K) = {r['twist'][-1]:.6e}",
               flush=True)
+    cols = [f"twist {t:g} K [rad]" for t in a.at] + [f"twist {a.T_end:g} K [rad]", f"strip moment {a.T_end:g} K [N m]"]
     md += [f"Mesh ladder before the limit point (`benchmarks/pre_transition_ladder.py --levels "
-           f"{' '.join(str(r['level']) for r in rows)} --T-end {a.T_end:g}`): the paper's square, mu_e/NkT = 1, "
-           f"290 -> {a.T_end:g} K, solver settings of `twistopt simulate`; wall time includes compilation; "
-           f"1-min load average at the end of each run in the last column.", "",
-           f"| level | DOFs | elements | time [s] | Newton | twist 300 K [rad] | twist {a.T_end:g} K [rad] | "
-           f"strip moment {a.T_end:g} K [N m] | load |", "|---|---|---|---|---|---|---|---|---|"]
+           f"{' '.join(str(r['level']) for r in rows)} --T-end {a.T_end:g}"
+           f"{' --at ' + ' '.join(f'{t:g}' for t in a.at)}"
+           f"{f' --grading-per-level {a.grading_per_level:g}' if a.grading_per_level else ''}"
+           f"{f' --grading {a.grading:g}' if a.grading != 1.0 else ''}{f' --nz {a.nz}' if a.nz else ''}`; "
+           f"mesh family: {family}): the paper's square, mu_e/NkT = 1, 290 -> {a.T_end:g} K, solver settings of "
+           f"`twistopt simulate`; wall time includes compilation; 1-min load average at the end of each run in the "
+           f"last column.", "",
+           "| level | grading | nz | DOFs | elements | time [s] | Newton | " + " | ".join(cols) + " | load |",
+           "|" + "---|" * (8 + len(cols))]
     for r in rows:
-        md.append(f"| {r['level']} | {r['dofs']} | {r['elements']} | {r['seconds']:.1f} | {r['newton']} | "
-                  f"{np.interp(300.0, r['T'], r['twist']):.6e} | {r['twist'][-1]:.6e} | {r['strip_moment'][-1]:.4e} | "
-                  f"{r['load_average']:.1f} |")
+        vals = [f"{np.interp(t, r['T'], r['twist']):.6e}" for t in a.at] + [f"{r['twist'][-1]:.6e}",
+                                                                          f"{r['strip_moment'][-1]:.4e}"]
+        md.append(f"| {r['level']} | {r['grading']:g} | {r['nz']} | {r['dofs']} | {r['elements']} | "
+                  f"{r['seconds']:.1f} | {r['newton']} | " + " | ".join(vals) + f" | {r['load_average']:.1f} |")
     md.append("")
     if len(rows) >= 3:
-        h = [1.0 / r["level"] for r in rows]
-        for name, q in (("twist at 300 K", [np.interp(300.0, r["T"], r["twist"]) for r in rows]),
-                        (f"twist at {a.T_end:g} K", [r["twist"][-1] for r in rows]),
-                        (f"strip moment at {a.T_end:g} K", [r["strip_moment"][-1] for r in rows])):
-            R = richardson(q, h)
+        fine = rows[-3:]
+        h = [1.0 / r["level"] for r in fine]
+        series = [(f"twist at {t:g} K", [np.interp(t, r["T"], r["twist"]) for r in rows]) for t in a.at]
+        series += [(f"twist at {a.T_end:g} K", [r["twist"][-1] for r in rows]),
+                   (f"strip moment at {a.T_end:g} K", [r["strip_moment"][-1] for r in rows])]
+        for name, q in series:
+            R = richardson(q[-3:], h)
             errs = ", ".join(f"l{r['level']} {abs(v - R['value']) / abs(R['value']):.1%}" for r, v in zip(rows, q))
-            line = (f"{name}: extrapolated {R['value']:.6e} +- {R['error_bar']:.1e}, rate {R['rate']:.2f}"
+            line = (f"{name}: extrapolated from levels {', '.join(str(r['level']) for r in fine)} "
+                    f"{R['value']:.6e} +- {R['error_bar']:.1e}, rate {R['rate']:.2f}"
                     f"{' (ASSUMED)' if R['rate_assumed'] else ' (observed)'}; errors {errs}")
             print(line)
             md.append(f"- {line}")

@@ -53,6 +53,7 @@ def test_resolved_config_round_trips_through_dict():
     ("geometry.colour=1", ["unknown key", "geometry.colour"]),
     ("wibble.x=1", ["unknown section", "wibble"]),
     ("geometry.offset_um=150", ["geometry.offset_um", "150", "<="]),
+    ("mesh.grading=0.5", ["mesh.grading", "0.5", ">= 1"]),
 ])
 def test_bad_values_are_rejected_with_key_value_and_range(override, words):
     with pytest.raises(ConfigError) as err:

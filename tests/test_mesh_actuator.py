@@ -322,3 +322,42 @@ def test_axial_refinement_reaches_the_3d_mesh_from_the_config():
     nz = [actuator_topology(spec_from_config(load_config(None, ["mesh.refinement=1", f"mesh.axial_refinement={k}"]))).nz
           for k in (1, 2)]
     assert nz[1] == 2 * nz[0]
+
+
+def test_grading_reaches_the_3d_mesh_and_the_reduced_section_from_the_config():
+    from twistopt.config import load_config
+    from twistopt.models.full3d import actuator_topology, section_topology, spec_from_config
+
+    for offset in ("0", "20"):
+        spec = spec_from_config(load_config(None, ["mesh.refinement=2", "mesh.grading=3",
+                                                   f"geometry.offset_um={offset}"]))
+        top, sec = actuator_topology(spec), section_topology(spec)
+        assert top.resolution.interface_ratio == sec.resolution.interface_ratio == 3.0
+        assert top.section == sec                          # L/a = 5: the same counts, nz included
+        assert sec.has_offset == (offset != "0")
+
+
+@pytest.mark.parametrize("has_offset", [False, True])
+def test_face_grading_is_finest_at_every_strip_corner(has_offset):
+    """Along face 0 (V_0 -> P_0 -> S_0 [-> V_1]) the element edges shrink towards each strip
+    corner by the interface ratio: P_0 and S_0 always, V_0 too when strip n-1 ends there (no gap);
+    a gap is finest at S_0 and coarse at the plain gel corner V_1."""
+    r, off = 3.0, (0.1 * A if has_offset else 0.0)
+    res = MeshResolution(4, 4, 4 if has_offset else 2, 2, 4, interface_ratio=r)
+    sec = build_section_topology(4, res, has_offset=has_offset)
+    xy = np.asarray(section_coordinates(sec, design(aspect=1.0, fraction=0.5, offset=off)))
+    m_face = 4 + 4 + (4 if has_offset else 0)
+    face = xy[np.r_[sec.core_loop, sec.core_loop[:1]][:m_face + 1]]
+    h = np.linalg.norm(np.diff(face, axis=0), axis=1)
+    free, strip, gap = h[:4], h[4:8], h[8:]
+    np.testing.assert_allclose(strip.max() / strip.min(), r, rtol=1e-12)
+    np.testing.assert_allclose(strip[[0, -1]], strip.min(), rtol=1e-12)      # P_0 and S_0
+    assert free[-1] == pytest.approx(free.min(), rel=1e-12)                  # at P_0
+    np.testing.assert_allclose(free.max() / free.min(), r, rtol=1e-12)
+    if has_offset:
+        assert free[0] == pytest.approx(free.max(), rel=1e-12)              # V_0: a plain gel corner
+        assert gap[0] == pytest.approx(gap.min(), rel=1e-12) and gap[-1] == pytest.approx(gap.max(), rel=1e-12)
+        np.testing.assert_allclose(gap.max() / gap.min(), r, rtol=1e-12)
+    else:
+        assert free[0] == pytest.approx(free.min(), rel=1e-12)              # V_0 = S_3: strip 3's corner
+    np.testing.assert_allclose(h.sum(), A, rtol=1e-12)                      # the whole face, once

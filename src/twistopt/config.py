@@ -94,6 +94,11 @@ class Mesh:
     # A trilinear layer turned by d_phi = tau h cuts the chord of the helix (radius x cos(d_phi/2)):
     # a strongly twisted rod needs thinner layers than its cross-section's element size.
     axial_refinement: int = _spec(1, lo=1, hi=16, doc="extra factor on the 3-D axial layer count")
+    # The strip corners are singular lines of the bonded composite; before the transition the twist
+    # converges in the cross-section's element size only (axial layers barely matter), and grading
+    # towards the corners cuts its error at every level (docs/measurements.md, graded meshes).
+    grading: float = _spec(1.0, lo=1.0, hi=20.0, doc="largest / smallest element along each section "
+                                                      "segment, smallest at the strip corners and the bonded faces")
 
 
 @dataclass(frozen=True)

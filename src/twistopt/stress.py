@@ -257,8 +257,7 @@ def _full3d_model(spec, resolution, cache, linear):
 
     res = MeshResolution(*resolution) if resolution is not None else None
     topo = actuator_topology(spec, res)
-    key = ("full3d", spec.polygon, spec.chirality, tuple(res) if res is not None else spec.refinement,
-           bool(topo.has_offset), bool(topo.has_free_face), spec.mixing, linear)
+    key = ("full3d", topo.key, spec.mixing, linear)       # topo.key: n, counts (nz from L/a), grading, flags
     base = cache.get(key, lambda: build_full3d(spec, linear=linear, resolution=res))
     # same topology and compiled system; new dynamic values (design, pH, moduli)
     lam0 = float(reference_stretch(spec.T_reference, spec.ph, spec.params, spec.mixing))
@@ -314,24 +313,16 @@ def _run_full3d(cfg, case, cache, checks):
 
 
 def _run_reduced(cfg, case, cache, checks):
-    from twistopt.mesh.actuator import build_section_topology, mesh_resolution
     from twistopt.models import reduced
-    from twistopt.models.full3d import spec_from_config
+    from twistopt.models.full3d import section_topology, spec_from_config
 
     spec = spec_from_config(cfg)
     design = spec.design
-    has_offset = spec.offset > 0.0
-    has_free_face = spec.offset + spec.strip_fraction * spec.edge < spec.edge * (1 - 1e-12)
     settings = reduced.settings_from_spec(spec)
-    key = ("reduced", spec.polygon, spec.refinement, has_offset, has_free_face, spec.chirality, settings,
-           cfg.solver.linear)
-
-    def build():
-        topo = build_section_topology(spec.polygon, mesh_resolution(spec.refinement, has_offset=has_offset),
-                                      chirality=spec.chirality, has_offset=has_offset, has_free_face=has_free_face)
-        return reduced.make_reduced_model(topo, settings, backend=cfg.solver.linear, sample_design=design)
-
-    am = cache.get(key, build)
+    topo = section_topology(spec)
+    key = ("reduced", topo.key, settings, cfg.solver.linear)
+    am = cache.get(key, lambda: reduced.make_reduced_model(topo, settings, backend=cfg.solver.linear,
+                                                           sample_design=design))
     material = reduced.MaterialVector(spec.elastomer_shear_ratio, spec.params.Nv, spec.params.f, spec.params.pKa)
     s = cfg.solver
     res = reduced.solve_ramp(am, design, material, spec.ph, np.asarray(case.temperatures), step=s.step_K,

@@ -369,11 +369,13 @@ def build_section_topology(n: int, resolution: int | MeshResolution = 1, *, chir
 
     # Face k: V_k -> P_k -> S_k -> V_{k+1}; u = index-based parameter (0..m_face).
     seg_t = []
+    # Fine at every strip corner on the face: P_k, S_k, and (without a gap) V_k, where strip k-1
+    # ends flush with this face; a gap's far end V_{k+1} is a plain convex gel corner.
     if res.m_free:
-        seg_t.append(graded_spacing(res.m_free, r, "end"))      # fine next to the strip
-    seg_t.append(graded_spacing(res.m_strip, r, "both"))        # fine at both strip corners
+        seg_t.append(graded_spacing(res.m_free, r, "end" if res.m_gap else "both"))
+    seg_t.append(graded_spacing(res.m_strip, r, "both"))
     if res.m_gap:
-        seg_t.append(graded_spacing(res.m_gap, 1.0))
+        seg_t.append(graded_spacing(res.m_gap, r, "start"))
     u_parts, u0 = [np.zeros(1)], 0
     for t in seg_t:
         u_parts.append(u0 + t[1:] * (len(t) - 1))

@@ -28,8 +28,8 @@ from twistopt.fem.kernels import group_energy
 from twistopt.materials import elastomer as elast
 from twistopt.materials.gel import (BOLTZMANN, GelParams, GelState, reference_energy,
                                     reference_stress_and_tangent_terms)
-from twistopt.mesh.actuator import (ELASTOMER, GEL, ActuatorTopology, build_topology, make_design,
-                                    mesh_resolution, node_coordinates)
+from twistopt.mesh.actuator import (ELASTOMER, GEL, ActuatorTopology, SectionTopology, build_section_topology,
+                                    build_topology, make_design, mesh_resolution, node_coordinates)
 from twistopt.mesh.export import cell_deformation_gradient
 from twistopt.mesh.quality import check_edge_ratio
 from twistopt.models import observables as obs
@@ -63,6 +63,7 @@ class ActuatorSpec:
     elastomer_bulk_ratio: float
     refinement: int
     axial_refinement: int = 1      # extra factor on the axial layer count (layers a/(2 l k))
+    grading: float = 1.0           # section grading towards the strip corners (MeshResolution.interface_ratio)
     gradient_length: float = 0.0   # gel gradient regularisation [m] (reduced model only)
     gradient_penalty: float = 20.0
 
@@ -90,18 +91,29 @@ def spec_from_config(cfg) -> ActuatorSpec:
         chirality=g.chirality, params=gel_params(cfg), mixing=m.mixing, ph=ld.ph,
         T_reference=ld.T_reference_K, elastomer_shear_ratio=m.elastomer_shear_ratio,
         elastomer_bulk_ratio=m.elastomer_bulk_ratio, refinement=cfg.mesh.refinement,
-        axial_refinement=cfg.mesh.axial_refinement, gradient_length=m.gradient_length_um * 1e-6,
+        axial_refinement=cfg.mesh.axial_refinement, grading=cfg.mesh.grading, gradient_length=m.gradient_length_um * 1e-6,
         gradient_penalty=m.gradient_penalty)
 
 
+def _topology_flags(spec: ActuatorSpec) -> dict:
+    return dict(has_offset=spec.offset > 0.0,
+                has_free_face=spec.offset + spec.strip_fraction * spec.edge < spec.edge * (1 - 1e-12))
+
+
 def actuator_topology(spec: ActuatorSpec, resolution=None) -> ActuatorTopology:
-    has_offset = spec.offset > 0.0
-    has_free_face = spec.offset + spec.strip_fraction * spec.edge < spec.edge * (1 - 1e-12)
+    """The 3-D mesh of `spec` at its refinement, axial refinement and grading (or `resolution`)."""
+    flags = _topology_flags(spec)
     res = resolution if resolution is not None else mesh_resolution(
-        spec.refinement, has_offset=has_offset, length_ratio=spec.length / spec.edge,
-        axial=spec.axial_refinement)
-    return build_topology(spec.polygon, res, chirality=spec.chirality, has_offset=has_offset,
-                          has_free_face=has_free_face)
+        spec.refinement, has_offset=flags["has_offset"], length_ratio=spec.length / spec.edge,
+        axial=spec.axial_refinement, interface_ratio=spec.grading)
+    return build_topology(spec.polygon, res, chirality=spec.chirality, **flags)
+
+
+def section_topology(spec: ActuatorSpec) -> SectionTopology:
+    """The reduced model's cross-section mesh of `spec`: the 3-D mesh's section (same refinement, grading)."""
+    flags = _topology_flags(spec)
+    res = mesh_resolution(spec.refinement, has_offset=flags["has_offset"], interface_ratio=spec.grading)
+    return build_section_topology(spec.polygon, res, chirality=spec.chirality, **flags)
 
 
 @dataclass(frozen=True, eq=False)

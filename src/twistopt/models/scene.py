@@ -37,17 +37,14 @@ def choose_model(cfg) -> ModelChoice:
 def simulate_reduced(spec, T_start: float, T_end: float, *, step: float = 1.0, min_step: float = 1e-2,
                      max_step: float = 2.0, output_step: float = 1.0, linear: str = "auto") -> dict:
     """The reduced model through the ramp; history rows use the 3-D observable names."""
-    from twistopt.mesh.actuator import build_section_topology, mesh_resolution
     from twistopt.models import reduced
+    from twistopt.models.full3d import section_topology
 
     t0 = time.perf_counter()
     if abs(T_start - spec.T_reference) > 1e-12:
         raise ValueError(f"load.T_start_K = {T_start!r} must equal load.T_reference_K = {spec.T_reference!r} "
                          "for the reduced model")
-    has_offset = spec.offset > 0.0
-    has_free_face = spec.offset + spec.strip_fraction * spec.edge < spec.edge * (1 - 1e-12)
-    topo = build_section_topology(spec.polygon, mesh_resolution(spec.refinement, has_offset=has_offset),
-                                  chirality=spec.chirality, has_offset=has_offset, has_free_face=has_free_face)
+    topo = section_topology(spec)
     settings = reduced.settings_from_spec(spec)
     design = spec.design
     am = reduced.make_reduced_model(topo, settings, backend=linear, sample_design=design)
