@@ -88,3 +88,19 @@ def test_bad_patterns_and_values(backend):
     bad[3] = np.nan
     with pytest.raises(LinearSolveError, match="non-finite"):
         s.factor(bad)
+
+
+@pytest.mark.parametrize("dense_max", [1000, 10])
+def test_lowest_eigenpair_dense_and_shift_invert_agree_with_eigh(dense_max):
+    """One negative eigenvalue behind eight soft positive ones nearer zero (the 3-D saddle's
+    spectrum at 308.18 K, sharpened): the shift-invert path must widen its search to find it."""
+    from twistopt.solve.linear import lowest_eigenpair
+    rng = np.random.default_rng(3)
+    n = 120
+    w_ref = np.concatenate([[-4.4e-3], np.linspace(1e-4, 4e-3, 8), np.linspace(0.05, 2.0, n - 9)])
+    Q, _ = np.linalg.qr(rng.standard_normal((n, n)))
+    K = sp.csr_matrix((Q * w_ref) @ Q.T)
+    w, v = lowest_eigenpair(K, dense_max=dense_max)
+    assert w == pytest.approx(-4.4e-3, rel=1e-8)
+    assert abs(abs(v @ Q[:, 0]) - 1.0) < 1e-8
+    np.testing.assert_allclose(K @ v, w * v, atol=1e-10)

@@ -75,8 +75,7 @@ def run(args) -> int:
             return None, B.failure_message(res)
         k = int(np.argmax(np.abs(res.theta)))
         broken = R.symmetry_break(res.T, res.asymmetry)
-        note = "" if broken is None else (f"the state broke the section's {n}-fold symmetry at T = {broken[0]:.6g} K "
-                                          f"(asymmetry {broken[1]:.2g})")
+        note = "" if broken is None else R.symmetry_break_note(n, *broken)
         return (float(res.theta[-1]), float(res.tau[-1]), float(res.strip_moment[-1][0]), float(res.theta[k])), note
 
     def continued(n, am, d):
@@ -100,8 +99,7 @@ def run(args) -> int:
         warm[n] = (np.asarray(x), d)
         st = R.observe(am, x, q)
         asym = R.section_asymmetry(am, st.u, *R.symmetry_frame(am, d))
-        note = "" if asym <= R.ASYMMETRY_WARNING else (f"the state at T = {T:g} K has broken the section's "
-                                                       f"{n}-fold symmetry (asymmetry {asym:.2g})")
+        note = "" if asym <= R.ASYMMETRY_WARNING else R.symmetry_break_note(n, T, asym)
         return (float(R.twist_angle(am, st.tau, d)), float(st.tau), float(st.strip_moment[0]), ""), note
 
     evaluate = heated if cfg.sweep.path == "ramp" else continued

@@ -408,26 +408,15 @@ def leave_saddle(model: Full3D, problem, x, T: float, *, rtol: float, max_iter: 
     does not converge), minimise each with Newton in pure-minimisation mode, and return the
     converged result of lower energy (`NewtonResult`), or None if the lowest eigenvalue is not
     negative or no minimisation converged.  work: Newton work record (`stepping.count_newton`)."""
-    import scipy.sparse.linalg as spla
-    from twistopt.solve.linear import symmetric_matrix
+    from twistopt.solve.linear import lowest_eigenpair, symmetric_matrix
     from twistopt.solve.newton import newton
 
     q = problem.load(float(T))
     _, data = problem.residual_and_tangent(x, q)
     sol = model.solver
-    K = symmetric_matrix(sol.indptr, sol.indices, data).tocsc()
-    if sol.n <= 200:
-        w, v = np.linalg.eigh(K.toarray())
-    else:
-        # eigenvalues nearest zero (shift-invert): soft positive modes can lie nearer than the
-        # negative one (the square at 308.18 K: -4.4e-3 behind 1.2e-4 and 2.1e-4 twice), so widen
-        for k in (6, 24):
-            w, v = spla.eigsh(K, k=min(k, sol.n - 2), sigma=0.0, which="LM")
-            if w.min() < 0:
-                break
-    if w.min() >= 0:
+    w, v = lowest_eigenpair(symmetric_matrix(sol.indptr, sol.indices, data))
+    if w >= 0:
         return None
-    v = v[:, int(np.argmin(w))]
     amp = 1e-3 * model.spec.edge / np.max(np.abs(v))
     energy = lambda z: problem.energy(z, q)                                # noqa: E731
     best = None

@@ -36,7 +36,7 @@ from twistopt.mesh import actuator
 from twistopt.models import reduced_assembly as ra
 from twistopt.models import reduced_section as rs
 from twistopt.solve import continuation, implicit, stepping
-from twistopt.solve.linear import symmetric_matrix
+from twistopt.solve.linear import lowest_eigenpair, symmetric_matrix
 from twistopt.solve.newton import newton
 from twistopt.tensor import det3
 
@@ -336,6 +336,11 @@ def symmetry_break(T, asymmetry):
     return (float(T[broken[0]]), float(asymmetry[broken[0]])) if broken.size else None
 
 
+def symmetry_break_note(n: int, T: float, asymmetry: float) -> str:
+    """The one sentence every report uses for a state that left the section's n-fold symmetry."""
+    return f"the state broke the section's {n}-fold symmetry at T = {T:.6g} K (asymmetry {asymmetry:.2g})"
+
+
 def solve_ramp(am: ActuatorReduced, design, material=MaterialVector(), pH=2.0, temperatures=None,
                *, step: float = 1.0, min_step: float = 1e-2, max_step: float = 2.0,
                on_failure: str = "raise", newton_options: Optional[dict] = None,
@@ -452,8 +457,7 @@ def solve_ramp(am: ActuatorReduced, design, material=MaterialVector(), pH=2.0, t
     asym = np.array([section_asymmetry(am, r.u, rot, X) for r in rows])
     broken = symmetry_break(T[:k], asym)
     if broken:
-        events.append(f"the state broke the section's {am.topology.n}-fold symmetry by T = {broken[0]:.6g} K "
-                      f"(asymmetry {broken[1]:.2g}): another mesh or path may reach a different state")
+        events.append(symmetry_break_note(am.topology.n, *broken) + ": another mesh or path may reach a different state")
     conv = np.zeros(T.size, dtype=bool)
     conv[:k] = True
     if snaps:
@@ -515,20 +519,10 @@ def negative_eigenvalues(am: ActuatorReduced, x, q) -> int:
     return int(np.sum(np.linalg.eigvalsh(K.toarray()) < 0))
 
 
-def _softest_mode(K):
-    """Eigenpair of the smallest eigenvalue of a symmetric sparse K."""
-    if K.shape[0] <= 4000:
-        w, v = np.linalg.eigh(K.toarray())
-        return w[0], v[:, 0]
-    import scipy.sparse.linalg as spla
-    w, v = spla.eigsh(K, k=1, which="SA")
-    return w[0], v[:, 0]
-
-
 def leave_unstable_state(am: ActuatorReduced, x, q, opts):
     """Perturb x along the softest mode (|tau ell| ~ 1e-3) and minimise; (x, its, neg).
     Raises `stepping.SolveFailure` naming the amplitudes tried if no minimisation converges."""
-    w, v = _softest_mode(_tangent_matrix(am, x, q))
+    w, v = lowest_eigenpair(_tangent_matrix(am, x, q), dense_max=4000)
     itau = int(np.searchsorted(am.model.free, am.model.ndof - 2))
     has_tau = itau < am.model.nfree and am.model.free[itau] == am.model.ndof - 2
     sign = float(am.topology.chirality)

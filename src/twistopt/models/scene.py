@@ -66,9 +66,8 @@ def simulate_reduced(spec, T_start: float, T_end: float, *, step: float = 1.0, m
                             negative_eigenvalues=int(res.negative_eigenvalues[i])))
     broken = reduced.symmetry_break(res.T, res.asymmetry)
     warnings = [] if broken is None else [
-        f"the section's state broke its {spec.polygon}-fold symmetry at T = {broken[0]:.6g} K "
-        f"(asymmetry {broken[1]:.2g}): which state past the collapse a ramp reaches depends on "
-        "the mesh here; compare section levels (docs/measurements.md)"]
+        reduced.symmetry_break_note(spec.polygon, *broken) + ": which state past the collapse a ramp reaches "
+        "depends on the mesh here; compare section levels (docs/measurements.md)"]
     return dict(history=history, message=res.message, newton_iterations=int(np.sum(res.newton_iterations)),
                 warnings=warnings,
                 snaps=res.snaps,

@@ -176,6 +176,24 @@ def symmetric_matrix(indptr, indices, data) -> sp.csr_matrix:
     return (U + sp.triu(U, 1).T).tocsr()
 
 
+def lowest_eigenpair(K, dense_max: int = 200) -> tuple[float, np.ndarray]:
+    """(lowest eigenvalue, its unit eigenvector) of a symmetric sparse K: dense up to dense_max
+    rows, else shift-invert about 0.  Soft positive modes can lie nearer 0 than the negative one
+    (the 3-D square at 308.18 K: -4.4e-3 behind 1.2e-4 and 2.1e-4 twice), so the search widens
+    from 6 to 24 eigenvalues nearest 0 before it settles for a non-negative lowest one."""
+    n = K.shape[0]
+    if n <= dense_max:
+        w, v = np.linalg.eigh(K.toarray())
+    else:
+        K = sp.csc_matrix(K)
+        for k in (6, 24):
+            w, v = spla.eigsh(K, k=min(k, n - 2), sigma=0.0, which="LM")
+            if w.min() < 0:
+                break
+    i = int(np.argmin(w))
+    return float(w[i]), v[:, i]
+
+
 class ScipySolver:
     """SuperLU on the full symmetric matrix expanded from the upper triangle."""
     backend = "scipy"

@@ -1,0 +1,90 @@
+"""Run time needed for a twist within 1 % (0.1 %) of the extrapolated value, from mesh ladders.
+
+    python benchmarks/time_to_accuracy.py --family NAME=DIR [--family NAME=DIR ...] --T T
+        [--reference NAME] [--md FILE]
+
+Each DIR holds one mesh family's `pre_transition_ladder.py` runs (its LEVEL json files) that
+ended at T_end = T, so the twist compared is the converged state at T itself, not an
+interpolation between steps.  The reference is the Richardson extrapolation (observed rate) of
+the three finest levels of the family --reference (default: the family with the most DOFs);
+the other families' own extrapolations are printed beside it as the independent check.
+Rows: every single mesh (its run time, its error), and every three consecutive levels of a
+family extrapolated together (the sum of their run times, the error of the extrapolated value).
+Run times are those the ladder recorded (wall time including compilation, one run each).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import twistopt  # noqa: F401  (float64)
+from twistopt.convergence import richardson
+
+
+def load_family(folder: Path, T: float) -> list[dict]:
+    rows = [json.loads(f.read_text()) for f in sorted(folder.glob("l*.json"))]
+    rows = [r for r in rows if abs(r["T"][-1] - T) < 1e-9]
+    if not rows:
+        raise SystemExit(f"--family {folder}: no ladder run ends at T = {T:g} K")
+    return sorted(rows, key=lambda r: r["level"])
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--family", action="append", required=True, help="NAME=DIR of one mesh family's runs")
+    ap.add_argument("--T", type=float, required=True, help="the ladder runs' T_end [K]")
+    ap.add_argument("--reference", default=None, help="family whose three finest levels give the reference")
+    ap.add_argument("--md", default=None)
+    a = ap.parse_args(argv)
+    fams = {}
+    for spec in a.family:
+        name, _, folder = spec.partition("=")
+        fams[name] = load_family(Path(folder), a.T)
+    ref_name = a.reference or max(fams, key=lambda k: fams[k][-1]["dofs"])
+    if len(fams[ref_name]) < 3:
+        raise SystemExit(f"--reference {ref_name}: needs three levels, has {len(fams[ref_name])}")
+
+    def extrapolate(rows):
+        return richardson([r["twist"][-1] for r in rows], [1.0 / r["level"] for r in rows])
+
+    R = extrapolate(fams[ref_name][-3:])
+    ref = R["value"]
+    md = [f"Twist at {a.T:g} K (each run ends there): reference {ref:.6e} rad = Richardson extrapolation of "
+          f"family '{ref_name}', levels {', '.join(str(r['level']) for r in fams[ref_name][-3:])} "
+          f"(rate {R['rate']:.2f}{', ASSUMED' if R['rate_assumed'] else ', observed'}).", ""]
+    md += ["| family | levels | DOFs (finest) | run time [s] | twist [rad] | error vs reference | rate |",
+           "|---|---|---|---|---|---|---|"]
+    entries = []
+    for name, rows in fams.items():
+        for r in rows:
+            entries.append((name, f"{r['level']}", r["dofs"], r["seconds"], r["twist"][-1], None))
+        for i in range(len(rows) - 2):
+            trip = rows[i:i + 3]
+            E = extrapolate(trip)
+            label = "extrapolated " + "/".join(str(r["level"]) for r in trip)
+            if name == ref_name and i == len(rows) - 3:
+                label += " (the reference)"
+            entries.append((name, label, trip[-1]["dofs"],
+                            sum(r["seconds"] for r in trip), E["value"],
+                            f"{E['rate']:.2f}{' assumed' if E['rate_assumed'] else ''}"))
+    entries.sort(key=lambda e: e[3])
+    for name, lv, dofs, sec, val, rate in entries:
+        md.append(f"| {name} | {lv} | {dofs} | {sec:.1f} | {val:.6e} | {abs(val - ref) / abs(ref):.2%} | "
+                  f"{rate or ''} |")
+    md.append("")
+    for tol in (0.01, 0.001):
+        ok = [e for e in entries if abs(e[4] - ref) <= tol * abs(ref) and not e[1].endswith("(the reference)")]
+        single = [e for e in ok if not e[1].startswith("extrapolated")]
+        best = (f"{ok[0][0]} {ok[0][1]} in {ok[0][3]:.1f} s" if ok else "none")
+        best_single = (f"{single[0][0]} level {single[0][1]} in {single[0][3]:.1f} s" if single else "none")
+        md.append(f"- within {tol:.1%} of the reference (the reference itself left out): cheapest {best}; "
+                  f"cheapest single mesh: {best_single}")
+    text = "\n".join(md)
+    print(text)
+    if a.md:
+        Path(a.md).write_text(text + "\n")
+
+
+if __name__ == "__main__":
+    main()
