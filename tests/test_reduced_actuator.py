@@ -115,6 +115,13 @@ def test_ramp_snaps_past_the_collapse_whatever_the_step_floor():
     r = np.asarray(am.model.fns["residual"](jnp.asarray(snap.x), q, am.model.args))
     assert np.linalg.norm(r) < 1e-9
     assert R.negative_eigenvalues(am, snap.x, q) == 0        # a stable state
+    # the work record counts every solve: the recorded steps' iterations, and the failed attempts
+    # that cut the step to the floor before each snap (which newton_iterations leaves out)
+    for res in (snap, crawl):
+        w = res.work
+        assert w["iterations"] - w["failed_iterations"] >= res.newton_iterations.sum() > 0
+        assert w["failed_attempts"] >= len(res.snaps) and w["failed_iterations"] > 0
+    assert crawl.work["attempts"] > snap.work["attempts"]     # the lower floor costs more solves
 
 
 def test_a_saddle_that_cannot_be_left_stops_the_ramp_with_its_reason(monkeypatch):
@@ -164,3 +171,17 @@ def test_symmetry_frame_and_asymmetry_measure(n, offset):
     # a stretch along x alone: d = u(RX) - R u(X) is a pure strain, no rigid motion removes it
     stretch = np.c_[t * X[:, 0] / A0, np.zeros(len(X)), np.zeros(len(X))]
     assert R.section_asymmetry(am, u + stretch, j, X) > 0.1
+
+
+def test_reduced_simulate_writes_the_newton_work(tmp_path):
+    """`twistopt simulate` with the reduced model reports every Newton solve, as the 3-D one does."""
+    import json
+
+    from twistopt.cli import main
+    code = main(["simulate", "--set", "model.kind=reduced", "--set", "load.T_end_K=300",
+                 "--set", "output.plot=false", "--out", str(tmp_path)])
+    assert code == 0
+    saved = json.loads((tmp_path / "result.json").read_text())
+    w = saved["newton_work"]
+    assert saved["model"] == "reduced" and saved["converged"] is True
+    assert w["attempts"] >= 1 and w["iterations"] - w["failed_iterations"] >= saved["newton_iterations"] > 0

@@ -116,6 +116,7 @@ def _run_reduced(cfg, out, choice) -> int:
                        runtime_s=time.perf_counter() - t0, newton_iterations=res["newton_iterations"],
                        converged=True, message=res["message"], snaps=res["snaps"],
                        extra=dict(model_choice=choice.reason, warnings=res["warnings"],
+                                  newton_work=res["newton_work"],
                                   clamped_end_correction_a=res["clamped_end_correction"],
                                   clamped_end_correction_provenance=res["clamped_end_correction_provenance"]))
     return _finish(cfg, out, result, res["history"])

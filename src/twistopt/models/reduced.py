@@ -260,7 +260,9 @@ class ReducedResult(NamedTuple):
     converged [nT] bool; x: last converged dimensionless state; message; steps: number of
     adaptive steps taken; snaps: dict(T_before, T_after, newton_iterations) per snap;
     asymmetry [nT]: `section_asymmetry` of each state (0: the section's n-fold symmetry kept);
-    residual [nT]: ||r|| (dimensionless) at each state (as `reduced_batch.BatchRamp.residual`)."""
+    residual [nT]: ||r|| (dimensionless) at each state (as `reduced_batch.BatchRamp.residual`);
+    work: the Newton work record (`stepping.count_newton`) of every solve the ramp made, failed
+    attempts, snaps and the retried segments included (newton_iterations counts the recorded ones)."""
     T: np.ndarray
     tau: np.ndarray
     lambda_z: np.ndarray
@@ -277,6 +279,7 @@ class ReducedResult(NamedTuple):
     snaps: list = []
     asymmetry: Any = None
     residual: Any = None
+    work: Any = None
 
 
 def _rotation(n: int) -> np.ndarray:
@@ -382,6 +385,7 @@ def solve_ramp(am: ActuatorReduced, design, material=MaterialVector(), pH=2.0, t
     x = np.zeros(am.model.nfree)
     rows, its, negs, msg, events, snaps = [], [], [], "ok", [], []
     count = dict(steps=0, its=0, seed=bifurcation_seed)
+    work = stepping.work_record()     # kept across a failed segment's retry: that work was done
 
     class _Unstable(Exception):       # a converged step is a saddle: leave it now, not at T_b
         def __init__(self, lam, x_):
@@ -395,7 +399,7 @@ def solve_ramp(am: ActuatorReduced, design, material=MaterialVector(), pH=2.0, t
             raise _Unstable(lam, np.array(x_))
 
     def leave(lam, x_):
-        x_, extra_its, neg_ = leave_unstable_state(am, x_, prob.load(float(lam)), opts)
+        x_, extra_its, neg_ = leave_unstable_state(am, x_, prob.load(float(lam)), opts, work=work)
         count["its"] += extra_its
         events.append(f"left an unstable state at T = {lam:.6g} K along its softest mode")
         if neg_:                      # it did not become stable: do not seed again here
@@ -412,7 +416,7 @@ def solve_ramp(am: ActuatorReduced, design, material=MaterialVector(), pH=2.0, t
                                          step=min(step, abs(T_b - T_a)), min_step=min_step, max_step=max_step,
                                          force_scale=1.0, rtol=opts["rtol"], max_newton=budget,
                                          snap_step=SNAP_STEP_K, snap_iterations=SNAP_ITERATIONS,
-                                         callback=counted, newton_options=extra)
+                                         callback=counted, newton_options=extra, work=work)
             except _Unstable as u:
                 x_, T_a = leave(u.lam, u.x), u.lam
 
@@ -470,7 +474,7 @@ def solve_ramp(am: ActuatorReduced, design, material=MaterialVector(), pH=2.0, t
                          np.array([float(r.core_moment) for r in rows]),
                          np.asarray(twist_angle(am, tau, design)), np.array(its), np.array(negs),
                          conv, x, msg, count["steps"], snaps=snaps, asymmetry=asym,
-                         residual=np.array(res_norms))
+                         residual=np.array(res_norms), work=work)
 
 
 def design_path(am: ActuatorReduced, x0, design0, design1, material, T, pH, *, step: float = 0.25,
@@ -519,9 +523,10 @@ def negative_eigenvalues(am: ActuatorReduced, x, q) -> int:
     return int(np.sum(np.linalg.eigvalsh(K.toarray()) < 0))
 
 
-def leave_unstable_state(am: ActuatorReduced, x, q, opts):
+def leave_unstable_state(am: ActuatorReduced, x, q, opts, work: Optional[dict] = None):
     """Perturb x along the softest mode (|tau ell| ~ 1e-3) and minimise; (x, its, neg).
-    Raises `stepping.SolveFailure` naming the amplitudes tried if no minimisation converges."""
+    Raises `stepping.SolveFailure` naming the amplitudes tried if no minimisation converges.
+    work: Newton work record to add every minimisation to (`stepping.count_newton`)."""
     w, v = lowest_eigenpair(_tangent_matrix(am, x, q), dense_max=4000)
     itau = int(np.searchsorted(am.model.free, am.model.ndof - 2))
     has_tau = itau < am.model.nfree and am.model.free[itau] == am.model.ndof - 2
@@ -539,6 +544,7 @@ def leave_unstable_state(am: ActuatorReduced, x, q, opts):
             continue
         res = newton(energy, lambda z: am.model.fns["residual_and_tangent"](z, q, am.model.args),
                      am.model.solver, x_seed, **opts)
+        stepping.count_newton(work, res)
         if res.converged:
             break
         tried.append(f"amplitude {scale * amp:.2e}: {res.message}")

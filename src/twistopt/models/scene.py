@@ -69,7 +69,7 @@ def simulate_reduced(spec, T_start: float, T_end: float, *, step: float = 1.0, m
         reduced.symmetry_break_note(spec.polygon, *broken) + ": which state past the collapse a ramp reaches "
         "depends on the mesh here; compare section levels (docs/measurements.md)"]
     return dict(history=history, message=res.message, newton_iterations=int(np.sum(res.newton_iterations)),
-                warnings=warnings,
+                newton_work=dict(res.work), warnings=warnings,
                 snaps=res.snaps,
                 dofs=int(am.model.nfree), elements=int(topo.ncells), runtime_s=time.perf_counter() - t0,
                 clamped_end_correction=reduced.CLAMPED_END_CORRECTION[spec.polygon],
