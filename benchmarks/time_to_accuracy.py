@@ -2,6 +2,12 @@
 
     python benchmarks/time_to_accuracy.py --family NAME=DIR [--family NAME=DIR ...] --T T
         [--reference NAME] [--md FILE]
+    python benchmarks/time_to_accuracy.py --run OUT [--levels-uniform 1 2 3 4] [--levels-graded 2 3 4]
+        [--grading 3] [--T 300.5] [--md FILE]
+
+--run OUT first runs (or reuses) the two ladders `pre_transition_ladder.py` would, ending at T:
+uniform meshes in OUT/uniform and `mesh.grading` = G in OUT/graded, and takes the graded family as
+the reference.
 
 Each DIR holds one mesh family's `pre_transition_ladder.py` runs (its LEVEL json files) that
 ended at T_end = T, so the twist compared is the converged state at T itself, not an
@@ -32,11 +38,25 @@ def load_family(folder: Path, T: float) -> list[dict]:
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--family", action="append", required=True, help="NAME=DIR of one mesh family's runs")
-    ap.add_argument("--T", type=float, required=True, help="the ladder runs' T_end [K]")
+    ap.add_argument("--family", action="append", default=[], help="NAME=DIR of one mesh family's runs")
+    ap.add_argument("--T", type=float, default=300.5, help="the ladder runs' T_end [K]")
     ap.add_argument("--reference", default=None, help="family whose three finest levels give the reference")
+    ap.add_argument("--run", default=None, metavar="OUT", help="run the uniform and graded ladders into OUT first")
+    ap.add_argument("--levels-uniform", type=int, nargs="+", default=[1, 2, 3, 4])
+    ap.add_argument("--levels-graded", type=int, nargs="+", default=[2, 3, 4])
+    ap.add_argument("--grading", type=float, default=3.0)
     ap.add_argument("--md", default=None)
     a = ap.parse_args(argv)
+    if a.run:
+        import pre_transition_ladder as ladder
+        out = Path(a.run)
+        ladder.main(["--levels", *map(str, a.levels_uniform), "--T-end", f"{a.T:g}", "--out", str(out / "uniform")])
+        ladder.main(["--levels", *map(str, a.levels_graded), "--T-end", f"{a.T:g}", "--grading", f"{a.grading:g}",
+                     "--out", str(out / "graded")])
+        a.family += [f"uniform={out / 'uniform'}", f"graded {a.grading:g}={out / 'graded'}"]
+        a.reference = a.reference or f"graded {a.grading:g}"
+    if not a.family:
+        raise SystemExit("give --family NAME=DIR (one or more) or --run OUT")
     fams = {}
     for spec in a.family:
         name, _, folder = spec.partition("=")
