@@ -97,6 +97,8 @@ class Mesh:
     # The strip corners are singular lines of the bonded composite; before the transition the twist
     # converges in the cross-section's element size only (axial layers barely matter), and grading
     # towards the corners cuts its error at every level (docs/measurements.md, graded meshes).
+    # simulate / study / stress: the 3-D mesh and the reduced section; optimise: its 3-D verification
+    # (the design objective's section is design.section_refinement, uniform).
     grading: float = _spec(1.0, lo=1.0, hi=20.0, doc="largest / smallest element along each section "
                                                       "segment, smallest at the strip corners and the bonded faces")
 
