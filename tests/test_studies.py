@@ -97,6 +97,27 @@ def test_calibration_finds_the_root_of_a_known_curve():
     assert calls == [] and again["elastomer_shear_ratio"] == pytest.approx(res["elastomer_shear_ratio"])
 
 
+def test_calibration_on_a_non_monotone_curve_never_repeats_a_ratio():
+    """The graded level-1 mesh's twist against mu_e/NkT (`twistopt calibrate --set mesh.grading=3`):
+    3.59 rad at 0.9658, 2.58 at 1.240, 5.85 at 0.7089, 3.38 at 0.8142, so the root lies in
+    (0.7089, 0.8142), not next to the start.  A piecewise-linear curve through those points: the
+    search must bracket between neighbours, converge, and evaluate no ratio twice."""
+    xs = [math.log(r) for r in (0.7089, 0.8142, 0.9658, 1.2401)]
+    ts = [5.85, 3.38, 3.59, 2.58]
+
+    def evaluate(cfg, ratio, progress=None):
+        x = math.log(ratio)
+        return dict(shear_ratio=ratio, log_shear_ratio=x, max_twist_rad=float(np.interp(x, xs, ts)),
+                    T_at_max_K=320.0, final_twist_rad=0.0, runtime_s=0.0, dofs=1, elements=1, snaps=[], steps=1)
+
+    res = calibration.calibrate(load_config(), target=4.837, rtol=1e-4, max_evaluations=20, evaluate=evaluate)
+    ratios = [round(e["log_shear_ratio"], 12) for e in res["evaluations"]]
+    assert len(set(ratios)) == len(ratios)
+    assert res["converged"]
+    assert xs[0] < math.log(res["elastomer_shear_ratio"]) < xs[1]
+    assert float(np.interp(math.log(res["elastomer_shear_ratio"]), xs, ts)) == pytest.approx(4.837, rel=1e-4)
+
+
 def test_calibration_out_of_budget_reports_not_converged():
     res = calibration.calibrate(load_config(), target=4.837, rtol=1e-12, max_evaluations=3, evaluate=_fake_twist())
     assert not res["converged"] and len(res["evaluations"]) == 3

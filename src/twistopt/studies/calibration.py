@@ -75,10 +75,14 @@ def calibrate(cfg, *, target: float = PAPER_MAX_TWIST_RAD, x0: Optional[float] =
     pts.append((x0 + (dx if pts[0][1] < 0 else -dx), None))
     pts[-1] = (pts[-1][0], g(pts[-1][0]))
     while abs(evals[-1]["residual_rad"]) > rtol * target and len(evals) < max_evaluations:
-        pos = [p for p in pts if p[1] > 0]
-        neg = [p for p in pts if p[1] < 0]
-        if pos and neg:     # bracketed: regula falsi on the closest pair, kept off the ends
-            (xp, gp), (xq, gq) = min(pos, key=lambda p: p[1]), max(neg, key=lambda p: p[1])
+        # Brackets are neighbours in x with a sign change.  The twist need not be monotone in
+        # mu_e (the branch past the transition changes), so the pair of smallest residuals need
+        # not be neighbours: regula falsi on such a pair kept returning to one point (measured on
+        # the graded mesh: 0.8142 three times).  Take the neighbouring pair nearest the root.
+        ordered = sorted(pts)
+        brackets = [(p, q) for p, q in zip(ordered, ordered[1:]) if p[1] * q[1] < 0]
+        if brackets:        # regula falsi inside the bracket, kept off its ends
+            (xp, gp), (xq, gq) = min(brackets, key=lambda pq: abs(pq[0][1]) + abs(pq[1][1]))
             xn = xp - gp * (xp - xq) / (gp - gq)
             lo, hi = min(xp, xq), max(xp, xq)
             xn = min(max(xn, lo + 0.1 * (hi - lo)), hi - 0.1 * (hi - lo))
