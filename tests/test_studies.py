@@ -118,6 +118,24 @@ def test_calibration_on_a_non_monotone_curve_never_repeats_a_ratio():
     assert float(np.interp(math.log(res["elastomer_shear_ratio"]), xs, ts)) == pytest.approx(4.837, rel=1e-4)
 
 
+def test_calibration_says_when_the_target_lies_in_a_jump():
+    """Measured on the graded level-1 mesh: the max twist jumps from 5.81 to 3.47 rad between
+    mu_e/NkT = 0.7219 and 0.7232.  A step curve with that jump: no convergence, and the result names it."""
+    def evaluate(cfg, ratio, progress=None):
+        twist = 5.81 if ratio < 0.7225 else 3.47
+        return dict(shear_ratio=ratio, log_shear_ratio=math.log(ratio), max_twist_rad=twist - 0.3 * math.log(ratio),
+                    T_at_max_K=320.0, final_twist_rad=0.0, runtime_s=0.0, dofs=1, elements=1, snaps=[], steps=1)
+
+    res = calibration.calibrate(load_config(), target=4.837, rtol=2e-3, max_evaluations=30, evaluate=evaluate)
+    assert not res["converged"]
+    jump = res["jump"]
+    assert jump is not None and jump["ratios"][0] < 0.7225 < jump["ratios"][1]
+    assert jump["twists_rad"][0] > 4.837 > jump["twists_rad"][1] and "change of branch" in jump["message"]
+    # a smooth curve that simply ran out of evaluations is not a jump
+    short = calibration.calibrate(load_config(), target=4.837, rtol=1e-12, max_evaluations=3, evaluate=_fake_twist())
+    assert short["jump"] is None
+
+
 def test_calibration_out_of_budget_reports_not_converged():
     res = calibration.calibrate(load_config(), target=4.837, rtol=1e-12, max_evaluations=3, evaluate=_fake_twist())
     assert not res["converged"] and len(res["evaluations"]) == 3

@@ -40,7 +40,8 @@ def run(args) -> int:
             raise ConfigError(f"--resume: {args.resume!r} is not an evaluations.json of twistopt calibrate")
     res = calibrate(cfg, target=args.target, max_evaluations=args.max_evaluations, rtol=args.rtol,
                     on_evaluation=on_evaluation, previous=previous, progress=progress)
-    res.update(mesh=dict(refinement=cfg.mesh.refinement, dofs=res["evaluations"][-1]["dofs"],
+    res.update(mesh=dict(refinement=cfg.mesh.refinement, grading=cfg.mesh.grading,
+                         dofs=res["evaluations"][-1]["dofs"],
                          elements=res["evaluations"][-1]["elements"],
                          mesh_converged=False,
                          note="linear hexahedra at this refinement; NUMERICS.md 3: the twist converges slowly "
@@ -55,4 +56,6 @@ def run(args) -> int:
     print(f"mu_e/NkT = {res['elastomer_shear_ratio']:.6g} (converged: {res['converged']}), "
           f"d(max twist)/d log ratio = {res['sensitivity_rad_per_log_ratio']:.4g} rad; "
           f"{len(res['evaluations'])} ramps, {res['runtime_s']:.0f} s -> {out / 'calibration.json'}")
+    if res["jump"] is not None:
+        print(f"warning: {res['jump']['message']}")
     return 0

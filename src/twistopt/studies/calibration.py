@@ -100,9 +100,32 @@ def calibrate(cfg, *, target: float = PAPER_MAX_TWIST_RAD, x0: Optional[float] =
     # linear interpolation of the two closest evaluations gives the value if not converged exactly
     x_star = e1["log_shear_ratio"] - e1["residual_rad"] / sens if sens != 0 else e1["log_shear_ratio"]
     converged = abs(best["residual_rad"]) <= rtol * target
+    jump = None if converged else _jump(evals, target)
     return dict(elastomer_shear_ratio=math.exp(x_star) if not converged else best["shear_ratio"],
                 best_evaluated_ratio=best["shear_ratio"], best_evaluated_twist_rad=best["max_twist_rad"],
                 converged=converged, target_max_twist_rad=target, rtol=rtol,
                 sensitivity_rad_per_log_ratio=sens,
                 sensitivity_note="d(max twist)/d log(mu_e/NkT), secant of the two evaluations closest "
-                                 "to the root", evaluations=evals)
+                                 "to the root", jump=jump, evaluations=evals)
+
+
+#: A bracket narrower than this (in log ratio) whose ends differ by more than JUMP_FRACTION of the
+#: target is a jump of the max twist (a change of branch), not a slope the search can follow.
+JUMP_WIDTH = 1e-2
+JUMP_FRACTION = 0.1
+
+
+def _jump(evals, target):
+    """dict(ratios, twists, message) of the tightest sign-changing bracket if it is a jump, else None."""
+    ordered = sorted(evals, key=lambda e: e["log_shear_ratio"])
+    brackets = [(p, q) for p, q in zip(ordered, ordered[1:]) if p["residual_rad"] * q["residual_rad"] < 0]
+    if not brackets:
+        return None
+    p, q = min(brackets, key=lambda pq: pq[1]["log_shear_ratio"] - pq[0]["log_shear_ratio"])
+    if (q["log_shear_ratio"] - p["log_shear_ratio"] > JUMP_WIDTH
+            or abs(q["max_twist_rad"] - p["max_twist_rad"]) < JUMP_FRACTION * target):
+        return None
+    return dict(ratios=[p["shear_ratio"], q["shear_ratio"]], twists_rad=[p["max_twist_rad"], q["max_twist_rad"]],
+                message=f"the max twist jumps from {p['max_twist_rad']:.4g} to {q['max_twist_rad']:.4g} rad between "
+                        f"mu_e/NkT = {p['shear_ratio']:.6g} and {q['shear_ratio']:.6g} (a change of branch): no ratio "
+                        f"matches the target {target:g} rad on this mesh")
