@@ -10,7 +10,8 @@ do not scramble; `error_vs_time.py` runs the whole 290 -> 320 K ramp.
 
 Mesh families: uniform (default); --grading G: `mesh.grading` = G on every level (largest/smallest
 section element, smallest at the strip corners and bonded faces); --grading-per-level K: grading
-K l on level l, so the corner elements shrink faster than h.  --nz NZ fixes the axial layer count
+K l on level l, so the corner elements shrink faster than h (not a family of similar meshes, so its
+Richardson line is no extrapolation; measured: it gave rate 0.5 where fixed grading gave 1.0).  --nz NZ fixes the axial layer count
 (a section-only ladder: before the transition the axial layers barely change the twist).
 Writes DIR/<setting>.json per level (history, DOFs, wall time incl. compilation) and prints the
 Richardson table (observed rate from the three finest levels) of the twist at each --at
