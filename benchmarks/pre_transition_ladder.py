@@ -1,7 +1,8 @@
 """The 3-D mesh ladder before the limit point only: 290 -> T_end (default 306 K) on refinement levels.
 
     python benchmarks/pre_transition_ladder.py [--levels 1 2 3] [--T-end 306] [--at 300]
-        [--grading G | --grading-per-level K] [--nz NZ] [--out DIR] [--md FILE]
+        [--grading G | --grading-per-level K] [--nz NZ]
+        [--out DIR] [--md FILE]
 
 The paper's square (a = 200 um, b = c = a/2, L = 1 mm, pH 2, truncated mixing, mu_e/NkT = 1), the
 solver settings of `twistopt simulate`.  Up to ~306 K the path is smooth (NUMERICS.md 1: the limit

@@ -41,7 +41,8 @@ def suite(quick: bool):
         # against mesh.grading = 3 (full: uniform l = 1..4, graded l = 2..4; quick: l = 1..3 each)
         ("time_to_accuracy", ["benchmarks/time_to_accuracy.py", "--run", "OUT", "--T", "300.5", "--md",
                               "OUT/time_to_accuracy.md",
-                              *(["--levels-uniform", "1", "2", "3", "--levels-graded", "1", "2", "3"] if quick else [])],
+                              *(["--levels-uniform", "1", "2", "3", "--levels-graded", "1", "2", "3"]
+                                if quick else [])],
          "Run time against error before the transition: uniform and graded meshes", "time_to_accuracy.md"),
         ("scaling", ["benchmarks/scaling.py", *q, "--out", "OUT"], "Scaling against DOFs", "scaling.md"),
         ("peer_skfem", ["benchmarks/peer_skfem.py", *q, "--json", "OUT/peer_skfem.json"],

@@ -75,29 +75,31 @@ def main(argv=None):
           f"(rate {R['rate']:.2f}{', ASSUMED' if R['rate_assumed'] else ', observed'}).", ""]
     md += ["| family | levels | DOFs (finest) | run time [s] | twist [rad] | error vs reference | rate |",
            "|---|---|---|---|---|---|---|"]
-    entries = []
+    entries = []             # dict(family, levels, kind: mesh | extrapolated | reference, dofs, seconds, value, rate)
     for name, rows in fams.items():
         for r in rows:
-            entries.append((name, f"{r['level']}", r["dofs"], r["seconds"], r["twist"][-1], None))
+            entries.append(dict(family=name, levels=f"{r['level']}", kind="mesh", dofs=r["dofs"],
+                                seconds=r["seconds"], value=r["twist"][-1], rate=""))
         for i in range(len(rows) - 2):
             trip = rows[i:i + 3]
             E = extrapolate(trip)
-            label = "extrapolated " + "/".join(str(r["level"]) for r in trip)
-            if name == ref_name and i == len(rows) - 3:
-                label += " (the reference)"
-            entries.append((name, label, trip[-1]["dofs"],
-                            sum(r["seconds"] for r in trip), E["value"],
-                            f"{E['rate']:.2f}{' assumed' if E['rate_assumed'] else ''}"))
-    entries.sort(key=lambda e: e[3])
-    for name, lv, dofs, sec, val, rate in entries:
-        md.append(f"| {name} | {lv} | {dofs} | {sec:.1f} | {val:.6e} | {abs(val - ref) / abs(ref):.2%} | "
-                  f"{rate or ''} |")
+            is_ref = name == ref_name and i == len(rows) - 3
+            entries.append(dict(family=name, levels="extrapolated " + "/".join(str(r["level"]) for r in trip)
+                                + (" (the reference)" if is_ref else ""),
+                                kind="reference" if is_ref else "extrapolated", dofs=trip[-1]["dofs"],
+                                seconds=sum(r["seconds"] for r in trip), value=E["value"],
+                                rate=f"{E['rate']:.2f}{' assumed' if E['rate_assumed'] else ''}"))
+    entries.sort(key=lambda e: e["seconds"])
+    for e in entries:
+        md.append(f"| {e['family']} | {e['levels']} | {e['dofs']} | {e['seconds']:.1f} | {e['value']:.6e} | "
+                  f"{abs(e['value'] - ref) / abs(ref):.2%} | {e['rate']} |")
     md.append("")
     for tol in (0.01, 0.001):
-        ok = [e for e in entries if abs(e[4] - ref) <= tol * abs(ref) and not e[1].endswith("(the reference)")]
-        single = [e for e in ok if not e[1].startswith("extrapolated")]
-        best = (f"{ok[0][0]} {ok[0][1]} in {ok[0][3]:.1f} s" if ok else "none")
-        best_single = (f"{single[0][0]} level {single[0][1]} in {single[0][3]:.1f} s" if single else "none")
+        ok = [e for e in entries if abs(e["value"] - ref) <= tol * abs(ref) and e["kind"] != "reference"]
+        single = [e for e in ok if e["kind"] == "mesh"]
+        best = f"{ok[0]['family']} {ok[0]['levels']} in {ok[0]['seconds']:.1f} s" if ok else "none"
+        best_single = (f"{single[0]['family']} level {single[0]['levels']} in {single[0]['seconds']:.1f} s"
+                       if single else "none")
         md.append(f"- within {tol:.1%} of the reference (the reference itself left out): cheapest {best}; "
                   f"cheapest single mesh: {best_single}")
     text = "\n".join(md)

@@ -91,8 +91,8 @@ def spec_from_config(cfg) -> ActuatorSpec:
         chirality=g.chirality, params=gel_params(cfg), mixing=m.mixing, ph=ld.ph,
         T_reference=ld.T_reference_K, elastomer_shear_ratio=m.elastomer_shear_ratio,
         elastomer_bulk_ratio=m.elastomer_bulk_ratio, refinement=cfg.mesh.refinement,
-        axial_refinement=cfg.mesh.axial_refinement, grading=cfg.mesh.grading, gradient_length=m.gradient_length_um * 1e-6,
-        gradient_penalty=m.gradient_penalty)
+        axial_refinement=cfg.mesh.axial_refinement, grading=cfg.mesh.grading,
+        gradient_length=m.gradient_length_um * 1e-6, gradient_penalty=m.gradient_penalty)
 
 
 def _topology_flags(spec: ActuatorSpec) -> dict:

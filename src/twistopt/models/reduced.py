@@ -461,7 +461,8 @@ def solve_ramp(am: ActuatorReduced, design, material=MaterialVector(), pH=2.0, t
     asym = np.array([section_asymmetry(am, r.u, rot, X) for r in rows])
     broken = symmetry_break(T[:k], asym)
     if broken:
-        events.append(symmetry_break_note(am.topology.n, *broken) + ": another mesh or path may reach a different state")
+        events.append(symmetry_break_note(am.topology.n, *broken)
+                      + ": another mesh or path may reach a different state")
     conv = np.zeros(T.size, dtype=bool)
     conv[:k] = True
     if snaps:

@@ -79,8 +79,7 @@ def calibrate(cfg, *, target: float = PAPER_MAX_TWIST_RAD, x0: Optional[float] =
         # mu_e (the branch past the transition changes), so the pair of smallest residuals need
         # not be neighbours: regula falsi on such a pair kept returning to one point (measured on
         # the graded mesh: 0.8142 three times).  Take the neighbouring pair nearest the root.
-        ordered = sorted(pts)
-        brackets = [(p, q) for p, q in zip(ordered, ordered[1:]) if p[1] * q[1] < 0]
+        brackets = _sign_brackets(pts)
         if brackets:        # regula falsi inside the bracket, kept off its ends
             (xp, gp), (xq, gq) = min(brackets, key=lambda pq: abs(pq[0][1]) + abs(pq[1][1]))
             xn = xp - gp * (xp - xq) / (gp - gq)
@@ -115,13 +114,18 @@ JUMP_WIDTH = 1e-2
 JUMP_FRACTION = 0.1
 
 
+def _sign_brackets(points):
+    """Neighbours in x of the points (x, g, ...) whose residuals g change sign: [(p, q), ...]."""
+    ordered = sorted(points, key=lambda p: p[0])
+    return [(p, q) for p, q in zip(ordered, ordered[1:]) if p[1] * q[1] < 0]
+
+
 def _jump(evals, target):
     """dict(ratios, twists, message) of the tightest sign-changing bracket if it is a jump, else None."""
-    ordered = sorted(evals, key=lambda e: e["log_shear_ratio"])
-    brackets = [(p, q) for p, q in zip(ordered, ordered[1:]) if p["residual_rad"] * q["residual_rad"] < 0]
+    brackets = _sign_brackets([(e["log_shear_ratio"], e["residual_rad"], e) for e in evals])
     if not brackets:
         return None
-    p, q = min(brackets, key=lambda pq: pq[1]["log_shear_ratio"] - pq[0]["log_shear_ratio"])
+    (_, _, p), (_, _, q) = min(brackets, key=lambda pq: pq[1][0] - pq[0][0])
     if (q["log_shear_ratio"] - p["log_shear_ratio"] > JUMP_WIDTH
             or abs(q["max_twist_rad"] - p["max_twist_rad"]) < JUMP_FRACTION * target):
         return None
