@@ -337,6 +337,25 @@ def test_grading_reaches_the_3d_mesh_and_the_reduced_section_from_the_config():
         assert sec.has_offset == (offset != "0")
 
 
+def test_design_section_grading_reaches_the_optimiser_and_the_sweep():
+    """design.section_grading grades the design layer's section as mesh.grading grades simulate's
+    (the same counts and ratio as full3d.section_topology of an equal config)."""
+    from twistopt.config import load_config
+    from twistopt.design.objectives import ReducedEvaluator, design_section
+    from twistopt.design.space import DesignSpace
+    from twistopt.models.full3d import section_topology, spec_from_config
+
+    cfg = load_config(None, ["design.section_refinement=2", "design.section_grading=3"])
+    sec = design_section(4, cfg.design.section_refinement, cfg.design.section_grading)
+    same = section_topology(spec_from_config(load_config(None, ["mesh.refinement=2", "mesh.grading=3"])))
+    assert sec.resolution.interface_ratio == 3.0
+    assert np.array_equal(sec.weights, same.weights) and np.array_equal(sec.quads, same.quads)
+    space = DesignSpace(strip_aspect=(0.5, 1.5), strip_fraction=(0.3, 0.6), length_ratio=(3.0, 8.0), core_area=4e-8)
+    ev = ReducedEvaluator(4, space, refinement=2, grading=3.0)
+    assert ev.am.topology.resolution.interface_ratio == 3.0
+    assert ReducedEvaluator(4, space, refinement=2).am.topology.resolution.interface_ratio == 1.0
+
+
 @pytest.mark.parametrize("has_offset", [False, True])
 def test_face_grading_is_finest_at_every_strip_corner(has_offset):
     """Along face 0 (V_0 -> P_0 -> S_0 [-> V_1]) the element edges shrink towards each strip

@@ -98,7 +98,7 @@ class Mesh:
     # converges in the cross-section's element size only (axial layers barely matter), and grading
     # towards the corners cuts its error at every level (docs/measurements.md, graded meshes).
     # simulate / study / stress: the 3-D mesh and the reduced section; optimise: its 3-D verification
-    # (the design objective's section is design.section_refinement, uniform).
+    # (the design objective's section is design.section_refinement / design.section_grading).
     grading: float = _spec(1.0, lo=1.0, hi=20.0, doc="largest / smallest element along each section "
                                                       "segment, smallest at the strip corners and the bonded faces")
 
@@ -149,6 +149,8 @@ class Design:
     outer_iterations: int = _spec(3, lo=1, hi=100)
     learning_rate: float = _spec(0.05, lo=0.0, lo_open=True, hi=10.0, doc="adam")
     section_refinement: int = _spec(1, lo=1, hi=8, doc="reduced-model section level")
+    section_grading: float = _spec(1.0, lo=1.0, hi=20.0, doc="the design section's mesh.grading "
+                                                              "(optimise and sweep)")
     verify_full3d: bool = _spec(True, doc="re-run the best design with the 3-D model")
     verify_refinement: int = _spec(1, lo=1, hi=12, doc="3-D mesh level of the verification")
     verify_budget_s: float = _spec(180.0, lo=0.0, hi=1e6,

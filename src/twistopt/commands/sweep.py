@@ -53,8 +53,7 @@ def run(args) -> int:
     swept, pts = grid(cfg)
     out = prepare_output_dir(args.out)
     from twistopt.commands.optimise import reduced_inputs
-    from twistopt.design.objectives import branch_state
-    from twistopt.mesh import actuator
+    from twistopt.design.objectives import branch_state, design_section
     from twistopt.models import reduced as R
 
     material, rs = reduced_inputs(cfg)
@@ -106,8 +105,8 @@ def run(args) -> int:
     for p in pts:
         n = p["polygon"]
         if n not in models:
-            topo = actuator.build_section_topology(n, cfg.design.section_refinement, chirality=g.chirality,
-                                                   has_offset=off > 0)
+            topo = design_section(n, cfg.design.section_refinement, cfg.design.section_grading,
+                                  chirality=g.chirality, has_offset=off > 0)
             models[n] = R.make_reduced_model(topo, rs)
         d = np.array([p["edge_um"] * 1e-6, p["strip_aspect"], p["strip_fraction"], off, p["length_mm"] * 1e-3])
         values, message = evaluate(n, models[n], d)
