@@ -88,7 +88,7 @@ def problem_data(kind: str, quick: bool):
         val[top, 1] = np.sin(theta) * c[top, 0] + (np.cos(theta) - 1) * c[top, 1]
         mask = np.zeros(X.shape, bool)
         mask[top | bot] = True
-        return mesh, mask, val, dict(theta=theta, length=4.0, top=top, centre=(0.5, 0.5))
+        return mesh, mask, val, dict(theta=theta, length=4.0, top=top, centre=(0.5, 0.5), guess=np.zeros_like(X))
     n = 4 if quick else 12
     mesh = skfem_box(n, n, n, (1.0, 1.0, 1.0))
     X = mesh.p.T
@@ -97,7 +97,12 @@ def problem_data(kind: str, quick: bool):
     val[top, 2] = 0.2                      # lambda = 1.2
     mask = np.zeros(X.shape, bool)
     mask[top | bot] = True
-    return mesh, mask, val, dict(stretch=1.2, top=top)
+    # Both Newtons start from the affine stretch u_z = 0.2 z: from u = 0 inside, the top layer
+    # alone carries the stretch (3.4x on the 12^3 block) and skfem's plain Newton, which has
+    # no line search, inverts elements in its first step.
+    guess = np.zeros_like(X)
+    guess[:, 2] = 0.2 * X[:, 2]
+    return mesh, mask, val, dict(stretch=1.2, top=top, guess=guess)
 
 
 def observable(kind, X, u, reaction, info):
@@ -112,7 +117,7 @@ def observable(kind, X, u, reaction, info):
 
 # ----------------------------------------------------------------------------- scikit-fem side
 
-def skfem_solve(mesh, mask, val, mu, lam, rtol=1e-8, max_iter=30):
+def skfem_solve(mesh, mask, val, mu, lam, guess, rtol=1e-8, max_iter=30):
     from skfem import Basis, BilinearForm, ElementHex1, ElementVector, LinearForm, asm
     from skfem.helpers import grad
 
@@ -146,6 +151,7 @@ def skfem_solve(mesh, mask, val, mu, lam, rtol=1e-8, max_iter=30):
     D = nd.T[mask]
     free = np.setdiff1d(np.arange(basis.N), D)
     x = np.zeros(basis.N)
+    x[nd.T] = guess
     x[nd.T[mask]] = val[mask]
     t0 = time.perf_counter()
     hist = []
@@ -180,7 +186,7 @@ def twistopt_build(X, cells, mask):
     return system, solver
 
 
-def twistopt_solve(system, solver, X, mask, val, mu, lam, rtol=1e-8):
+def twistopt_solve(system, solver, X, mask, val, mu, lam, guess, rtol=1e-8):
     import jax.numpy as jnp
 
     from twistopt.solve import newton
@@ -190,7 +196,7 @@ def twistopt_solve(system, solver, X, mask, val, mu, lam, rtol=1e-8):
     u_p = jnp.asarray(val.reshape(-1)[part.prescribed])
     mats = ({"mu": jnp.float64(mu), "lam": jnp.float64(lam)},)
     t0 = time.perf_counter()
-    x0 = np.zeros(part.n_free)
+    x0 = np.asarray(guess, float).reshape(-1)[part.free]
     r0 = float(np.linalg.norm(np.asarray(system.residual(jnp.asarray(x0), u_p, Xj, mats))))
     res = newton(lambda z: system.energy(jnp.asarray(z), u_p, Xj, mats),
                  lambda z: system.residual_and_tangent(jnp.asarray(z), u_p, Xj, mats), solver, x0,
@@ -207,12 +213,12 @@ def compare(kind: str, quick: bool, mu=1.0, lam=None) -> dict:
     mesh, mask, val, info = problem_data(kind, quick)
     X = np.ascontiguousarray(mesh.p.T)
     cells = vtk_cells(mesh)
-    u_s, r_s, it_s, t_s, h_s = skfem_solve(mesh, mask, val, mu, lam)
+    u_s, r_s, it_s, t_s, h_s = skfem_solve(mesh, mask, val, mu, lam, info["guess"])
     t0 = time.perf_counter()
     system, solver = twistopt_build(X, cells, mask)
     t_build = time.perf_counter() - t0
-    u_t, r_t, it_t, t_first, _ = twistopt_solve(system, solver, X, mask, val, mu, lam)
-    _, _, _, t_warm, h_t = twistopt_solve(system, solver, X, mask, val, mu, lam)
+    u_t, r_t, it_t, t_first, _ = twistopt_solve(system, solver, X, mask, val, mu, lam, info["guess"])
+    _, _, _, t_warm, h_t = twistopt_solve(system, solver, X, mask, val, mu, lam, info["guess"])
     q_s, q_t = observable(kind, X, u_s, r_s, info), observable(kind, X, u_t, r_t, info)
     out = dict(problem=kind, nodes=int(X.shape[0]), elements=int(cells.shape[0]),
                free_dofs=int(system.partition.n_free), mu=mu, lam=lam,
