@@ -162,3 +162,62 @@ def test_round_off_floor_is_accepted_only_when_stagnated(solver):
     # far above the floor nothing changes: a plain converged solve
     res = newton(energy, rt, solver, np.zeros(N), rtol=1e-6, force_scale=1.0)
     assert res.converged and "round-off" not in res.message
+
+
+def _double_well(coupling=0.05):
+    return make(lambda x, lam: x**4 / 4 - x**2 / 2 - lam * 0.1 * B * x, coupling=coupling)
+
+
+def test_curvature_steps_leave_a_saddle_that_shifted_steps_creep_away_from():
+    """Near the saddle x = 0 of a chain of double wells the gradient vanishes, and the shifted
+    step moves along the unstable modes only by g.v / (lambda + sigma): "positive" creeps
+    (x grows by ~10 % per iteration); "curvature" steps along the negative-curvature
+    direction and reaches a minimum (no negative pivot) in a few iterations."""
+    solver = analyse(INDPTR, INDICES, "auto")
+    if solver.backend != "pardiso":
+        pytest.skip("needs the inertia of the factor (PARDISO)")
+    E, g, rt = _double_well()
+    x0 = np.full(N, 1e-9)
+    lam_q = 0.0
+    energy, tangent = (lambda x: E(x, lam_q)), (lambda x: rt(x, lam_q))
+    creep = newton(energy, tangent, solver, x0, rtol=1e-10, force_scale=1.0, max_iter=40, indefinite="positive")
+    assert not creep.converged and np.max(np.abs(creep.x)) < 1e-3, (creep.message, np.max(np.abs(creep.x)))
+    res = newton(energy, tangent, solver, x0, rtol=1e-10, force_scale=1.0, max_iter=40, indefinite="curvature",
+                 curvature_step=0.1)
+    assert res.converged, res.message
+    assert res.curvature_steps >= 1 and res.iterations <= 20, (res.curvature_steps, res.iterations)
+    assert np.all(np.abs(np.abs(res.x) - 1.0) < 0.2)
+    assert solver.factor(tangent(jnp.asarray(res.x))[1]).negative_eigenvalues == 0
+    assert res.energy < float(energy(jnp.asarray(x0)))
+    with pytest.raises(ValueError, match="curvature_step"):
+        newton(energy, tangent, solver, x0, indefinite="curvature")
+
+
+def test_ramp_takes_the_curvature_snap_only_when_every_plain_snap_failed():
+    """A tilted double-well chain heated past its limit points (the left well of node i vanishes
+    near lam = 2 / (3 sqrt 3) / (0.1 B_i), for all but node 0 below lam = 5): steps of at most 4
+    Newton iterations stall there, and with a 1-iteration snap budget every plain snap fails; the
+    last attempt (negative-curvature steps, its own budget) lands in the right wells. Without a
+    curvature step the ramp fails as before, and a failed last attempt is listed in the error."""
+    from twistopt.solve import continuation
+
+    E, g, rt = _double_well()
+    prob = equilibrium_problem(lambda x, q: E(x, q), lambda x, q: g(x, q), lambda x, q: rt(x, q),
+                               lambda lam: jnp.float64(lam))
+    solver = analyse(INDPTR, INDICES, "auto")
+    x0 = -np.ones(N)
+    opts = dict(step=0.5, min_step=0.05, max_step=0.5, force_scale=1.0, rtol=1e-10, max_newton=4,
+                snap_step=0.5, snap_iterations=1)
+    with pytest.raises(SolveFailure) as info:
+        continuation.ramp(prob, solver, x0, 0.0, 5.0, **opts)
+    assert "negative-curvature" not in str(info.value)
+    work = {}
+    out = continuation.ramp(prob, solver, x0, 0.0, 5.0, curvature_step=0.1, curvature_iterations=100, work=work,
+                            **opts)
+    assert out.load == 5.0 and len(out.snaps) >= 1
+    assert out.x[0] < -0.5 and np.all(out.x[1:] > 0.5)
+    assert work["iterations"] > 0
+    np.testing.assert_allclose(np.asarray(g(jnp.asarray(out.x), 5.0)), 0.0, atol=1e-9)
+    with pytest.raises(SolveFailure) as info:
+        continuation.ramp(prob, solver, x0, 0.0, 5.0, curvature_step=0.1, curvature_iterations=1, **opts)
+    assert "energy minimisation with negative-curvature steps" in str(info.value)

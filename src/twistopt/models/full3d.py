@@ -282,7 +282,8 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
              progress: Optional[Callable[[str], None]] = None, on_step: Optional[Callable] = None,
              stop_when: Optional[Callable[[dict], bool]] = None, snap_step: float = 0.25,
              snap_iterations: int = 1000, x0=None, twist0: float = 0.0, u_p=None,
-             leave_saddles: bool = True, work: Optional[dict] = None) -> RampResult:
+             leave_saddles: bool = True, work: Optional[dict] = None,
+             curvature_iterations: int = 3000) -> RampResult:
     """Quasi-static temperature ramp T_start -> T_end from the reference state.
 
     work: the Newton work record (`stepping.count_newton`) to add to (None: a new one); the
@@ -297,6 +298,10 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
     stop_when(obs) -> True ends the ramp after that step (scene-aware early stop).
     snap_iterations: Newton budget of one snap's energy minimisation (the square at L/a = 10,
     refinement 1, needs 730 at 308.19 K; 300 failed there).
+    curvature_iterations: budget of the last snap attempt, with negative-curvature steps of
+    1e-3 a first (`continuation.ramp`; 0 = none).  The square a = 100 um, L/a = 10, pH 2
+    (refinement 1) crept near a saddle with 2 negative pivots through every plain snap at
+    308.19 K; with them it left the saddle and converged in about 1,400 iterations.
     A SolveFailure from the stepping propagates with its diagnostics and, in its ``path``,
     the history recorded up to the failure.
     """
@@ -354,7 +359,8 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
         # The mesh is the free-swollen state at T_reference: walk there first, unrecorded.
         pre = run_ramp(model, model.spec.T_reference, T_start, step=step, min_step=min_step,
                        max_step=max_step, rtol=rtol, max_newton=max_newton, snap_step=snap_step,
-                       snap_iterations=snap_iterations, leave_saddles=leave_saddles, work=work)
+                       snap_iterations=snap_iterations, leave_saddles=leave_saddles, work=work,
+                       curvature_iterations=curvature_iterations)
         x0, twist0 = pre.x_free, pre.history[-1]["twist"]
     x = np.zeros(part.n_free) if x0 is None else np.asarray(x0, dtype=np.float64)
     state["twist"] = twist0
@@ -373,7 +379,9 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
                                              max_newton=max_newton, snap_step=snap_step,
                                              snap_iterations=snap_iterations, callback=callback,
                                              on_snap=lambda sn: state.update(snapping=True), work=work,
-                                             timings=timings)
+                                             timings=timings,
+                                             curvature_step=1e-3 * model.spec.edge if curvature_iterations else None,
+                                             curvature_iterations=curvature_iterations)
                 break
             except _Unstable as un:
                 # the path crossed a bifurcation: leave the saddle along its softest mode to the

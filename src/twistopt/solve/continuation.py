@@ -6,8 +6,11 @@ ever smaller steps. `ramp` then leaves the branch on purpose: from the last conv
 state it minimises the energy at lam + snap_step with the globalised Newton (Armijo
 line search on the energy, tangent shifted positive definite where indefinite), which
 lands on the lower-energy state of the next branch, records the snap, and resumes
-stepping. If the minimisation does not converge either, the original `SolveFailure`
-is re-raised with the snap attempt added to what was tried.
+stepping. If none of the minimisations converges and the caller gave a curvature step,
+a last one at lam + snap_step adds negative-curvature steps (Newton policy "curvature")
+with a larger budget: a minimisation that sits near a saddle of the energy creeps with
+the shifted steps alone. If that does not converge either, the original `SolveFailure`
+is re-raised with every snap attempt added to what was tried.
 """
 from __future__ import annotations
 
@@ -43,7 +46,8 @@ def ramp(problem: EquilibriumProblem, solver, x0, lam0: float, lam1: float, *, s
          max_newton: int = 30, snap_step: float = 0.25, snap_iterations: int = 300,
          callback: Optional[Callable] = None, on_snap: Optional[Callable] = None,
          newton_options: Optional[dict] = None, retry_unpredicted: bool = False,
-         work: Optional[dict] = None, timings: Optional[dict] = None) -> RampResult:
+         work: Optional[dict] = None, timings: Optional[dict] = None,
+         curvature_step: Optional[float] = None, curvature_iterations: int = 3000) -> RampResult:
     """Follow equilibria from (x0, lam0) to lam1, snapping past limit points.
 
     callback(lam, x, newton_result) after every converged state (snaps included);
@@ -52,6 +56,8 @@ def ramp(problem: EquilibriumProblem, solver, x0, lam0: float, lam1: float, *, s
     pure minimisation); a snap always minimises (indefinite = "positive").
     retry_unpredicted, work, timings: `stepping.load_path`'s options (work and timings also
     count the snaps' Newton, and keep the work of paths that ended in a snap).
+    curvature_step: the first negative-curvature step [state units] of the last snap attempt
+    (None: no such attempt); curvature_iterations: its Newton budget.
     """
     if not (snap_step > 0 and math.isfinite(snap_step)):
         raise ValueError(f"snap_step must be finite and > 0, got {snap_step}")
@@ -89,6 +95,16 @@ def ramp(problem: EquilibriumProblem, solver, x0, lam0: float, lam1: float, *, s
                 attempts.append(f"energy minimisation at load {lam_new:.6g}: {res.message}")
                 if res.converged:
                     break
+            if not res.converged and curvature_step is not None:
+                lam_new = last["lam"] + sign * min(snap_step, abs(lam1 - last["lam"]))
+                q = problem.load(lam_new)
+                res = newton(lambda z: problem.energy(z, q), lambda z: problem.residual_and_tangent(z, q),
+                             solver, last["x"], rtol=rtol, force_scale=force_scale,
+                             max_iter=curvature_iterations, indefinite="curvature", curvature_step=curvature_step)
+                count_newton(work, res)
+                add_timings(timings, res.timings)
+                attempts.append(f"energy minimisation with negative-curvature steps at load {lam_new:.6g}: "
+                                f"{res.message} ({res.curvature_steps} curvature steps)")
             if not res.converged:
                 raise SolveFailure(
                     f"{fail} | snap from the last equilibrium at {last['lam']:.6g}: " + " | ".join(attempts),

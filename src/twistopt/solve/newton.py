@@ -10,7 +10,12 @@ indefinite), shift the diagonal, K + sigma I, until it is (from a decade below
 the last shift that worked); backtrack on the
 energy until Armijo holds, rejecting non-finite energies (inverted elements);
 a full step that fails Armijo is still taken if it halves ||r|| (energy
-round-off near the solution).
+round-off near the solution).  Policy "curvature" adds negative-curvature steps:
+near a saddle the shifted step moves along the unstable modes only by
+(g . v) / (lambda + sigma), which vanishes with the gradient there (a 3-D snap
+crept for 1000 iterations at |r| ~ 1e-7 with 2 negative pivots), so each
+indefinite iteration also tries x + t d along a direction of negative curvature
+d (a few inverse iterations with the shifted factor) and keeps the lower energy.
 Failures are returned as values (converged=False, message, history), never
 raised and never NaN.  The last factor is returned so that callers (load
 stepping predictors, adjoints) can reuse it; it belongs to the last
@@ -23,7 +28,10 @@ from typing import Any, Callable, NamedTuple, Optional
 
 import numpy as np
 
-INDEFINITE_POLICIES = ("shift", "positive", "none")
+INDEFINITE_POLICIES = ("shift", "positive", "curvature", "none")
+#: Inverse iterations with the shifted factor that turn the shifted step into a direction of
+#: negative curvature of the unshifted tangent (policy "curvature").
+CURVATURE_ITERATIONS = 5
 
 
 class NewtonResult(NamedTuple):
@@ -35,6 +43,7 @@ class NewtonResult(NamedTuple):
     tangent (None if unknown or none factored); message: one line saying what happened;
     factor: last factor (or None); factor_at_x: True if factor is K(x);
     shifted_steps: steps that used the diagonal-shift fallback;
+    curvature_steps: steps taken along a direction of negative curvature (policy "curvature");
     timings: seconds spent in "residual", "assembly" (residual and tangent),
     "factor", "solve", "energy".
     """
@@ -49,6 +58,7 @@ class NewtonResult(NamedTuple):
     factor_at_x: bool = False
     shifted_steps: int = 0
     timings: dict = {}
+    curvature_steps: int = 0
 
 
 def _timed(timings, key, fn, *args):
@@ -62,7 +72,8 @@ def newton(energy: Callable, residual_and_tangent: Callable, solver, x0, *,
            residual: Optional[Callable] = None,
            rtol: float = 1e-8, atol: float = 0.0, force_scale: Optional[float] = None,
            max_iter: int = 30, max_backtracks: int = 30, armijo: float = 1e-4,
-           indefinite: str = "shift", max_shifts: int = 12, stagnation: float = 10.0) -> NewtonResult:
+           indefinite: str = "shift", max_shifts: int = 12, stagnation: float = 10.0,
+           curvature_step: Optional[float] = None) -> NewtonResult:
     """Minimise energy(x) from x0 by Newton's method.
 
     solver: an analysed linear solver (solve.linear.analyse) for K's pattern.
@@ -71,8 +82,11 @@ def newton(energy: Callable, residual_and_tangent: Callable, solver, x0, *,
         None means ||r(x0)||.
     indefinite: "shift" shifts K only when dx is not a descent direction;
         "positive" also whenever the factor reports negative eigenvalues (pure
-        minimisation, e.g. to leave an unstable branch); "none" never (the step
-        then fails if it is not a descent direction).
+        minimisation, e.g. to leave an unstable branch); "curvature" as "positive",
+        and every shifted iteration also tries a step along a direction of negative
+        curvature, first max |t d| = curvature_step (state units; required), doubled
+        while the energy falls, else halved, the lower-energy candidate taken;
+        "none" never shifts (the step then fails if it is not a descent direction).
     stagnation: round-off floor.  A residual within stagnation x tol that has stopped
         decreasing (three iterations without halving) is accepted as converged, and the
         message says so: on large meshes the assembled residual has a round-off floor of
@@ -85,16 +99,19 @@ def newton(energy: Callable, residual_and_tangent: Callable, solver, x0, *,
         raise ValueError(f"rtol, atol must be >= 0 and not both 0, got {rtol}, {atol}")
     if max_iter < 0:
         raise ValueError(f"max_iter must be >= 0, got {max_iter}")
+    if indefinite == "curvature" and not (curvature_step is not None and curvature_step > 0
+                                          and np.isfinite(curvature_step)):
+        raise ValueError(f"indefinite = 'curvature' needs a finite curvature_step > 0, got {curvature_step}")
     timings: dict = {}
     x = np.array(x0, dtype=np.float64)
     E = float(_timed(timings, "energy", energy, x))
     hist: list = []
-    factor, neg, shifted = None, None, 0
+    factor, neg, shifted, curved = None, None, 0, 0
     last_sigma = 0.0          # the last shift that gave a descent step (warm start of the next)
 
     def result(converged, msg, at_x=False):
         return NewtonResult(x, converged, len(hist) - 1 if hist else 0, hist, E, neg, msg,
-                            factor, at_x, shifted, timings)
+                            factor, at_x, shifted, timings, curved)
 
     if not np.isfinite(E):
         return result(False, f"initial state has non-finite energy {E} (inverted elements?)")
@@ -135,8 +152,8 @@ def newton(energy: Callable, residual_and_tangent: Callable, solver, x0, *,
         except Exception as err:          # report, do not swallow: it ends Newton
             return result(False, f"linear solve failed at iteration {it}: {err}")
         slope = float(r @ dx)
-        want_shift = not (np.isfinite(slope) and slope < 0) or (
-            indefinite == "positive" and neg is not None and neg > 0)
+        pure = indefinite in ("positive", "curvature")
+        want_shift = not (np.isfinite(slope) and slope < 0) or (pure and neg is not None and neg > 0)
         if want_shift and indefinite != "none":
             dmax = float(np.max(np.abs(data[solver.diagonal]))) or 1.0
             # start a decade below the last successful shift: along one minimisation the needed
@@ -153,8 +170,7 @@ def newton(energy: Callable, residual_and_tangent: Callable, solver, x0, *,
                     slope = float(r @ dx)
                 except Exception:
                     slope, neg_s = np.nan, None
-                if np.isfinite(slope) and slope < 0 and not (
-                        indefinite == "positive" and neg_s is not None and neg_s > 0):
+                if np.isfinite(slope) and slope < 0 and not (pure and neg_s is not None and neg_s > 0):
                     last_sigma = sigma
                     break
                 sigma *= 10.0
@@ -180,9 +196,56 @@ def newton(energy: Callable, residual_and_tangent: Callable, solver, x0, *,
                 break
             alpha *= 0.5
         else:
-            return result(False, f"line search failed at iteration {it}: no finite energy "
-                                 f"decrease after {max_backtracks} backtracks (E = {E:.6e}, "
-                                 f"r.dx = {slope:.3e}, last trial E = {tried[-1]})")
+            if not (indefinite == "curvature" and want_shift):
+                return result(False, f"line search failed at iteration {it}: no finite energy "
+                                     f"decrease after {max_backtracks} backtracks (E = {E:.6e}, "
+                                     f"r.dx = {slope:.3e}, last trial E = {tried[-1]})")
+            xt, Et = x, E
+        if indefinite == "curvature" and want_shift:
+            xc, Ec = _timed(timings, "curvature", _curvature_step, energy, solver, factor, data, r, dx, x, E,
+                            curvature_step, max_backtracks)
+            if Ec < Et:
+                xt, Et = xc, Ec
+                curved += 1
+            elif xt is x:
+                return result(False, f"line search failed at iteration {it}: no finite energy decrease "
+                                     f"after {max_backtracks} backtracks along the shifted step or a "
+                                     f"direction of negative curvature (E = {E:.6e})")
         x, E = xt, Et
     return result(False, f"not converged after {max_iter} iterations: |r| = {hist[-1]:.3e} > "
                          f"{max(rtol * scale, atol):.3e}")
+
+
+def _curvature_step(energy, solver, factor, data, r, dx, x, E, step, max_tries):
+    """(x + t d, E there) along a direction d of negative curvature of the unshifted tangent
+    (data), or (x, E) if none is found or no trial lowers the energy.  d: the shifted step
+    after CURVATURE_ITERATIONS inverse iterations with the shifted (positive definite) factor,
+    which amplify the tangent's lowest modes; its sign makes it a descent direction."""
+    from twistopt.solve.linear import symmetric_matrix
+
+    d = np.array(dx, dtype=np.float64)
+    try:
+        for _ in range(CURVATURE_ITERATIONS):
+            d = d / np.linalg.norm(d)
+            d = np.asarray(factor.solve(d))
+    except Exception:
+        return x, E
+    d = d / np.max(np.abs(d))
+    if not np.all(np.isfinite(d)):
+        return x, E
+    K = symmetric_matrix(solver.indptr, solver.indices, data)
+    if not float(d @ (K @ d)) < 0.0:
+        return x, E
+    if float(r @ d) > 0.0:
+        d = -d
+    best, t = (x, E), float(step)
+    Et = float(energy(x + t * d))
+    grow = np.isfinite(Et) and Et < E
+    for _ in range(max_tries):
+        if np.isfinite(Et) and Et < best[1]:
+            best = (x + t * d, Et)
+        elif grow or best[1] < E:
+            break
+        t = 2.0 * t if grow else 0.5 * t
+        Et = float(energy(x + t * d))
+    return best
