@@ -103,6 +103,38 @@ def test_history_checks_catch_violations():
             stress.check_history(bad, moment_scale=scale, checks=[])
 
 
+def test_strip_moments_may_differ_only_past_an_instability():
+    """A symmetric path cannot lose its n-fold symmetry smoothly: unequal strip moments are
+    accepted only at or after a snap, saddle or negative tangent eigenvalue (instabilities),
+    and a reduced state whose moments differ must also be geometrically asymmetric."""
+    scale = 1e-9
+    path = [_row(300.0, [1e-10] * 4, -4e-10), _row(309.0, [1e-10, 2e-10, 1e-10, 2e-10], -6e-10)]
+    with pytest.raises(stress.SanityError, match="no snap, saddle or negative tangent eigenvalue"):
+        stress.check_history(path, moment_scale=scale, checks=[])
+    with pytest.raises(stress.SanityError, match="no snap"):       # the instability comes after the break
+        stress.check_history(path, moment_scale=scale, checks=[], instabilities=[309.5])
+    checks = []
+    assert stress.check_history(path, moment_scale=scale, checks=checks, instabilities=[308.2]) == (309.0, 308.2)
+    assert "strip symmetry up to an instability" in checks
+    with pytest.raises(stress.SanityError, match="section state is symmetric"):
+        stress.check_history(path, moment_scale=scale, checks=[], instabilities=[308.2], asymmetry=[0.0, 1e-12])
+    assert stress.check_history(path, moment_scale=scale, checks=[], instabilities=[308.2],
+                                asymmetry=[0.0, 0.6]) == (309.0, 308.2)
+    assert stress.check_history(path[:1], moment_scale=scale, checks=[]) is None
+
+
+def test_3d_symmetry_break_warning():
+    from twistopt.models.full3d import path_warnings, symmetry_break
+
+    calm = [dict(T=300.0, twist=0.01, strip_moments=np.full(4, 1e-10))]
+    assert symmetry_break(calm) is None and path_warnings(calm) == []
+    broken = calm + [dict(T=309.25, twist=0.02, strip_moments=np.array([1e-10, 2e-10, 1e-10, 2e-10]))]
+    T, spread = symmetry_break(broken)
+    assert T == 309.25 and spread == pytest.approx(0.5)
+    (msg,) = path_warnings(broken)
+    assert "n-fold symmetry at T = 309.2500 K" in msg and "50 %" in msg
+
+
 def _values(cases, key):
     out = set()
     for c in cases:

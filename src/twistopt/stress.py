@@ -15,7 +15,10 @@ Design:
   message and the checks that were made.
 - Sanity checks are physics that must hold whatever the numbers: finiteness; zero net
   torque on the section (strips + core); equal strip moments (n-fold rotational
-  symmetry); opposite twist of the mirror image (chirality); for free swelling, the root
+  symmetry) up to the first instability of the path (a snap, a saddle, a negative tangent
+  eigenvalue), past which a state may break the symmetry (the square's section does near
+  309 K, docs/measurements.md) -- a symmetric path cannot lose its symmetry smoothly, and a
+  reduced state whose moments differ must be measurably asymmetric too; opposite twist of the mirror image (chirality); for free swelling, the root
   satisfies g(lam, T) = 0 and is stable (dg/dlam > 0), lies above the dry bound, and the
   heating branch is never less swollen than the cooling branch (hysteresis).
 - Static topology, dynamic values: compiled models are cached per topology within one
@@ -36,8 +39,12 @@ from twistopt.mesh.quality import check_edge_ratio
 OUTCOMES = ("ok", "failed", "BAD")
 #: |strips + core| allowed, relative to NkT a^3 (the residual tolerance is 1e-8 NkT a^2).
 MOMENT_BALANCE_RTOL = 1e-5
-#: Strip moments must agree to this fraction of the largest one (plus the balance floor).
+#: Strip moments must agree to this fraction of the largest one (plus the balance floor) until
+#: the path meets an instability.
 SYMMETRY_RTOL = 1e-5
+#: A reduced state whose strip moments differ must measure at least this asymmetry
+#: (`reduced.section_asymmetry`: symmetric states measure 1e-16 .. 1e-10).
+ASYMMETRY_FLOOR = 1e-8
 #: Mirror twist must be -twist to this relative accuracy.
 MIRROR_RTOL = 1e-6
 #: |g| at a free-swelling root (the solver accepts 1e-10).
@@ -177,13 +184,19 @@ def _finite(name: str, value) -> float:
 
 
 def check_history(history, *, moment_scale: float, checks: list, keys=("twist", "strip_moment",
-                  "core_moment", "section_moment", "axial_stretch")) -> None:
-    """Finiteness, zero net section torque, equal strip moments, positive axial stretch."""
+                  "core_moment", "section_moment", "axial_stretch"), instabilities=(),
+                  asymmetry=None) -> Optional[tuple]:
+    """Finiteness, zero net section torque, equal strip moments up to the first instability
+    (instabilities: T [K] of the snaps' starts, saddles and states with negative tangent
+    eigenvalues; asymmetry: the reduced states' geometric symmetry measure, per row),
+    positive axial stretch.  Returns (T of the first state with unequal strip moments,
+    T of the instability before it), or None if the symmetry held."""
     for row in history:
         for k in keys:
             _finite(f"{k} at T = {row.get('T')} K", row.get(k))
     checks.append("finite")
-    for row in history:
+    broken = None
+    for i, row in enumerate(history):
         m = _finite("strip_moments", row["strip_moments"])
         net = float(np.sum(m) + row["core_moment"])
         if abs(net) > MOMENT_BALANCE_RTOL * moment_scale:
@@ -191,13 +204,27 @@ def check_history(history, *, moment_scale: float, checks: list, keys=("twist", 
                               f"{net:.3e} N m > {MOMENT_BALANCE_RTOL:g} NkT a^3 = {MOMENT_BALANCE_RTOL * moment_scale:.3e}")
         spread = float(np.max(m) - np.min(m)) if m.size else 0.0
         if spread > SYMMETRY_RTOL * (float(np.max(np.abs(m))) + moment_scale):
-            raise SanityError(f"strip moments differ at T = {row['T']:.4g} K (n-fold symmetry): {m}")
+            before = [float(t) for t in instabilities if t <= row["T"] + 1e-9]
+            if not before:
+                raise SanityError(f"strip moments differ at T = {row['T']:.4g} K (n-fold symmetry) on a path with "
+                                  f"no snap, saddle or negative tangent eigenvalue before it: {m}")
+            if asymmetry is not None and not asymmetry[i] >= ASYMMETRY_FLOOR:
+                raise SanityError(f"strip moments differ at T = {row['T']:.4g} K but the section state is "
+                                  f"symmetric (asymmetry {asymmetry[i]:.2e}): {m}")
+            broken = broken or (float(row["T"]), max(before))
         if not row["axial_stretch"] > 0.0:
             raise SanityError(f"axial stretch {row['axial_stretch']!r} <= 0 at T = {row['T']:.4g} K")
         cvr = row.get("core_volume_ratio")
         if cvr is not None and not (np.isfinite(cvr) and cvr > 0.0):
             raise SanityError(f"core volume ratio {cvr!r} is not a positive number at T = {row['T']:.4g} K")
-    checks += ["moment balance", "strip symmetry", "stretch > 0"]
+    checks += ["moment balance", "strip symmetry" if broken is None else "strip symmetry up to an instability",
+               "stretch > 0"]
+    return broken
+
+
+def _symmetry_note(broken) -> str:
+    return "" if broken is None else (f"; n-fold symmetry broken at T = {broken[0]:.4g} K, past the instability "
+                                      f"at {broken[1]:.4g} K")
 
 
 def _moment_scale(spec) -> float:
@@ -276,17 +303,21 @@ def _run_full3d_once(cfg, case, cache, checks, chirality=None):
     check_edge_ratio(model.X, model.topology.cells, "stress (full3d)")   # ValueError: a refusal, as simulate
     checks.append("edge ratio")
     temps = list(case.temperatures)
-    history, x0, twist0, snaps = [], None, 0.0, []
+    history, x0, twist0, snaps, saddles = [], None, 0.0, [], []
     for T_a, T_b in zip(temps[:-1], temps[1:]):
         r = run_ramp(model, T_a, T_b, step=s.step_K, min_step=s.min_step_K, max_step=s.max_step_K,
                      rtol=s.rtol, max_newton=s.max_newton, x0=x0, twist0=twist0)
         history += r.history if not history else r.history[1:]
         x0, twist0 = r.x_free, r.history[-1]["twist"]
         snaps += r.snaps
+        saddles += r.saddles
     history[0]["snaps"] = snaps   # reported in the message: a snap is a deliberate branch change
-    check_history(history, moment_scale=_moment_scale(spec), checks=checks,
-                  keys=("twist", "strip_moment", "core_moment", "section_moment", "axial_stretch",
-                        "core_volume_ratio", "max_hencky"))
+    unstable = ([sn["T_before"] for sn in snaps] + saddles
+                + [h["T"] for h in history if h.get("negative_eigenvalues")])
+    history[0]["symmetry_break"] = check_history(
+        history, moment_scale=_moment_scale(spec), checks=checks, instabilities=unstable,
+        keys=("twist", "strip_moment", "core_moment", "section_moment", "axial_stretch", "core_volume_ratio",
+              "max_hencky"))
     return model, history
 
 
@@ -301,6 +332,7 @@ def _run_full3d(cfg, case, cache, checks):
     if negs:
         msg += f"; up to {max(negs)} negative tangent eigenvalue(s) on the path"
     msg += f"; max Hencky strain {max(h['max_hencky'] for h in history):.3g}"
+    msg += _symmetry_note(history[0].get("symmetry_break"))
     if case.mirror:
         mchecks: list = []
         _, mh = _run_full3d_once(cfg, case, cache, mchecks, chirality=-cfg.geometry.chirality)
@@ -334,9 +366,13 @@ def _run_reduced(cfg, case, cache, checks):
                             strip_moments=strips, core_moment=float(res.core_moment[i]),
                             section_moment=float(np.sum(strips) + res.core_moment[i]),
                             axial_stretch=float(res.lambda_z[i])))
-    check_history(history, moment_scale=_moment_scale(spec), checks=checks)
+    negs = np.asarray(res.negative_eigenvalues)
+    unstable = ([sn["T_before"] for sn in res.snaps] + list(res.saddles)
+                + [float(t) for t, k in zip(res.T, negs) if k])
+    broken = check_history(history, moment_scale=_moment_scale(spec), checks=checks, instabilities=unstable,
+                           asymmetry=None if res.asymmetry is None else np.asarray(res.asymmetry))
     last = history[-1]
-    out = dict(message=res.message, dofs=int(am.model.nfree), T_last=last["T"], twist=last["twist"],
+    out = dict(message=res.message + _symmetry_note(broken), dofs=int(am.model.nfree), T_last=last["T"], twist=last["twist"],
                moment=last["strip_moment"])
     if not bool(np.all(res.converged)):
         out["failed"] = True

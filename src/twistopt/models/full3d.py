@@ -270,6 +270,8 @@ class RampResult(NamedTuple):
     snaps: list                # detected snaps: dict(T_before, T_after, twist_before, twist_after)
     work: dict = {}            # all Newton solves (stepping.count_newton): failed ones, and converged ones
                                # not recorded (leave_saddle's other side of a saddle), included
+    saddles: list = []         # T [K] of every converged state with negative tangent eigenvalues met
+                               # (left along its softest mode, or followed where that failed)
 
 
 def _force_scale(model: Full3D) -> float:
@@ -391,6 +393,8 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
                 if res is None or res.negative_eigenvalues:      # do not seed again: follow it as before
                     state["seed"] = False
                 left.append(un.T if res is not None else None)
+                if res is None:
+                    state.setdefault("followed", []).append(un.T)
                 T_a, x_a = un.T, (un.x if res is None else np.array(res.x))
                 callback(T_a, x_a, un.res if res is None else res)
         x = ramp_res.x
@@ -399,6 +403,7 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
     except SolveFailure as fail:      # keep the path walked (the same records as a finished ramp's)
         fail.path = history
         raise
+    saddles = [T_ for T_ in left if T_ is not None] + list(state.get("followed", []))
     if left:
         msg += "; " + "; ".join(f"left a saddle at T = {T_:.6g} K along its softest mode" if T_ is not None else
                                 "a saddle could not be left (followed on)" for T_ in left)
@@ -406,7 +411,7 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
     u = np.asarray(system.displacement(jnp.asarray(x_final), u_p))
     its = int(sum(h["newton_iterations"] for h in history))
     return RampResult(history, u, np.asarray(x_final), True, msg, time.perf_counter() - t0, its,
-                      timings, snaps, work)
+                      timings, snaps, work, sorted(saddles))
 
 
 def leave_saddle(model: Full3D, problem, x, T: float, *, rtol: float, max_iter: int,
@@ -487,9 +492,27 @@ def simulate(spec: ActuatorSpec, T_start: float, T_end: float, *, block_at: Opti
                 warnings=path_warnings(history))
 
 
+#: Strip moments that spread by more than this fraction of the largest one: the state broke the
+#: section's n-fold symmetry (symmetric states agree to ~1e-9 of it, the broken ones by 10-100 %).
+SYMMETRY_SPREAD = 1e-4
+
+
+def symmetry_break(history: list) -> Optional[tuple]:
+    """(T [K], spread / max |strip moment|) of the first state whose strip moments differ by more
+    than SYMMETRY_SPREAD of the largest, or None (states without strip moments are skipped)."""
+    for h in history:
+        m = np.asarray(h.get("strip_moments", ()), dtype=float)
+        if m.size > 1 and np.max(np.abs(m)) > 0:
+            spread = float((np.max(m) - np.min(m)) / np.max(np.abs(m)))
+            if spread > SYMMETRY_SPREAD:
+                return float(h["T"]), spread
+    return None
+
+
 def path_warnings(history: list) -> list:
     """Signs that the computed path may depend on the mesh (NUMERICS.md 2): a twist that
-    reverses its initial direction, or gel that coexists swollen and collapsed."""
+    reverses its initial direction, gel that coexists swollen and collapsed, or a state that
+    broke the section's n-fold symmetry (its strip moments differ)."""
     out = []
     twist = np.array([h["twist"] for h in history])
     big = np.flatnonzero(np.abs(twist) > 1e-3)
@@ -505,4 +528,9 @@ def path_warnings(history: list) -> list:
         i = int(np.argmax(ratio))
         out.append(f"gel volume ratio spans a factor {max(ratio):.2f} at T = {history[i]['T']:.4f} K: swollen and "
                    "collapsed gel coexist; check the J field and refine (NUMERICS.md 2)")
+    broken = symmetry_break(history)
+    if broken:
+        out.append(f"the state broke the section's n-fold symmetry at T = {broken[0]:.4f} K (strip moments spread "
+                   f"{100 * broken[1]:.3g} % of the largest): which state past the transition a ramp reaches "
+                   "depends on the mesh here; compare refinements (docs/measurements.md)")
     return out

@@ -262,7 +262,8 @@ class ReducedResult(NamedTuple):
     asymmetry [nT]: `section_asymmetry` of each state (0: the section's n-fold symmetry kept);
     residual [nT]: ||r|| (dimensionless) at each state (as `reduced_batch.BatchRamp.residual`);
     work: the Newton work record (`stepping.count_newton`) of every solve the ramp made, failed
-    attempts, snaps and the retried segments included (newton_iterations counts the recorded ones)."""
+    attempts, snaps and the retried segments included (newton_iterations counts the recorded ones);
+    saddles: T [K] of every unstable state (negative tangent eigenvalues) left along its softest mode."""
     T: np.ndarray
     tau: np.ndarray
     lambda_z: np.ndarray
@@ -280,6 +281,7 @@ class ReducedResult(NamedTuple):
     asymmetry: Any = None
     residual: Any = None
     work: Any = None
+    saddles: list = []
 
 
 def _rotation(n: int) -> np.ndarray:
@@ -383,7 +385,7 @@ def solve_ramp(am: ActuatorReduced, design, material=MaterialVector(), pH=2.0, t
     extra = {k: v for k, v in opts.items() if k not in ("rtol", "max_iter")}
     extra.setdefault("indefinite", "shift")
     x = np.zeros(am.model.nfree)
-    rows, its, negs, msg, events, snaps = [], [], [], "ok", [], []
+    rows, its, negs, msg, events, snaps, saddles = [], [], [], "ok", [], [], []
     count = dict(steps=0, its=0, seed=bifurcation_seed)
     work = stepping.work_record()     # kept across a failed segment's retry: that work was done
 
@@ -402,6 +404,7 @@ def solve_ramp(am: ActuatorReduced, design, material=MaterialVector(), pH=2.0, t
         x_, extra_its, neg_ = leave_unstable_state(am, x_, prob.load(float(lam)), opts, work=work)
         count["its"] += extra_its
         events.append(f"left an unstable state at T = {lam:.6g} K along its softest mode")
+        saddles.append(float(lam))
         if neg_:                      # it did not become stable: do not seed again here
             count["seed"] = False
         return x_
@@ -429,7 +432,7 @@ def solve_ramp(am: ActuatorReduced, design, material=MaterialVector(), pH=2.0, t
         path = None
         # fast attempt first; a segment that fails is walked again with NEWTON_OPTIONS' full budget
         for budget in sorted({opts["max_iter"], max(opts["max_iter"], NEWTON_OPTIONS["max_iter"])}):
-            before, n_events = dict(count), len(events)
+            before, n_events, n_saddles = dict(count), len(events), len(saddles)
             try:
                 path = walk(x, T_a, T_b, budget)
                 break
@@ -437,6 +440,7 @@ def solve_ramp(am: ActuatorReduced, design, material=MaterialVector(), pH=2.0, t
                 failure = err
                 count.update(before)
                 del events[n_events:]
+                del saddles[n_saddles:]
         if path is None:
             if on_failure == "raise":
                 raise failure
@@ -475,7 +479,7 @@ def solve_ramp(am: ActuatorReduced, design, material=MaterialVector(), pH=2.0, t
                          np.array([float(r.core_moment) for r in rows]),
                          np.asarray(twist_angle(am, tau, design)), np.array(its), np.array(negs),
                          conv, x, msg, count["steps"], snaps=snaps, asymmetry=asym,
-                         residual=np.array(res_norms), work=work)
+                         residual=np.array(res_norms), work=work, saddles=saddles)
 
 
 def design_path(am: ActuatorReduced, x0, design0, design1, material, T, pH, *, step: float = 0.25,
