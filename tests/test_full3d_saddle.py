@@ -47,3 +47,21 @@ def test_leave_saddle_returns_none_at_a_minimum():
     model = SimpleNamespace(solver=solver, spec=SimpleNamespace(edge=1.0, shear_scale=lambda: 1.0))
     x_min = np.array([0.0, 0.0, 0.0, (-0.3 + np.sqrt(0.09 + 4)) / 2])
     assert full3d.leave_saddle(model, problem, x_min, 300.0, rtol=1e-10, max_iter=100) is None
+
+
+def test_leave_saddle_falls_back_to_negative_curvature_steps():
+    """With a budget too small for the pushed minimisations (1 iteration) no side is found, unless
+    the last attempt may take negative-curvature steps (its own budget): then it ends in a minimum."""
+    problem, _ = _problem(0.3)
+    solver = analyse(np.array([0, 4, 7, 9, 10]), np.triu_indices(4)[1].astype(np.int32), "auto")
+    if solver.backend != "pardiso":
+        pytest.skip("needs the inertia of the factor (PARDISO)")
+    model = SimpleNamespace(solver=solver, spec=SimpleNamespace(edge=1.0, shear_scale=lambda: 1.0))
+    assert full3d.leave_saddle(model, problem, np.zeros(4), 300.0, rtol=1e-10, max_iter=1) is None
+    work = {}
+    res = full3d.leave_saddle(model, problem, np.zeros(4), 300.0, rtol=1e-10, max_iter=1, curvature_iterations=50,
+                              work=work)
+    assert res is not None and res.converged and res.negative_eigenvalues == 0
+    roots = [(-0.3 + s * np.sqrt(0.09 + 4)) / 2 for s in (1, -1)]
+    assert min(abs(res.x[3] - r) for r in roots) < 1e-9
+    np.testing.assert_allclose(res.x[:3], 0.0, atol=1e-12)

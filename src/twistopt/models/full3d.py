@@ -300,8 +300,9 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
     stop_when(obs) -> True ends the ramp after that step (scene-aware early stop).
     snap_iterations: Newton budget of one snap's energy minimisation (the square at L/a = 10,
     refinement 1, needs 730 at 308.19 K; 300 failed there).
-    curvature_iterations: budget of the last snap attempt, with negative-curvature steps of
-    1e-3 a first (`continuation.ramp`; 0 = none).  The square a = 100 um, L/a = 10, pH 2
+    curvature_iterations: budget of the last snap attempt and of the last attempt to leave a
+    saddle, with negative-curvature steps of 1e-3 a first (`continuation.ramp`, `leave_saddle`;
+    0 = none).  The square a = 100 um, L/a = 10, pH 2
     (refinement 1) crept near a saddle with 2 negative pivots through every plain snap at
     308.19 K; with them it left the saddle and converged in about 1,400 iterations.
     A SolveFailure from the stepping propagates with its diagnostics and, in its ``path``,
@@ -389,7 +390,8 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
                 # the path crossed a bifurcation: leave the saddle along its softest mode to the
                 # lower-energy side (a state with negative eigenvalues is not one a slow heating
                 # experiment sees, and a shifted Newton drifts off it only slowly)
-                res = leave_saddle(model, problem, un.x, un.T, rtol=rtol, max_iter=snap_iterations, work=work)
+                res = leave_saddle(model, problem, un.x, un.T, rtol=rtol, max_iter=snap_iterations, work=work,
+                                   curvature_iterations=curvature_iterations)
                 if res is None or res.negative_eigenvalues:      # do not seed again: follow it as before
                     state["seed"] = False
                 left.append(un.T if res is not None else None)
@@ -415,12 +417,16 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
 
 
 def leave_saddle(model: Full3D, problem, x, T: float, *, rtol: float, max_iter: int,
-                 work: Optional[dict] = None):
+                 work: Optional[dict] = None, curvature_iterations: int = 0):
     """Leave the saddle x at T along the eigenvector of the tangent's lowest (negative)
     eigenvalue: push both ways (amplitude 1e-3 a, then 1e-4 a where it inverts an element or
     does not converge), minimise each with Newton in pure-minimisation mode, and return the
     converged result of lower energy (`NewtonResult`), or None if the lowest eigenvalue is not
-    negative or no minimisation converged.  work: Newton work record (`stepping.count_newton`)."""
+    negative or no minimisation converged.  If none converged and curvature_iterations > 0, a
+    last minimisation from the first finite push takes negative-curvature steps (Newton policy "curvature",
+    first step 1e-3 a) with that budget: near a saddle the shifted steps creep (the square
+    a = 100 um, L/a = 10, pH 2 at 307.34 K: every push failed after 1000 iterations).
+    work: Newton work record (`stepping.count_newton`)."""
     from twistopt.solve.linear import lowest_eigenpair, symmetric_matrix
     from twistopt.solve.newton import newton
 
@@ -445,6 +451,14 @@ def leave_saddle(model: Full3D, problem, x, T: float, *, rtol: float, max_iter: 
                 if best is None or res.energy < best.energy:
                     best = res
                 break
+    seeds = [np.asarray(x) + scale * amp * v for scale in (1.0, 0.1)]
+    seeds = [z for z in seeds if np.isfinite(float(energy(z)))]
+    if best is None and curvature_iterations and seeds:     # from the push: at x itself r = 0 already
+        res = newton(energy, lambda z: problem.residual_and_tangent(z, q), sol, seeds[0], rtol=rtol,
+                     force_scale=_force_scale(model), max_iter=curvature_iterations, indefinite="curvature",
+                     curvature_step=1e-3 * model.spec.edge)
+        count_newton(work, res)
+        best = res if res.converged else None
     return best
 
 
