@@ -65,3 +65,21 @@ def test_leave_saddle_falls_back_to_negative_curvature_steps():
     roots = [(-0.3 + s * np.sqrt(0.09 + 4)) / 2 for s in (1, -1)]
     assert min(abs(res.x[3] - r) for r in roots) < 1e-9
     np.testing.assert_allclose(res.x[:3], 0.0, atol=1e-12)
+
+
+def test_confirm_inertia_checks_the_state_itself():
+    """Newton's inertia belongs to its last factor (the iterate before x): negative pivots it
+    reports are re-counted at x -- 0 at a minimum, 1 at the saddle; nothing is done without them."""
+    from twistopt.solve.newton import NewtonResult
+
+    problem, _ = _problem(0.3)
+    solver = analyse(np.array([0, 4, 7, 9, 10]), np.triu_indices(4)[1].astype(np.int32), "auto")
+    if solver.backend != "pardiso":
+        pytest.skip("needs the inertia of the factor (PARDISO)")
+    model = SimpleNamespace(solver=solver)
+    x_min = np.array([0.0, 0.0, 0.0, (-0.3 + np.sqrt(0.09 + 4)) / 2])
+    reported = NewtonResult(x_min, True, 3, [1.0, 0.0], 0.0, 2, "converged")
+    assert full3d.confirm_inertia(model, problem, 300.0, x_min, reported).negative_eigenvalues == 0
+    assert full3d.confirm_inertia(model, problem, 300.0, np.zeros(4), reported).negative_eigenvalues == 1
+    clean = reported._replace(negative_eigenvalues=0)
+    assert full3d.confirm_inertia(model, problem, 300.0, np.zeros(4), clean) is clean

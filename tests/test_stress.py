@@ -126,7 +126,8 @@ def test_strip_moments_may_differ_only_past_an_instability():
 def test_3d_symmetry_break_warning():
     from twistopt.models.full3d import path_warnings, symmetry_break
 
-    calm = [dict(T=300.0, twist=0.01, strip_moments=np.full(4, 1e-10))]
+    calm = [dict(T=290.0, twist=0.0, strip_moments=np.array([1e-20, -3e-20, 2e-20, 0.0])),   # round-off
+            dict(T=300.0, twist=0.01, strip_moments=np.full(4, 1e-10))]
     assert symmetry_break(calm) is None and path_warnings(calm) == []
     broken = calm + [dict(T=309.25, twist=0.02, strip_moments=np.array([1e-10, 2e-10, 1e-10, 2e-10]))]
     T, spread = symmetry_break(broken)

@@ -337,6 +337,10 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
             self.T, self.x, self.res = float(T), np.array(x_), res
 
     def callback(T, x, res):
+        reported = res.negative_eigenvalues
+        res = confirm_inertia(model, problem, load(T), x, res)
+        if reported and res.negative_eigenvalues == 0:
+            state["alarms"] = state.get("alarms", 0) + 1
         if state["seed"] and res.negative_eigenvalues and not state.get("snapping"):
             raise _Unstable(T, x, res)
         u = system.displacement(jnp.asarray(x), u_p)
@@ -406,6 +410,9 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
         fail.path = history
         raise
     saddles = [T_ for T_ in left if T_ is not None] + list(state.get("followed", []))
+    if state.get("alarms"):
+        msg += (f"; {state['alarms']} state(s) whose last Newton factor had negative pivots are stable "
+                "(K at the state itself has none)")
     if left:
         msg += "; " + "; ".join(f"left a saddle at T = {T_:.6g} K along its softest mode" if T_ is not None else
                                 "a saddle could not be left (followed on)" for T_ in left)
@@ -414,6 +421,20 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
     its = int(sum(h["newton_iterations"] for h in history))
     return RampResult(history, u, np.asarray(x_final), True, msg, time.perf_counter() - t0, its,
                       timings, snaps, work, sorted(saddles))
+
+
+def confirm_inertia(model: Full3D, problem, q, x, res):
+    """res with negative_eigenvalues of K(x) itself where Newton reported negative pivots.
+
+    A NewtonResult's inertia is that of its last factor, which belongs to the iterate before x:
+    the square a = 100 um, L/a = 10, pH 2 (refinement 1) reported 2 at 307.34 K while K(x) had
+    none (lowest eigenvalue +1.1e-4), and the ramp then treated a stable state as a saddle it
+    could not leave.  One more factorisation, only where negative pivots were reported; the
+    stepping's predictor refactors when its factor is superseded by this one."""
+    if not res.negative_eigenvalues:
+        return res
+    _, data = problem.residual_and_tangent(x, q)
+    return res._replace(negative_eigenvalues=model.solver.factor(np.asarray(data)).negative_eigenvalues)
 
 
 def leave_saddle(model: Full3D, problem, x, T: float, *, rtol: float, max_iter: int,
@@ -513,10 +534,13 @@ SYMMETRY_SPREAD = 1e-4
 
 def symmetry_break(history: list) -> Optional[tuple]:
     """(T [K], spread / max |strip moment|) of the first state whose strip moments differ by more
-    than SYMMETRY_SPREAD of the largest, or None (states without strip moments are skipped)."""
-    for h in history:
-        m = np.asarray(h.get("strip_moments", ()), dtype=float)
-        if m.size > 1 and np.max(np.abs(m)) > 0:
+    than SYMMETRY_SPREAD of the largest, or None (states without strip moments are skipped).
+    Moments below 1e-6 of the path's largest are round-off (the reference state's ~1e-20 N m
+    against ~1e-9 N m), not a broken symmetry."""
+    moments = [np.asarray(h.get("strip_moments", ()), dtype=float) for h in history]
+    floor = 1e-6 * max((float(np.max(np.abs(m))) for m in moments if m.size), default=0.0)
+    for h, m in zip(history, moments):
+        if m.size > 1 and np.max(np.abs(m)) > floor:
             spread = float((np.max(m) - np.min(m)) / np.max(np.abs(m)))
             if spread > SYMMETRY_SPREAD:
                 return float(h["T"]), spread
