@@ -82,29 +82,26 @@ def ramp(problem: EquilibriumProblem, solver, x0, lam0: float, lam1: float, *, s
         except SolveFailure as fail:
             # Snap: minimise the energy a little further on.  If the minimisation does not
             # converge there, try closer to the last equilibrium (snap_step / 5, / 25) before
-            # giving up: a short snap lands in a nearer basin.
+            # giving up: a short snap lands in a nearer basin.  Last, if the caller gave a
+            # curvature step, the full snap_step once more with negative-curvature steps.
+            tries = [(frac, dict(max_iter=snap_iterations, indefinite="positive")) for frac in SNAP_LADDER]
+            if curvature_step is not None:
+                tries.append((1.0, dict(max_iter=curvature_iterations, indefinite="curvature",
+                                        curvature_step=curvature_step)))
             attempts = []
-            for frac in SNAP_LADDER:
+            for frac, how in tries:
                 lam_new = last["lam"] + sign * min(snap_step * frac, abs(lam1 - last["lam"]))
                 q = problem.load(lam_new)
                 res = newton(lambda z: problem.energy(z, q), lambda z: problem.residual_and_tangent(z, q),
-                             solver, last["x"], rtol=rtol, force_scale=force_scale, max_iter=snap_iterations,
-                             indefinite="positive")
+                             solver, last["x"], rtol=rtol, force_scale=force_scale, **how)
                 count_newton(work, res)
                 add_timings(timings, res.timings)
-                attempts.append(f"energy minimisation at load {lam_new:.6g}: {res.message}")
+                attempts.append(f"energy minimisation at load {lam_new:.6g}: {res.message}"
+                                if how["indefinite"] == "positive" else
+                                f"energy minimisation with negative-curvature steps at load {lam_new:.6g}: "
+                                f"{res.message} ({res.curvature_steps} curvature steps)")
                 if res.converged:
                     break
-            if not res.converged and curvature_step is not None:
-                lam_new = last["lam"] + sign * min(snap_step, abs(lam1 - last["lam"]))
-                q = problem.load(lam_new)
-                res = newton(lambda z: problem.energy(z, q), lambda z: problem.residual_and_tangent(z, q),
-                             solver, last["x"], rtol=rtol, force_scale=force_scale,
-                             max_iter=curvature_iterations, indefinite="curvature", curvature_step=curvature_step)
-                count_newton(work, res)
-                add_timings(timings, res.timings)
-                attempts.append(f"energy minimisation with negative-curvature steps at load {lam_new:.6g}: "
-                                f"{res.message} ({res.curvature_steps} curvature steps)")
             if not res.converged:
                 raise SolveFailure(
                     f"{fail} | snap from the last equilibrium at {last['lam']:.6g}: " + " | ".join(attempts),
