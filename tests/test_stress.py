@@ -130,10 +130,11 @@ def test_3d_symmetry_break_warning():
             dict(T=300.0, twist=0.01, strip_moments=np.full(4, 1e-10))]
     assert symmetry_break(calm) is None and path_warnings(calm) == []
     broken = calm + [dict(T=309.25, twist=0.02, strip_moments=np.array([1e-10, 2e-10, 1e-10, 2e-10]))]
-    T, spread = symmetry_break(broken)
-    assert T == 309.25 and spread == pytest.approx(0.5)
+    T, spread, n = symmetry_break(broken)
+    assert T == 309.25 and spread == pytest.approx(0.5) and n == 4
     (msg,) = path_warnings(broken)
-    assert "n-fold symmetry at T = 309.2500 K" in msg and "50 %" in msg
+    assert msg.startswith("the state broke the section's 4-fold symmetry at T = 309.25 K (strip moments spread "
+                          "50 % of the largest)")
 
 
 def _values(cases, key):

@@ -533,8 +533,8 @@ SYMMETRY_SPREAD = 1e-4
 
 
 def symmetry_break(history: list) -> Optional[tuple]:
-    """(T [K], spread / max |strip moment|) of the first state whose strip moments differ by more
-    than SYMMETRY_SPREAD of the largest, or None (states without strip moments are skipped).
+    """(T [K], spread / max |strip moment|, n) of the first state whose n strip moments differ by
+    more than SYMMETRY_SPREAD of the largest, or None (states without strip moments are skipped).
     Moments below 1e-6 of the path's largest are round-off (the reference state's ~1e-20 N m
     against ~1e-9 N m), not a broken symmetry."""
     moments = [np.asarray(h.get("strip_moments", ()), dtype=float) for h in history]
@@ -543,7 +543,7 @@ def symmetry_break(history: list) -> Optional[tuple]:
         if m.size > 1 and np.max(np.abs(m)) > floor:
             spread = float((np.max(m) - np.min(m)) / np.max(np.abs(m)))
             if spread > SYMMETRY_SPREAD:
-                return float(h["T"]), spread
+                return float(h["T"]), spread, int(m.size)
     return None
 
 
@@ -568,7 +568,9 @@ def path_warnings(history: list) -> list:
                    "collapsed gel coexist; check the J field and refine (NUMERICS.md 2)")
     broken = symmetry_break(history)
     if broken:
-        out.append(f"the state broke the section's n-fold symmetry at T = {broken[0]:.4f} K (strip moments spread "
-                   f"{100 * broken[1]:.3g} % of the largest): which state past the transition a ramp reaches "
-                   "depends on the mesh here; compare refinements (docs/measurements.md)")
+        from twistopt.models.reduced import symmetry_break_note
+
+        T, spread, n = broken
+        out.append(symmetry_break_note(n, T, moment_spread=spread) + ": which state past the transition a ramp "
+                   "reaches depends on the mesh here; compare refinements (docs/measurements.md)")
     return out

@@ -341,9 +341,13 @@ def symmetry_break(T, asymmetry):
     return (float(T[broken[0]]), float(asymmetry[broken[0]])) if broken.size else None
 
 
-def symmetry_break_note(n: int, T: float, asymmetry: float) -> str:
-    """The one sentence every report uses for a state that left the section's n-fold symmetry."""
-    return f"the state broke the section's {n}-fold symmetry at T = {T:.6g} K (asymmetry {asymmetry:.2g})"
+def symmetry_break_note(n: int, T: float, asymmetry: Optional[float] = None, *,
+                        moment_spread: Optional[float] = None) -> str:
+    """The one sentence every report uses for a state that left the section's n-fold symmetry,
+    measured by `section_asymmetry` (reduced) or by the strip moments' spread over the largest (3-D)."""
+    measure = (f"asymmetry {asymmetry:.2g}" if moment_spread is None
+               else f"strip moments spread {100 * moment_spread:.3g} % of the largest")
+    return f"the state broke the section's {n}-fold symmetry at T = {T:.6g} K ({measure})"
 
 
 def solve_ramp(am: ActuatorReduced, design, material=MaterialVector(), pH=2.0, temperatures=None,
