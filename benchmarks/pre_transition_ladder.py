@@ -1,7 +1,7 @@
 """The 3-D mesh ladder before the limit point only: 290 -> T_end (default 306 K) on refinement levels.
 
     python benchmarks/pre_transition_ladder.py [--levels 1 2 3] [--T-end 306] [--at 300]
-        [--grading G | --grading-per-level K] [--nz NZ]
+        [--grading G | --grading-per-level K | --grading-power P] [--nz NZ]
         [--out DIR] [--md FILE]
 
 The paper's square (a = 200 um, b = c = a/2, L = 1 mm, pH 2, truncated mixing, mu_e/NkT = 1), the
@@ -12,7 +12,9 @@ do not scramble; `error_vs_time.py` runs the whole 290 -> 320 K ramp.
 Mesh families: uniform (default); --grading G: `mesh.grading` = G on every level (largest/smallest
 section element, smallest at the strip corners and bonded faces); --grading-per-level K: grading
 K l on level l, so the corner elements shrink faster than h (not a family of similar meshes, so its
-Richardson line is no extrapolation; measured: it gave rate 0.5 where fixed grading gave 1.0).  --nz NZ fixes the axial layer count
+Richardson line is no extrapolation; measured: it gave rate 0.5 where fixed grading gave 1.0);
+--grading-power P: `mesh.grading_power` = P on every level (the fixed map t = s**P, corner elements
+~ h**P: one family over the levels).  --nz NZ fixes the axial layer count
 (a section-only ladder: before the transition the axial layers barely change the twist).
 Writes DIR/<setting>.json per level (history, DOFs, wall time incl. compilation) and prints the
 Richardson table (observed rate from the three finest levels) of the twist at each --at
@@ -38,7 +40,7 @@ def grading_of(level, grading, per_level):
     return per_level * level if per_level else grading
 
 
-def run(level, T_end, grading=1.0, nz=None):
+def run(level, T_end, grading=1.0, nz=None, power=1.0):
     from error_vs_time import _spec        # the same pinned problem (mu_e/NkT = 1) as the whole-ramp ladder
     from twistopt.config import Solver
     from twistopt.mesh.actuator import mesh_resolution
@@ -46,7 +48,7 @@ def run(level, T_end, grading=1.0, nz=None):
 
     spec = _spec(quick=False)
     s = Solver()
-    res = mesh_resolution(level, interface_ratio=grading)
+    res = mesh_resolution(level, interface_ratio=grading, interface_power=power)
     if nz is not None:
         res = res._replace(nz=nz)
     t0 = time.perf_counter()
@@ -56,7 +58,7 @@ def run(level, T_end, grading=1.0, nz=None):
     T = [h["T"] for h in r.history]
     tw = [h["twist"] for h in r.history]
     sm = [h["strip_moment"] for h in r.history]
-    return dict(level=level, grading=grading, nz=res.nz, dofs=model.dofs, elements=model.elements,
+    return dict(level=level, grading=grading, grading_power=power, nz=res.nz, dofs=model.dofs, elements=model.elements,
                 seconds=time.perf_counter() - t0, newton=r.newton_iterations, snaps=len(r.snaps), T=T, twist=tw,
                 strip_moment=sm, load_average=os.getloadavg()[0])
 
@@ -69,6 +71,7 @@ def main(argv=None):
     g = ap.add_mutually_exclusive_group()
     g.add_argument("--grading", type=float, default=1.0, help="mesh.grading on every level (1: uniform)")
     g.add_argument("--grading-per-level", type=float, default=None, help="grading K l on level l")
+    g.add_argument("--grading-power", type=float, default=1.0, help="mesh.grading_power on every level")
     ap.add_argument("--nz", type=int, default=None, help="axial layers on every level (default: 10 l)")
     ap.add_argument("--out", default="benchmarks/out/pre_transition")
     ap.add_argument("--md", default=None, help="also write the tables as markdown to this file")
@@ -76,22 +79,24 @@ def main(argv=None):
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     family = (f"grading {a.grading_per_level:g} l" if a.grading_per_level else
+              f"grading power {a.grading_power:g}" if a.grading_power != 1.0 else
               "uniform" if a.grading == 1.0 else f"grading {a.grading:g}") + \
         (f", nz = {a.nz}" if a.nz is not None else ", nz = 10 l")
     rows, md = [], []
     for lv in a.levels:
         gr = grading_of(lv, a.grading, a.grading_per_level)
-        f = out / f"l{lv}_g{gr:g}_nz{a.nz if a.nz is not None else 10 * lv}_T{a.T_end:g}.json"
+        pw = f"_p{a.grading_power:g}" if a.grading_power != 1.0 else ""
+        f = out / f"l{lv}_g{gr:g}{pw}_nz{a.nz if a.nz is not None else 10 * lv}_T{a.T_end:g}.json"
         if f.exists():
             rows.append(json.loads(f.read_text()))
         else:
-            rows.append(run(lv, a.T_end, gr, a.nz))
+            rows.append(run(lv, a.T_end, gr, a.nz, a.grading_power))
             tmp = f.with_suffix(".tmp")
             tmp.write_text(json.dumps(rows[-1]))
             tmp.replace(f)
         r = rows[-1]
         at = ", ".join(f"twist({t:g} K) = {np.interp(t, r['T'], r['twist']):.6e}" for t in a.at)
-        print(f"level {lv} (grading {gr:g}, nz {r['nz']}): {r['dofs']} DOFs, {r['seconds']:.1f} s, "
+        print(f"level {lv} (grading {gr:g}, power {r.get('grading_power', 1.0):g}, nz {r['nz']}): {r['dofs']} DOFs, {r['seconds']:.1f} s, "
               f"{r['newton']} Newton, {r['snaps']} snaps, {at}, twist({a.T_end:g} K) = {r['twist'][-1]:.6e}",
               flush=True)
     cols = [f"twist {t:g} K [rad]" for t in a.at] + [f"twist {a.T_end:g} K [rad]", f"strip moment {a.T_end:g} K [N m]"]
@@ -99,16 +104,17 @@ def main(argv=None):
            f"{' '.join(str(r['level']) for r in rows)} --T-end {a.T_end:g}"
            f"{' --at ' + ' '.join(f'{t:g}' for t in a.at)}"
            f"{f' --grading-per-level {a.grading_per_level:g}' if a.grading_per_level else ''}"
-           f"{f' --grading {a.grading:g}' if a.grading != 1.0 else ''}{f' --nz {a.nz}' if a.nz else ''}`; "
+           f"{f' --grading {a.grading:g}' if a.grading != 1.0 else ''}"
+           f"{f' --grading-power {a.grading_power:g}' if a.grading_power != 1.0 else ''}{f' --nz {a.nz}' if a.nz else ''}`; "
            f"mesh family: {family}): the paper's square, mu_e/NkT = 1, 290 -> {a.T_end:g} K, solver settings of "
            f"`twistopt simulate`; wall time includes compilation; 1-min load average at the end of each run in the "
            f"last column.", "",
-           "| level | grading | nz | DOFs | elements | time [s] | Newton | " + " | ".join(cols) + " | load |",
-           "|" + "---|" * (8 + len(cols))]
+           "| level | grading | power | nz | DOFs | elements | time [s] | Newton | " + " | ".join(cols) + " | load |",
+           "|" + "---|" * (9 + len(cols))]
     for r in rows:
         vals = [f"{np.interp(t, r['T'], r['twist']):.6e}" for t in a.at] + [f"{r['twist'][-1]:.6e}",
                                                                           f"{r['strip_moment'][-1]:.4e}"]
-        md.append(f"| {r['level']} | {r['grading']:g} | {r['nz']} | {r['dofs']} | {r['elements']} | "
+        md.append(f"| {r['level']} | {r['grading']:g} | {r.get('grading_power', 1.0):g} | {r['nz']} | {r['dofs']} | {r['elements']} | "
                   f"{r['seconds']:.1f} | {r['newton']} | " + " | ".join(vals) + f" | {r['load_average']:.1f} |")
     md.append("")
     if len(rows) >= 3:

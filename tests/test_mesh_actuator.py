@@ -356,6 +356,36 @@ def test_design_section_grading_reaches_the_optimiser_and_the_sweep():
     assert ReducedEvaluator(4, space, refinement=2).am.topology.resolution.interface_ratio == 1.0
 
 
+def test_power_grading_reaches_the_meshes_and_refines_the_corners_like_h_squared():
+    """mesh.grading_power / design.section_grading_power: the 3-D mesh, the reduced section and the
+    design section get the power map; along the strip's bonded face the corner element is
+    a c (1/m)**2 / 2 long at every level (level l: m = 2 l elements), the middle one the longest."""
+    from twistopt.config import ConfigError, load_config
+    from twistopt.design.objectives import design_section
+    from twistopt.models.full3d import actuator_topology, section_topology, spec_from_config
+
+    for level in (2, 3):
+        spec = spec_from_config(load_config(None, [f"mesh.refinement={level}", "mesh.grading_power=2"]))
+        top, sec = actuator_topology(spec), section_topology(spec)
+        assert top.section == sec and sec.resolution.interface_power == 2.0
+        cfg = load_config(None, [f"design.section_refinement={level}", "design.section_grading_power=2"])
+        dsec = design_section(4, level, cfg.design.section_grading, grading_power=cfg.design.section_grading_power)
+        assert np.array_equal(dsec.weights, sec.weights)
+        xy = np.asarray(section_coordinates(sec, design(aspect=1.0, fraction=0.5)))
+        m = 2 * level
+        face = xy[np.r_[sec.core_loop, sec.core_loop[:1]][:2 * m + 1]]
+        h = np.linalg.norm(np.diff(face, axis=0), axis=1)
+        strip = h[m:]                                           # P_0 -> S_0, length c = a/2
+        np.testing.assert_allclose(strip[[0, -1]], 0.5 * A * 0.5 * (2.0 / m) ** 2, rtol=1e-12)
+        assert strip.argmax() in (m // 2 - 1, m // 2)
+    for bad in (["mesh.grading=3", "mesh.grading_power=2"],
+                ["design.section_grading=2", "design.section_grading_power=1.5"]):
+        with pytest.raises(ConfigError, match="choose one grading"):
+            load_config(None, bad)
+    with pytest.raises(ValueError, match="choose one section grading"):
+        build_section_topology(4, MeshResolution(4, 4, 2, 2, 4, interface_ratio=2.0, interface_power=2.0))
+
+
 @pytest.mark.parametrize("has_offset", [False, True])
 def test_face_grading_is_finest_at_every_strip_corner(has_offset):
     """Along face 0 (V_0 -> P_0 -> S_0 [-> V_1]) the element edges shrink towards each strip

@@ -29,6 +29,31 @@ def test_graded_spacing_rejects(bad):
         graded_spacing(**kw)
 
 
+@pytest.mark.parametrize("m", [2, 3, 4, 7, 8])
+def test_power_spacing_is_one_fixed_map(m):
+    """power p: t_i = g(i/m) with g(s) = s**p, mirrored for "end", per half for "both" (closed forms);
+    the first element is (1/m)**p long, so the corner element shrinks like h**p over the levels."""
+    s = np.arange(m + 1) / m
+    p = 2.0
+    np.testing.assert_allclose(graded_spacing(m, 1.0, "start", power=p), s ** p, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(graded_spacing(m, 1.0, "end", power=p), 1 - (1 - s) ** p, rtol=0, atol=1e-15)
+    both = graded_spacing(m, 1.0, "both", power=p)
+    np.testing.assert_allclose(both, 1.0 - both[::-1], rtol=0, atol=1e-15)        # symmetric
+    lo = s <= 0.5
+    np.testing.assert_allclose(both[lo], 0.5 * (2 * s[lo]) ** p, rtol=0, atol=1e-15)
+    assert np.all(np.diff(both) > 0)
+    # the same map at every m: the nodes of m are nodes of 2m
+    np.testing.assert_allclose(graded_spacing(2 * m, 1.0, "both", power=p)[::2], both, rtol=0, atol=1e-15)
+    np.testing.assert_array_equal(graded_spacing(m, 1.0, "both", power=1.0), graded_spacing(m, 1.0, "both"))
+
+
+@pytest.mark.parametrize("bad,match", [(dict(power=0.5), "power"), (dict(power=np.inf), "power"),
+                                       (dict(power=2.0, ratio=3.0), "choose one")])
+def test_power_spacing_rejects(bad, match):
+    with pytest.raises(ValueError, match=match):
+        graded_spacing(**(dict(m=4, ratio=1.0, cluster="both") | bad))
+
+
 def test_block_reproduces_bilinear_map_and_shares_edges():
     """TFI of a quad with straight, uniformly divided edges is the bilinear map."""
     P = np.array([[0.0, 0.0], [2.0, 0.2], [2.5, 1.7], [-0.3, 1.2], [4.0, 0.5], [4.2, 2.0]])

@@ -101,6 +101,11 @@ class Mesh:
     # (the design objective's section is design.section_refinement / design.section_grading).
     grading: float = _spec(1.0, lo=1.0, hi=20.0, doc="largest / smallest element along each section "
                                                       "segment, smallest at the strip corners and the bonded faces")
+    # The fixed power map t = s**p grades the same places so that the corner elements shrink like
+    # h**p: one family of meshes over the levels (Richardson applies), unlike a fixed ratio.
+    grading_power: float = _spec(1.0, lo=1.0, hi=4.0, doc="section grading exponent p (element sizes ~ h**p "
+                                                          "at the strip corners and bonded faces; 1: none); "
+                                                          "excludes mesh.grading > 1")
 
 
 @dataclass(frozen=True)
@@ -151,6 +156,8 @@ class Design:
     section_refinement: int = _spec(1, lo=1, hi=8, doc="reduced-model section level")
     section_grading: float = _spec(1.0, lo=1.0, hi=20.0, doc="the design section's mesh.grading "
                                                               "(optimise and sweep)")
+    section_grading_power: float = _spec(1.0, lo=1.0, hi=4.0, doc="the design section's mesh.grading_power "
+                                                                    "(optimise and sweep)")
     verify_full3d: bool = _spec(True, doc="re-run the best design with the 3-D model")
     verify_refinement: int = _spec(1, lo=1, hi=12, doc="3-D mesh level of the verification")
     verify_budget_s: float = _spec(180.0, lo=0.0, hi=1e6,
@@ -282,6 +289,13 @@ def _check_consistency(cfg: Config) -> None:
                           f"(allowed: <= solver.max_step_K = {s.max_step_K:g})")
     if ld.T_end_K == ld.T_start_K:
         raise ConfigError(f"config: load.T_end_K = {ld.T_end_K!r} must differ from load.T_start_K")
+    for ratio_key, ratio, power_key, power in (
+            ("mesh.grading", cfg.mesh.grading, "mesh.grading_power", cfg.mesh.grading_power),
+            ("design.section_grading", cfg.design.section_grading,
+             "design.section_grading_power", cfg.design.section_grading_power)):
+        if ratio > 1.0 and power > 1.0:
+            raise ConfigError(f"config: {power_key} = {power!r} is out of range (allowed: 1 while "
+                              f"{ratio_key} = {ratio:g} > 1; choose one grading)")
     parse_range(cfg.swell.temperatures, key="swell.temperatures")
 
 

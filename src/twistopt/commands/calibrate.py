@@ -41,6 +41,7 @@ def run(args) -> int:
     res = calibrate(cfg, target=args.target, max_evaluations=args.max_evaluations, rtol=args.rtol,
                     on_evaluation=on_evaluation, previous=previous, progress=progress)
     res.update(mesh=dict(refinement=cfg.mesh.refinement, grading=cfg.mesh.grading,
+                         grading_power=cfg.mesh.grading_power,
                          dofs=res["evaluations"][-1]["dofs"],
                          elements=res["evaluations"][-1]["elements"],
                          mesh_converged=False,

@@ -137,7 +137,7 @@ def run(args) -> int:
     def make(n):
         return ReducedEvaluator(n, space, objective=ds.objective, material=material, pH=cfg.load.ph,
                                 T_end=cfg.load.T_end_K, refinement=ds.section_refinement,
-                                grading=ds.section_grading,
+                                grading=ds.section_grading, grading_power=ds.section_grading_power,
                                 chirality=cfg.geometry.chirality, settings=rsettings)
 
     extra = {k: v for k, v in cfg.to_dict().items() if k not in ("output", "sweep")}

@@ -106,7 +106,8 @@ def run(args) -> int:
         n = p["polygon"]
         if n not in models:
             topo = design_section(n, cfg.design.section_refinement, cfg.design.section_grading,
-                                  chirality=g.chirality, has_offset=off > 0)
+                                  chirality=g.chirality, has_offset=off > 0,
+                                  grading_power=cfg.design.section_grading_power)
             models[n] = R.make_reduced_model(topo, rs)
         d = np.array([p["edge_um"] * 1e-6, p["strip_aspect"], p["strip_fraction"], off, p["length_mm"] * 1e-3])
         values, message = evaluate(n, models[n], d)

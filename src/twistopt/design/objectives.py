@@ -73,11 +73,12 @@ def branch_state(am, d, material, pH: float, temperatures) -> np.ndarray:
 
 
 def design_section(n: int, refinement: int = 1, grading: float = 1.0, *, chirality: int = 1,
-                   has_offset: bool = False):
-    """The design layer's section mesh (design.section_refinement, design.section_grading)."""
+                   has_offset: bool = False, grading_power: float = 1.0):
+    """The design layer's section mesh (design.section_refinement, section_grading, section_grading_power)."""
     from twistopt.mesh import actuator
 
-    res = actuator.mesh_resolution(refinement, has_offset=has_offset, interface_ratio=grading)
+    res = actuator.mesh_resolution(refinement, has_offset=has_offset, interface_ratio=grading,
+                                   interface_power=grading_power)
     return actuator.build_section_topology(n, res, chirality=chirality, has_offset=has_offset, has_free_face=True)
 
 
@@ -88,7 +89,7 @@ class ReducedEvaluator:
     def __init__(self, n: int, space: DesignSpace, *, objective: str = "final_twist",
                  material=R.MaterialVector(), pH: float = 2.0, T_end: float = 320.0,
                  ramp_temperatures=None, refinement: int = 1, grading: float = 1.0, chirality: int = 1,
-                 settings: R.Settings = R.Settings()):
+                 settings: R.Settings = R.Settings(), grading_power: float = 1.0):
         if objective not in OBJECTIVES:
             raise ValueError(f"objective = {objective!r} is not available (allowed: {', '.join(OBJECTIVES)})")
         if not 290.0 < T_end <= 400.0:
@@ -96,7 +97,8 @@ class ReducedEvaluator:
         self.n, self.space, self.objective = int(n), space, objective
         self.material, self.pH, self.T_end = R.as_material_vector(material), float(pH), float(T_end)
         self.chirality = int(chirality)
-        topo = design_section(self.n, refinement, grading, chirality=chirality, has_offset=space.has_offset)
+        topo = design_section(self.n, refinement, grading, chirality=chirality, has_offset=space.has_offset,
+                              grading_power=grading_power)
         sample = R.as_design(space.design_vector(self.n, space.centre()))
         self.am = R.make_reduced_model(topo, settings, sample_design=sample)
         T0 = settings.T0

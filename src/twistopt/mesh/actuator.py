@@ -72,6 +72,9 @@ class MeshResolution(NamedTuple):
     at the core-strip interface (core radial edges, strip thickness) and at the
     strip corners (along the face).  z_ratio (>= 1): same along z over the
     clamped half, smallest at z = 0; the half z in [L/2, L] is uniform.
+    interface_power (>= 1): the same places graded by the fixed power map of
+    `graded_spacing` instead (element sizes ~ h**power at the corners, so the
+    corner elements shrink faster than h); > 1 needs interface_ratio = 1.
     """
     m_free: int
     m_strip: int
@@ -80,11 +83,12 @@ class MeshResolution(NamedTuple):
     nz: int
     interface_ratio: float = 1.0
     z_ratio: float = 1.0
+    interface_power: float = 1.0
 
 
 def mesh_resolution(level: int, *, has_offset: bool = False, interface_ratio: float = 1.0,
                     z_ratio: float = 1.0, length_ratio: Optional[float] = None,
-                    axial: int = 1) -> MeshResolution:
+                    axial: int = 1, interface_power: float = 1.0) -> MeshResolution:
     """Counts of refinement level ``level`` (1, 2, 3, ...).
 
     | level l | m_free               | m_strip | m_thick | m_gap        | nz    |
@@ -121,7 +125,8 @@ def mesh_resolution(level: int, *, has_offset: bool = False, interface_ratio: fl
     nz *= int(axial)
     return MeshResolution(m_free=2 * lv + (m_gap if has_offset else 0), m_strip=2 * lv, m_gap=m_gap,
                           m_thick=2 * lv, nz=nz,
-                          interface_ratio=float(interface_ratio), z_ratio=float(z_ratio))
+                          interface_ratio=float(interface_ratio), z_ratio=float(z_ratio),
+                          interface_power=float(interface_power))
 
 
 # ----------------------------------------------------------------------------- validation
@@ -205,12 +210,15 @@ def _validate_resolution(res: MeshResolution, has_offset: bool, has_free_face: b
     if (m_free + m_strip + m_gap) % 2:
         raise ValueError(f"resolution: m_free + m_strip + m_gap = {m_free} + {m_strip} + {m_gap} must be even "
                          "(each face is split at its middle node between two core blocks)")
-    for name in ("interface_ratio", "z_ratio"):
+    for name in ("interface_ratio", "z_ratio", "interface_power"):
         r = float(getattr(res, name))
         if not (1.0 <= r < math.inf):
             raise ValueError(f"resolution.{name} = {r!r} must be in [1, inf)")
+    if res.interface_ratio > 1.0 and res.interface_power > 1.0:
+        raise ValueError(f"resolution: interface_ratio = {res.interface_ratio!r} and interface_power = "
+                         f"{res.interface_power!r}: choose one section grading (the other must be 1)")
     return MeshResolution(m_free, m_strip, m_gap, m_thick, nz,
-                          float(res.interface_ratio), float(res.z_ratio))
+                          float(res.interface_ratio), float(res.z_ratio), float(res.interface_power))
 
 
 # ----------------------------------------------------------------------------- topology
@@ -363,7 +371,7 @@ def build_section_topology(n: int, resolution: int | MeshResolution = 1, *, chir
         resolution = mesh_resolution(resolution, has_offset=bool(has_offset))
     res = _validate_resolution(resolution, bool(has_offset), bool(has_free_face))
     ctrl = _control_layout(n, has_offset, has_free_face)
-    r = res.interface_ratio
+    r, pw = res.interface_ratio, res.interface_power
     b = BlockBuilder(ctrl.count)
     O = b.control(ctrl.O)
 
@@ -372,10 +380,10 @@ def build_section_topology(n: int, resolution: int | MeshResolution = 1, *, chir
     # Fine at every strip corner on the face: P_k, S_k, and (without a gap) V_k, where strip k-1
     # ends flush with this face; a gap's far end V_{k+1} is a plain convex gel corner.
     if res.m_free:
-        seg_t.append(graded_spacing(res.m_free, r, "end" if res.m_gap else "both"))
-    seg_t.append(graded_spacing(res.m_strip, r, "both"))
+        seg_t.append(graded_spacing(res.m_free, r, "end" if res.m_gap else "both", pw))
+    seg_t.append(graded_spacing(res.m_strip, r, "both", pw))
     if res.m_gap:
-        seg_t.append(graded_spacing(res.m_gap, r, "start"))
+        seg_t.append(graded_spacing(res.m_gap, r, "start", pw))
     u_parts, u0 = [np.zeros(1)], 0
     for t in seg_t:
         u_parts.append(u0 + t[1:] * (len(t) - 1))
@@ -395,7 +403,7 @@ def build_section_topology(n: int, resolution: int | MeshResolution = 1, *, chir
     def param(u):                 # normalise a slice of face parameters to [0, 1]
         return (u - u[0]) / (u[-1] - u[0])
 
-    t_rad = graded_spacing(half, r, "end")                       # fine at the face
+    t_rad = graded_spacing(half, r, "end", pw)                       # fine at the face
     radial = [b.segment(O, faces[k][half], t_rad) for k in range(n)]
     for k in range(n):
         km = (k - 1) % n
@@ -405,7 +413,7 @@ def build_section_topology(n: int, resolution: int | MeshResolution = 1, *, chir
                 right=(faces[km][half:], param(u_face[half:])),
                 tag=-1)
 
-    t_thick = graded_spacing(res.m_thick, r, "start")            # fine at the bonded face
+    t_thick = graded_spacing(res.m_thick, r, "start", pw)            # fine at the bonded face
     t_strip = seg_t[1 if res.m_free else 0]
     i0 = res.m_free
     loops = []

@@ -21,13 +21,18 @@ import numpy as np
 __all__ = ["graded_spacing", "BlockBuilder"]
 
 
-def graded_spacing(m: int, ratio: float = 1.0, cluster: str = "start") -> np.ndarray:
-    """Parameters t_0 = 0 < t_1 < ... < t_m = 1 of m elements with geometric sizes.
+def graded_spacing(m: int, ratio: float = 1.0, cluster: str = "start", power: float = 1.0) -> np.ndarray:
+    """Parameters t_0 = 0 < t_1 < ... < t_m = 1 of m elements with geometric or power-law sizes.
 
     m: number of elements (>= 1).
     ratio: largest / smallest element size (>= 1; 1 gives uniform spacing).
     cluster: where the smallest elements are: "start" (t = 0), "end" (t = 1)
         or "both" (symmetric, largest in the middle).
+    power (>= 1): t_i = g(i/m) with the fixed map g(s) = s**power ("start"; mirrored for
+        "end", and for "both" applied to each half).  Unlike a fixed ratio, the meshes of
+        all m are images of uniform ones under one map, so the corner elements shrink like
+        h**power: the radical mesh that restores the convergence rate near a singular corner
+        (Babuska).  power > 1 needs ratio = 1.
     Returns t [m + 1] (dimensionless).
     """
     if int(m) != m or m < 1:
@@ -36,7 +41,21 @@ def graded_spacing(m: int, ratio: float = 1.0, cluster: str = "start") -> np.nda
         raise ValueError(f"ratio (largest/smallest element) must be finite and >= 1, got {ratio!r}")
     if cluster not in ("start", "end", "both"):
         raise ValueError(f"cluster must be 'start', 'end' or 'both', got {cluster!r}")
+    if not (1.0 <= power < np.inf):
+        raise ValueError(f"power (grading exponent) must be finite and >= 1, got {power!r}")
+    if power > 1.0 and ratio > 1.0:
+        raise ValueError(f"ratio = {ratio!r} and power = {power!r}: choose one grading (the other must be 1)")
     m = int(m)
+    if power > 1.0:
+        s = np.arange(m + 1, dtype=np.float64) / m
+        if cluster == "start":
+            t = s ** power
+        elif cluster == "end":
+            t = 1.0 - (1.0 - s) ** power
+        else:
+            t = np.where(s <= 0.5, 0.5 * (2.0 * s) ** power, 1.0 - 0.5 * (2.0 * (1.0 - s)) ** power)
+        t[0], t[-1] = 0.0, 1.0
+        return t
     if cluster == "both":
         # Distance (in elements) from the nearer end; sizes grow towards the middle.
         rank = np.minimum(np.arange(m), np.arange(m)[::-1]).astype(np.float64)

@@ -64,6 +64,7 @@ class ActuatorSpec:
     refinement: int
     axial_refinement: int = 1      # extra factor on the axial layer count (layers a/(2 l k))
     grading: float = 1.0           # section grading towards the strip corners (MeshResolution.interface_ratio)
+    grading_power: float = 1.0     # or by the power map (MeshResolution.interface_power)
     gradient_length: float = 0.0   # gel gradient regularisation [m] (reduced model only)
     gradient_penalty: float = 20.0
 
@@ -92,6 +93,7 @@ def spec_from_config(cfg) -> ActuatorSpec:
         T_reference=ld.T_reference_K, elastomer_shear_ratio=m.elastomer_shear_ratio,
         elastomer_bulk_ratio=m.elastomer_bulk_ratio, refinement=cfg.mesh.refinement,
         axial_refinement=cfg.mesh.axial_refinement, grading=cfg.mesh.grading,
+        grading_power=cfg.mesh.grading_power,
         gradient_length=m.gradient_length_um * 1e-6, gradient_penalty=m.gradient_penalty)
 
 
@@ -105,14 +107,15 @@ def actuator_topology(spec: ActuatorSpec, resolution=None) -> ActuatorTopology:
     flags = _topology_flags(spec)
     res = resolution if resolution is not None else mesh_resolution(
         spec.refinement, has_offset=flags["has_offset"], length_ratio=spec.length / spec.edge,
-        axial=spec.axial_refinement, interface_ratio=spec.grading)
+        axial=spec.axial_refinement, interface_ratio=spec.grading, interface_power=spec.grading_power)
     return build_topology(spec.polygon, res, chirality=spec.chirality, **flags)
 
 
 def section_topology(spec: ActuatorSpec) -> SectionTopology:
     """The reduced model's cross-section mesh of `spec`: the 3-D mesh's section (same refinement, grading)."""
     flags = _topology_flags(spec)
-    res = mesh_resolution(spec.refinement, has_offset=flags["has_offset"], interface_ratio=spec.grading)
+    res = mesh_resolution(spec.refinement, has_offset=flags["has_offset"], interface_ratio=spec.grading,
+                          interface_power=spec.grading_power)
     return build_section_topology(spec.polygon, res, chirality=spec.chirality, **flags)
 
 
