@@ -141,3 +141,24 @@ def test_fused_residual_and_tangent_equal_autodiff_of_the_energy():
     K_ref = plain.tangent(u_f, u_p, model.X, mats)
     assert float(jnp.max(jnp.abs(r - g))) <= 1e-12 * float(jnp.max(jnp.abs(g)))
     assert float(jnp.max(jnp.abs(K - K_ref))) <= 1e-11 * float(jnp.max(jnp.abs(K_ref)))
+
+
+def test_pre_transition_twist_is_a_free_end_effect():
+    """Before the limit point the uniform (prismatic) state is untwisted: the reduced functional is
+    invariant under (tau, u_z) -> (-tau, -u_z), so tau = 0 there (test_reduced_actuator).  The 3-D
+    rod's twist is made in a layer of about one edge a at the free end, where the gel's shrinkage
+    is passed to the strips by shear: doubling L leaves the end twist unchanged while the middle
+    twist rate (L/4 .. 3L/4) falls by an order of magnitude.  Measured at 300 K, refinement 1
+    (its L/a-scaled layers): L/a = 5 and 10 give +0.039717 / +0.039836 rad (0.3 % apart), the
+    middle rate falls 13x (20.6 -> 1.57 rad/m; 8 % of the end twist over L = 10 a)."""
+    twist, rate = {}, {}
+    for length in ("1.0", "2.0"):
+        spec = spec_from_config(load_config(overrides=[f"geometry.length_mm={length}"]))
+        res = run_ramp(build_full3d(spec), 290.0, 300.0, step=2.5, max_step=5.0)
+        assert res.converged
+        twist[length], rate[length] = res.history[-1]["twist"], res.history[-1]["twist_rate"]
+    assert twist["1.0"] > 0.02
+    assert twist["2.0"] == pytest.approx(twist["1.0"], rel=0.02)
+    assert abs(rate["2.0"]) < 0.2 * abs(rate["1.0"])
+    # a uniform twist at the middle rate would give under 15 % of the end twist at L = 10 a
+    assert abs(rate["2.0"]) * 2e-3 < 0.15 * abs(twist["2.0"])

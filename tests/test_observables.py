@@ -8,9 +8,10 @@ from scipy.linalg import orthogonal_procrustes
 import twistopt  # noqa: F401
 from twistopt.mesh import build_topology, make_design, node_coordinates
 from twistopt.mesh.blocks import BlockBuilder, graded_spacing
+from twistopt.mesh.actuator import build_section_topology, mesh_resolution, section_coordinates
 from twistopt.models.observables import (end_rotation, layer_rotations, max_hencky, polygon_penetration,
-                                         section_volume_ratio, strip_interpenetration, twist_rate, unwrap,
-                                         unwrap_angles, volume_ratio, wrap_angle)
+                                         section_node_areas, section_volume_ratio, strip_interpenetration,
+                                         twist_rate, unwrap, unwrap_angles, volume_ratio, wrap_angle)
 
 A, L = 2.0e-4, 1.0e-3
 
@@ -77,6 +78,74 @@ def test_end_rotation_gradient_matches_central_differences(rod):
         fd = (float(end_rotation(end, x + e)) - float(end_rotation(end, x - e))) / (2 * eps)
         assert g[i, j] == pytest.approx(fd, rel=1e-6, abs=1e-6 * np.abs(g).max())
     assert np.allclose(g[:, 2], 0.0)
+
+
+def test_section_node_areas_integrate_bilinear_fields_exactly():
+    """int N_i dA on a distorted quad mesh: the weights sum to the shoelace area, and because
+    x = sum N_i x_i on bilinear quads, sum w_i x_i is the exact first moment (shoelace centroid)."""
+    b = BlockBuilder(4)
+    c = [b.control(i) for i in range(4)]
+    t1, t2 = graded_spacing(3, 2.0), graded_spacing(4, 1.5, "both")
+    bottom, top = b.segment(c[0], c[1], t1), b.segment(c[3], c[2], t1)
+    left, right = b.segment(c[0], c[3], t2), b.segment(c[1], c[2], t2)
+    b.block((bottom, t1), (top, t1), (left, t2), (right, t2), tag=0)
+    W, quads, _ = b.result()
+    corners = np.array([[0.0, 0.0], [3.0, 0.4], [2.6, 2.2], [-0.5, 1.7]])
+    xy = W @ corners
+    w = np.asarray(section_node_areas(xy, quads))
+    x0, y0 = corners[:, 0], corners[:, 1]
+    x1, y1 = np.roll(x0, -1), np.roll(y0, -1)
+    cross = x0 * y1 - x1 * y0
+    area = 0.5 * cross.sum()
+    centroid = np.array([((x0 + x1) * cross).sum(), ((y0 + y1) * cross).sum()]) / (6 * area)
+    assert np.all(w > 0)
+    assert w.sum() == pytest.approx(area, rel=1e-13)
+    np.testing.assert_allclose(w @ xy / w.sum(), centroid, rtol=1e-12)
+    np.testing.assert_allclose(section_node_areas(xy, quads[:, ::-1]), w, rtol=1e-13)   # orientation-free
+
+
+def test_area_weighted_end_rotation_converges_to_the_face_fit_at_rate_two():
+    """The best-fit rotation of a non-rigid field y = Rot(phi(r)) X, phi = 0.3 (r/R)^2, on the
+    paper's section: the face's fit atan2(int r^2 sin phi dA, int r^2 cos phi dA) (the section is
+    exactly straight-sided, so 6x6 Gauss of the exact field on a level-8 mesh gives it), against
+    the nodal fits on two mesh families.  Tributary-area weights converge at rate 2 on both; equal
+    node weights converge at rate ~1 on uniform meshes (and towards another value on graded ones)."""
+    design = make_design(A, 1.0, 0.5, 0.0, L)
+    phi0, R = 0.3, A / np.sqrt(2.0)
+
+    def deformed(xy):
+        ph = phi0 * (xy ** 2).sum(1) / R ** 2
+        return np.stack([np.cos(ph) * xy[:, 0] - np.sin(ph) * xy[:, 1],
+                         np.sin(ph) * xy[:, 0] + np.cos(ph) * xy[:, 1]], 1)
+
+    sec = build_section_topology(4, 8)
+    P = np.asarray(section_coordinates(sec, design))[sec.quads]
+    g, gw = np.polynomial.legendre.leggauss(6)
+    num = den = 0.0
+    for xi, wx in zip(g, gw):
+        for eta, wy in zip(g, gw):
+            N = 0.25 * np.array([(1 - xi) * (1 - eta), (1 + xi) * (1 - eta), (1 + xi) * (1 + eta), (1 - xi) * (1 + eta)])
+            dN = 0.25 * np.array([[-(1 - eta), -(1 - xi)], [1 - eta, -(1 + xi)], [1 + eta, 1 + xi], [-(1 + eta), 1 - xi]])
+            pt, J = np.einsum("a,qai->qi", N, P), np.einsum("qai,aj->qij", P, dN)
+            dA = np.abs(np.linalg.det(J)) * wx * wy
+            r2 = (pt ** 2).sum(1)
+            num, den = num + np.sum(dA * r2 * np.sin(phi0 * r2 / R ** 2)), den + np.sum(dA * r2 * np.cos(phi0 * r2 / R ** 2))
+    exact = np.arctan2(num, den)
+
+    def errors(power, weighted):
+        out = []
+        for level in (2, 3):
+            s = build_section_topology(4, mesh_resolution(level, interface_power=power))
+            xy = np.asarray(section_coordinates(s, design))
+            w = section_node_areas(xy, s.quads) if weighted else None
+            out.append(abs(float(end_rotation(xy, deformed(xy), w)) - exact) / exact)
+        return out, np.log(out[0] / out[1]) / np.log(1.5)
+
+    for power in (1.0, 2.0):
+        (e2, e3), rate = errors(power, True)
+        assert 1.8 < rate < 2.2 and e3 < 0.02
+    (e2, e3), rate = errors(1.0, False)
+    assert rate < 1.3 and e3 > 0.05
 
 
 def test_twist_rate_of_prescribed_twist(rod):

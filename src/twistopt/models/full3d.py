@@ -235,10 +235,11 @@ def observe(model: Full3D, u, mats, previous_twist: float) -> dict:
     top, X = model.topology, model.X
     x = X + u
     fe = np.asarray(top.free_end)
-    theta = float(obs.unwrap(previous_twist, obs.end_rotation(X[fe], x[fe])))
+    area = obs.section_node_areas(X[fe], top.section.quads)          # the face's fit, not the nodes'
+    theta = float(obs.unwrap(previous_twist, obs.end_rotation(X[fe], x[fe], area)))
     nsec = int(top.section.weights.shape[0])
     z = np.asarray(X[: (int(top.nz) + 1) * nsec: nsec, 2])
-    layer_angles = obs.layer_rotations(X, x, nsec)
+    layer_angles = obs.layer_rotations(X, x, nsec, area)
     rate = float(obs.twist_rate(layer_angles, z))
     m = np.asarray(model._fns["moments"](u, X, model.mats(mats), model._fns["conns"], model._fns["mid"]))
     n = int(top.n)

@@ -112,9 +112,10 @@ def observables(model, u_f, u_p, d, m, T, twist_turns: float = 0.0) -> dict:
     u = system.displacement(u_f, u_p)
     x = X + u
     fe = np.asarray(top.free_end)
-    theta = obs.end_rotation(X[fe], x[fe]) + 2.0 * math.pi * twist_turns
+    area = obs.section_node_areas(X[fe], top.section.quads)          # as full3d.observe
+    theta = obs.end_rotation(X[fe], x[fe], area) + 2.0 * math.pi * twist_turns
     nsec, layers = _layer_z_indices(model)
-    angles = obs.unwrap_angles(obs.layer_rotations(X, x, nsec))
+    angles = obs.unwrap_angles(obs.layer_rotations(X, x, nsec, area))
     zf = np.asarray(top.z_fraction)
     keep = np.flatnonzero((zf >= 0.25 - 1e-12) & (zf <= 0.75 + 1e-12))   # as observables.twist_rate
     z = X[keep * nsec, 2]
@@ -127,7 +128,8 @@ def observables(model, u_f, u_p, d, m, T, twist_turns: float = 0.0) -> dict:
 def twist_turns(model, u, twist_unwrapped: float) -> float:
     """The multiple of 2 pi between a ramp's unwrapped twist and the wrapped end rotation."""
     fe = np.asarray(model.topology.free_end)
-    wrapped = float(obs.end_rotation(model.X[fe], model.X[fe] + jnp.asarray(u)[fe]))
+    area = obs.section_node_areas(model.X[fe], model.topology.section.quads)
+    wrapped = float(obs.end_rotation(model.X[fe], model.X[fe] + jnp.asarray(u)[fe], area))
     return float(round((twist_unwrapped - wrapped) / (2.0 * math.pi)))
 
 

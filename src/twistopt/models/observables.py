@@ -5,9 +5,14 @@ X_ref, current x_cur, in m) and static index arrays; the differentiable ones
 (rotations, twist rate, volume ratios) are jnp and jit-able so objectives can
 be built on them.
 - Rotation of a node set: the z-rotation of the best-fit rigid motion (2-D
-  Procrustes about the centroids): angle = atan2(sum cross, sum dot).  Exact for
+  Procrustes about the centroids): angle = atan2(sum w cross, sum w dot).  Exact for
   rigid motions, in (-pi, pi]; `unwrap` / `unwrap_angles` make it continuous
-  along a load path or along z (twists exceed 2 pi).
+  along a load path or along z (twists exceed 2 pi).  The actuator's end twist
+  weights each node by its tributary area (`section_node_areas`): the fit of the
+  whole face, int |Q p + c - y|^2 dA, what a distributing coupling measures.
+  Equal node weights would weight the face by the mesh's node density: on a
+  mesh graded towards the strips that read the 300.5 K twist up to 7 % higher
+  than the face's own fit, and each mesh family converged to its own limit.
 - Volume ratios integrate det F exactly for trilinear hexes (2x2x2 Gauss) and
   for the reduced model's cross-section kinematics (2x2 Gauss on quads).
 - Interpenetration of strips is a detection/report tool (numpy, not
@@ -22,7 +27,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["wrap_angle", "end_rotation", "layer_rotations", "unwrap", "unwrap_angles", "twist_rate",
+__all__ = ["wrap_angle", "section_node_areas", "end_rotation", "layer_rotations", "unwrap", "unwrap_angles", "twist_rate",
            "volume_ratio", "section_volume_ratio", "max_hencky", "polygon_penetration",
            "Interpenetration", "strip_interpenetration"]
 
@@ -35,31 +40,51 @@ def wrap_angle(x) -> jax.Array:
     return x - _TWO_PI * jnp.ceil((x - np.pi) / _TWO_PI)
 
 
-def end_rotation(X_ref, x_cur) -> jax.Array:
+def section_node_areas(xy, quads) -> jax.Array:
+    """Tributary area int N_i dA of every node of a bilinear quad mesh [nnodes] (m^2).
+
+    xy: [nnodes, 2] (or more columns; x, y used) reference coordinates; quads: [nq, 4]
+    static node ids (either orientation).  2x2 Gauss, exact for bilinear quads; the
+    areas sum to the mesh's area.  jnp, so differentiable w.r.t. xy (the design).
+    """
+    xy = jnp.asarray(xy)[:, :2]
+    q = np.asarray(quads)
+    jac = jnp.einsum("gaj,eai->egij", _QUAD_DN, xy[q])                  # [nq, 4 gauss, 2, 2]
+    det = jnp.abs(jac[..., 0, 0] * jac[..., 1, 1] - jac[..., 0, 1] * jac[..., 1, 0])
+    contrib = jnp.einsum("eg,ga->ea", det, _QUAD_N)                     # [nq, 4 nodes]
+    return jnp.zeros(xy.shape[0], dtype=xy.dtype).at[q.reshape(-1)].add(contrib.reshape(-1))
+
+
+def end_rotation(X_ref, x_cur, weights=None) -> jax.Array:
     """Rotation about z (rad, in (-pi, pi]) of the best-fit rigid motion of a node set.
 
     X_ref, x_cur: [..., N, 2 or 3] reference / current coordinates of the same N
     nodes (only x, y are used).  Leading axes are batched.
+    weights: [N] >= 0 (e.g. `section_node_areas`): minimise sum w |Q P + c - x|^2,
+    centroids weighted alike; None: equal weights.
     """
     P = jnp.asarray(X_ref)[..., :2]
     Q = jnp.asarray(x_cur)[..., :2]
-    P = P - P.mean(axis=-2, keepdims=True)
-    Q = Q - Q.mean(axis=-2, keepdims=True)
-    cross = jnp.sum(P[..., 0] * Q[..., 1] - P[..., 1] * Q[..., 0], axis=-1)
-    dot = jnp.sum(P[..., 0] * Q[..., 0] + P[..., 1] * Q[..., 1], axis=-1)
+    w = jnp.ones(P.shape[-2], dtype=P.dtype) if weights is None else jnp.asarray(weights)
+    w = w / jnp.sum(w)
+    P = P - jnp.sum(w[:, None] * P, axis=-2, keepdims=True)
+    Q = Q - jnp.sum(w[:, None] * Q, axis=-2, keepdims=True)
+    cross = jnp.sum(w * (P[..., 0] * Q[..., 1] - P[..., 1] * Q[..., 0]), axis=-1)
+    dot = jnp.sum(w * (P[..., 0] * Q[..., 0] + P[..., 1] * Q[..., 1]), axis=-1)
     return wrap_angle(jnp.arctan2(cross, dot))
 
 
-def layer_rotations(X_ref, x_cur, nsec: int) -> jax.Array:
+def layer_rotations(X_ref, x_cur, nsec: int, weights=None) -> jax.Array:
     """Wrapped rotation [nlayers] of every node layer of an extruded mesh.
 
     Node i + j*nsec is section node i in layer j (`mesh.actuator` numbering).
+    weights: [nsec] per section node (the same in every layer), or None (equal).
     """
     X_ref, x_cur = jnp.asarray(X_ref), jnp.asarray(x_cur)
     if X_ref.shape[0] % nsec:
         raise ValueError(f"nsec = {nsec} does not divide the node count {X_ref.shape[0]}")
     shape = (X_ref.shape[0] // nsec, nsec, X_ref.shape[1])
-    return end_rotation(X_ref.reshape(shape), x_cur.reshape(shape))
+    return end_rotation(X_ref.reshape(shape), x_cur.reshape(shape), weights)
 
 
 def unwrap(previous_unwrapped, new_wrapped) -> jax.Array:
