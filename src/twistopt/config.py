@@ -46,9 +46,10 @@ class Geometry:
 
 
 #: mu_e/NkT(290 K) calibrated to the paper's 4.837 rad (STUDIES.md) by
-#: `twistopt calibrate --set mesh.refinement=1` (2026-12-15): 4.8283 rad at 0.9658 on the
-#: refinement-1 mesh (1,470 DOFs), NOT mesh converged; record in twistopt/data/calibration.json.
-CALIBRATED_SHEAR_RATIO = 0.9658
+#: `twistopt calibrate --out runs/calibrate` (2026-12-20, with the area-weighted end twist):
+#: 4.8367 rad at 0.967376 on the refinement-1 mesh (1,470 DOFs), NOT mesh converged; record in
+#: twistopt/data/calibration.json.  (2026-12-15, node-weighted twist: 0.9658.)
+CALIBRATED_SHEAR_RATIO = 0.9674
 
 
 @dataclass(frozen=True)
