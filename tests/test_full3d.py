@@ -149,8 +149,8 @@ def test_pre_transition_twist_is_a_free_end_effect():
     rod's twist is made in a layer of about one edge a at the free end, where the gel's shrinkage
     is passed to the strips by shear: doubling L leaves the end twist unchanged while the middle
     twist rate (L/4 .. 3L/4) falls by an order of magnitude.  Measured at 300 K, refinement 1
-    (its L/a-scaled layers): L/a = 5 and 10 give +0.039717 / +0.039836 rad (0.3 % apart), the
-    middle rate falls 13x (20.6 -> 1.57 rad/m; 8 % of the end twist over L = 10 a)."""
+    (its L/a-scaled layers): L/a = 5 and 10 give +0.040090 / +0.040208 rad (0.3 % apart), the
+    middle rate falls 13x (19.3 -> 1.52 rad/m; 8 % of the end twist over L = 10 a)."""
     twist, rate = {}, {}
     for length in ("1.0", "2.0"):
         spec = spec_from_config(load_config(overrides=[f"geometry.length_mm={length}"]))
