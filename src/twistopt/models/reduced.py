@@ -47,7 +47,9 @@ from twistopt.tensor import det3
 #: l_c = +1.45 (L/a = 5).  With twice the 3-D layers (`--axial 2`, L/a = 10, mu_e/NkT = 1) the
 #: square's l_c is -2.60 / -2.57 / -3.02 at 315 / 318 / 320 K.  The end correction changes sign
 #: with the strip shape, with L/a, with T and with the 3-D mesh, so it is not a per-n constant and
-#: no single value per n is stored.
+#: no single value per n is stored.  Re-measured 2026-12-20 (mu_e/NkT = 0.9674, area-weighted twist,
+#: `--axial 2`, 320 K): L/a = 5: n = 3 +2.50, n = 4 -3.24, n = 5 +0.24, hexagon +0.44 (b/c 0.5 +0.99,
+#: b/c 1.5 -0.60); hexagon L/a = 2.5 / 10: +0.13 / +0.84 (docs/measurements.md).
 CLAMPED_END_CORRECTION = {n: 0.0 for n in range(3, 9)}
 CLAMPED_END_CORRECTION_PROVENANCE = ("placeholder 0.0 for every n: measured l_c depends on the strip shape "
                                      "and L/a (square -2.25 / -1.81 at L/a = 5 / 10, triangle optimum +1.45), "
@@ -207,6 +209,50 @@ def observe(am: ActuatorReduced, x, q: ra.Load) -> SectionState:
     return SectionState(u, tau, lam, owner[:-1], owner[-1], m)
 
 
+class SectionResultants(NamedTuple):
+    """Force (N) and moment about the section centre (N m) of a state's section tractions P e_z:
+    force = (V_x, V_y, N), moment = (M_x, M_y, M_z) (`reduced_section.element_resultants`)."""
+    force: np.ndarray
+    moment: np.ndarray
+
+    @property
+    def bending_moment(self) -> float:
+        """|(M_x, M_y)| [N m]: 0 where the reduced kinematics (no curvature) is exact for a free
+        rod; a state that needs this bending reaction is not its exact uniform state."""
+        return float(np.hypot(*self.moment[:2]))
+
+
+#: A state's bending moment over its strips' summed |torques| above which a ramp's message says
+#: the reduced model is not exact there (states with some rotational symmetry: ~1e-13 .. 1e-10).
+BENDING_WARNING = 1e-6
+
+
+def bending_note(T, bending, strip_moments) -> Optional[str]:
+    """A ramp's note where its states (temperatures T [nT], `ReducedResult.bending` [nT] N m, strip
+    moments [nT, nstrips] N m) carry a bending reaction above BENDING_WARNING of the strips' summed
+    |torques|; None where none does."""
+    torque = np.sum(np.abs(np.asarray(strip_moments, dtype=np.float64).reshape(len(T), -1)), axis=1)
+    ratio = np.divide(np.asarray(bending, dtype=np.float64), torque, out=np.zeros(len(T)), where=torque > 0)
+    if not np.any(ratio > BENDING_WARNING):
+        return None
+    worst = int(np.argmax(ratio))
+    return (f"from T = {T[int(np.argmax(ratio > BENDING_WARNING))]:g} K the states carry a bending moment that the "
+            f"reduced kinematics (no curvature) holds as a reaction, up to {ratio[worst]:.2g} of the strips' summed "
+            f"torques (T = {T[worst]:g} K): a free rod bends there, so the reduced model is not exact "
+            f"(benchmarks/reduced_bending.py)")
+
+
+def section_resultants(am: ActuatorReduced, x, q: ra.Load) -> SectionResultants:
+    """Resultants of the section tractions of a (dimensionless, free) state x for Load q.
+
+    The reduced kinematics of GEOMETRY.md has no bending curvature and pins the twist axis at the
+    centre, so the in-plane moment (M_x, M_y) and force (V_x, V_y) are reactions: zero in states
+    with the section's n-fold symmetry, not in states that broke it, where a free rod would
+    bend (its uniform state is then a helix, `benchmarks/reduced_bending.py`)."""
+    r = np.asarray(am.model.fns["section_resultants"](jnp.asarray(x), q, am.model.args))
+    return SectionResultants(r[:3], r[3:])
+
+
 def gel_jacobians(am: ActuatorReduced, x, q: ra.Load):
     """(J [ng, 4], dA [ng, 4] m^2) at the Gauss points of the gel elements: the swelling ratio
     from the free-swollen reference (~1 swollen, ~0.1 collapsed at pH 2) and the weights."""
@@ -260,6 +306,9 @@ class ReducedResult(NamedTuple):
     converged [nT] bool; x: last converged dimensionless state; message; steps: number of
     adaptive steps taken; snaps: dict(T_before, T_after, newton_iterations) per snap;
     asymmetry [nT]: `section_asymmetry` of each state (0: the section's n-fold symmetry kept);
+    bending [nT]: `SectionResultants.bending_moment` [N m] of each state (0 where the kinematics
+    without curvature is exact; past a break of every rotational symmetry, the bending moment a
+    free rod would relax by bending);
     residual [nT]: ||r|| (dimensionless) at each state (as `reduced_batch.BatchRamp.residual`);
     work: the Newton work record (`stepping.count_newton`) of every solve the ramp made, failed
     attempts, snaps and the retried segments included (newton_iterations counts the recorded ones);
@@ -282,6 +331,7 @@ class ReducedResult(NamedTuple):
     residual: Any = None
     work: Any = None
     saddles: list = []
+    bending: Any = None
 
 
 def _rotation(n: int) -> np.ndarray:
@@ -432,6 +482,7 @@ def solve_ramp(am: ActuatorReduced, design, material=MaterialVector(), pH=2.0, t
 
     rows.append(observe(am, x, q0)), its.append(0), negs.append(0)
     res_norms = [residual_norm(x, q0)]
+    bend = [0.0]                                   # the reference state is stress free
     for T_a, T_b in zip(T[:-1], T[1:]):
         path = None
         # fast attempt first; a segment that fails is walked again with NEWTON_OPTIONS' full budget
@@ -462,6 +513,7 @@ def solve_ramp(am: ActuatorReduced, design, material=MaterialVector(), pH=2.0, t
         count["its"] = 0
         negs.append(neg)
         rows.append(observe(am, x, q_b))
+        bend.append(section_resultants(am, x, q_b).bending_moment)
         res_norms.append(residual_norm(x, q_b))
     k = len(rows)
     tau = np.array([float(r.tau) for r in rows])
@@ -471,6 +523,9 @@ def solve_ramp(am: ActuatorReduced, design, material=MaterialVector(), pH=2.0, t
     if broken:
         events.append(symmetry_break_note(am.topology.n, *broken)
                       + ": another mesh or path may reach a different state")
+        note = bending_note(T[:k], np.array(bend), np.array([np.asarray(r.strip_moment) for r in rows]))
+        if note:
+            events.append(note)
     conv = np.zeros(T.size, dtype=bool)
     conv[:k] = True
     if snaps:
@@ -483,7 +538,7 @@ def solve_ramp(am: ActuatorReduced, design, material=MaterialVector(), pH=2.0, t
                          np.array([float(r.core_moment) for r in rows]),
                          np.asarray(twist_angle(am, tau, design)), np.array(its), np.array(negs),
                          conv, x, msg, count["steps"], snaps=snaps, asymmetry=asym,
-                         residual=np.array(res_norms), work=work, saddles=saddles)
+                         residual=np.array(res_norms), work=work, saddles=saddles, bending=np.array(bend))
 
 
 def design_path(am: ActuatorReduced, x0, design0, design1, material, T, pH, *, step: float = 0.25,

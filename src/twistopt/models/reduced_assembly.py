@@ -201,6 +201,8 @@ def _make_functions(energies, ndof, nn, prescribe_tau, nnz, nstrips, present, re
                for name in ("gel", "elastomer")}
     moments = {name: rs.element_moment(energies, name == "elastomer")
                for name in ("gel", "elastomer")}
+    resultant_kernels = {name: rs.element_resultants(energies, name == "elastomer")
+                         for name in ("gel", "elastomer")}
     tangents = {name: rs.element_residual_and_tangent(energies, name == "elastomer")
                 for name in ("gel", "elastomer")}
 
@@ -320,6 +322,23 @@ def _make_functions(energies, ndof, nn, prescribe_tau, nnz, nstrips, present, re
         owner = jax.ops.segment_sum(m, A["owner"], num_segments=nstrips + 1)
         return u, tau, lam, m, owner
 
+    def section_resultants(x, q, A):
+        """[6]: force (N) and moment about the centre (N m) of all section tractions
+        (`reduced_section.element_resultants`)."""
+        z = full_vector(x, q, A)
+        sc = jax.lax.stop_gradient(q.scales)
+        x3 = jnp.concatenate([q.X, jnp.zeros((nn, 1), q.X.dtype)], axis=1) + sc.ell * z[:3 * nn].reshape(nn, 3)
+        tau, lam = z[ndof - 2] / sc.ell, 1.0 + z[ndof - 1]
+        dNdX, dA = geometry(q, A)
+        out = jnp.zeros(6, dtype=x.dtype)
+        for g in present:
+            ids = A[g]
+            sb = sbar(element_vectors(z, A, g), g)
+            out = out + jnp.sum(jax.vmap(resultant_kernels[g], in_axes=(0, 0, 0, None, None, None,
+                                                                        0 if sb is not None else None))(
+                x3[A["cells"][ids]], dNdX[ids], dA[ids], tau, lam, q.material, sb), axis=0)
+        return out
+
     def element_tau_derivative(x, q, A):
         """dE_e/dtau of every element (N m): an independent route to the element moment."""
         z = full_vector(x, q, A)
@@ -346,4 +365,5 @@ def _make_functions(energies, ndof, nn, prescribe_tau, nnz, nstrips, present, re
                 linearised_residual=jax.jit(linearised_residual),
                 observables=jax.jit(observables),
                 element_tau_derivative=jax.jit(element_tau_derivative),
+                section_resultants=jax.jit(section_resultants),
                 full_vector=jax.jit(full_vector))

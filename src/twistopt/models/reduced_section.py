@@ -205,6 +205,27 @@ def element_moment(energies: SectionEnergies, elastomer: bool):
     return moment
 
 
+def element_resultants(energies: SectionEnergies, elastomer: bool):
+    """(x_e, dNdX_e, dA_e, tau, lam, mat, sbar_e=None) -> [6]: the force (N) and the moment about
+    the section centre (N m) of the element's section tractions t = P e_z, (sum_q t_q dA_q,
+    sum_q p_q x t_q dA_q).
+
+    The z-moment is `element_moment`'s.  The in-plane components are what the kinematics of
+    GEOMETRY.md (twist about z, no curvature) leaves as reactions: the bending moments M_x, M_y
+    are dE/dk_x, dE/dk_y of a uniform curvature K = (k_x, k_y, tau) of the helical rod
+    F~ = [p_X, p_Y, K x p + v] at K = (0, 0, tau), and the shear forces V_x, V_y are dE/dv_x,
+    dE/dv_y.  A free rod in a uniform state has all of them zero; a state with the section's
+    n-fold symmetry has them zero by symmetry, a state that broke it need not (tests).
+    """
+    e_of_F = element_energy_of_F(energies, elastomer)
+
+    def resultants(x_e, dNdX_e, dA_e, tau, lam, mat, sbar_e=None):
+        Fq, p = gauss_kinematics(x_e, dNdX_e, tau, lam)
+        t = jax.grad(e_of_F)(Fq, dA_e, mat, sbar_e, dNdX_e)[:, :, 2]     # [q, 3]: dA_q P_q e_z
+        return jnp.concatenate([jnp.sum(t, axis=0), jnp.sum(jnp.cross(p, t), axis=0)])
+    return resultants
+
+
 #: (e_z x e_k)_i as a matrix [i, k]: the twist term tau e_z x p of F~'s third column.
 _EZ_CROSS = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
 
