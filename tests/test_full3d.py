@@ -39,6 +39,15 @@ def test_ramp_twists_and_section_is_in_equilibrium(paper_square):
     assert h["strip_moment"] * h["core_moment"] < 0
     # all strips carry the same moment (n-fold symmetry)
     assert np.ptp(h["strip_moments"]) <= 1e-6 * abs(h["strip_moment"])
+    # ... and the end face's centroid stays on the axis (a symmetric rod does not bend), while a
+    # rigid lateral shift of the state moves it by exactly that shift
+    assert h["end_deflection"] <= 1e-9 * model.spec.edge
+    from twistopt.models.full3d import observe
+    shift = np.zeros_like(np.asarray(res.u))
+    shift[:, :2] = [3e-6, -4e-6]
+    moved = observe(model, res.u + shift, model.materials(300.0), h["twist"])
+    assert moved["end_deflection"] == pytest.approx(5e-6, rel=1e-9)
+    assert moved["twist"] == pytest.approx(h["twist"], abs=1e-12)
     assert h["core_volume_ratio"] < 1.0  # the gel shrinks on heating
     # the Newton work record holds every solve: at least the recorded steps' iterations
     w = res.work

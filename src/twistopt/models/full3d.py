@@ -246,6 +246,8 @@ def observe(model: Full3D, u, mats, previous_twist: float) -> dict:
     cells = np.asarray(top.cells)
     gel_mask = np.asarray(top.phase) == GEL
     axial = float(1.0 + jnp.mean(u[fe, 2]) / model.spec.length)
+    w = area / jnp.sum(area)
+    deflection = float(jnp.hypot(*jnp.sum(w[:, None] * u[fe, :2], axis=0)))   # of the face's centroid
     F = cell_deformation_gradient(X, x, cells)
     Jc = det3(F)
     reaction = 0.0
@@ -254,7 +256,7 @@ def observe(model: Full3D, u, mats, previous_twist: float) -> dict:
         reaction = float(jnp.sum(x[fe, 0] * r[:, 1] - x[fe, 1] * r[:, 0]))
     return dict(reaction_moment=reaction,twist=theta, twist_rate=rate, strip_moment=float(np.mean(m[:n])),
                 strip_moments=m[:n], core_moment=float(m[n]), section_moment=float(np.sum(m)),
-                axial_stretch=axial,
+                axial_stretch=axial, end_deflection=deflection,
                 core_volume_ratio=float(obs.volume_ratio(X, x, cells, gel_mask)),
                 max_hencky=float(obs.max_hencky(F)),
                 # Spread of the gel's volume ratio: a swollen/collapsed coexistence (NUMERICS.md 2)
