@@ -39,7 +39,7 @@ def test_closed_form_residual_tangent_and_moment_equal_autodiff(n, offset):
     # the sbar rows are not empty: the field is coupled to the displacements
     assert float(jnp.max(jnp.abs(g[3 * m.nnodes - 4:]))) > 0.0
     # the element moment (traction route, with the penalty stress) equals dE_e/dtau
-    _, _, _, me, _ = m.fns["observables"](x, q, m.args)
+    _, _, _, me, _, _ = m.fns["observables"](x, q, m.args)
     de = m.fns["element_tau_derivative"](x, q, m.args)
     assert float(jnp.max(jnp.abs(me - de))) <= 1e-12 * float(jnp.max(jnp.abs(de)))
 
@@ -87,7 +87,7 @@ def test_homogeneous_free_swelling_is_untouched(T):
     res = newton(lambda x: F["energy_with_floor"](x, q, A), lambda x: F["residual_and_tangent"](x, q, A),
                  model.solver, np.zeros(model.nfree), rtol=1e-10, force_scale=1.0, max_iter=80)
     assert res.converged, res.message
-    u, tau, lam, _, _ = F["observables"](jnp.asarray(res.x), q, A)
+    u, tau, lam, _, _, _ = F["observables"](jnp.asarray(res.x), q, A)
     ratio = lamT / float(lam0)
     assert abs(float(tau)) * a < 1e-12
     assert abs(float(lam) - ratio) < 1e-8

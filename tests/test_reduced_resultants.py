@@ -41,7 +41,7 @@ def _helical_energy(am, q, u):
 
 def _state(am, x, q):
     """(u [nn, 3] m, tau, lam) of a free vector x."""
-    u, tau, lam, _, _ = am.model.fns["observables"](jnp.asarray(x), q, am.model.args)
+    u, tau, lam, _, _, _ = am.model.fns["observables"](jnp.asarray(x), q, am.model.args)
     return u, float(tau), float(lam)
 
 
@@ -90,13 +90,11 @@ def test_symmetric_twisted_state_needs_no_bending_reaction():
     strips = float(np.sum(np.abs(np.asarray(R.observe(am, x, q).strip_moment))))
     assert strips > 0
     assert res.bending_moment < 1e-9 * strips
-    # the same state, stretched along x only: no rotational symmetry left, a bending reaction appears
-    u, tau, lam = _state(am, x, q)
-    xb = np.asarray(x).copy()
-    ux = np.zeros_like(np.asarray(u))
-    ux[:, 2] = 0.05 * np.asarray(q.X)[:, 0]                    # warping tilted about y
+    # the same state with its warping tilted about y: no rotational symmetry left, a bending reaction appears
+    tilt = np.zeros((am.model.nnodes, 3))
+    tilt[:, 2] = 0.05 * np.asarray(q.X)[:, 0]
     full = np.asarray(am.model.fns["full_vector"](jnp.asarray(x), q, am.model.args)).copy()
-    full[:3 * am.model.nnodes] += (ux / A0).reshape(-1)
+    full[:3 * am.model.nnodes] += (tilt / A0).reshape(-1)
     xb = full[np.asarray(am.model.args["free"])]
     assert R.section_resultants(am, xb, q).bending_moment > 1e-3 * strips
 

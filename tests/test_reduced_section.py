@@ -71,7 +71,7 @@ def _torsion(m, a, mu, tau_a):
 def test_saint_venant_torsion_with_and_without_warping():
     a, mu, tau_a = 2e-4, 4e5, 1e-3
     model, q, x = _torsion(12, a, mu, tau_a)
-    _, tau, _, m_e, owner = model.fns["observables"](jnp.asarray(x), q, model.args)
+    _, tau, _, m_e, owner, _ = model.fns["observables"](jnp.asarray(x), q, model.args)
     k = float(owner[-1]) / (mu * a ** 4 * float(tau))
     assert abs(k - 0.1406) / 0.1406 < 0.01
     # no warping: p = X, torque = dE/dtau = mu a^4 tau / 6 (polar moment; exact on this mesh)
@@ -89,7 +89,7 @@ def test_saint_venant_torsion_with_and_without_warping():
 def test_element_moment_traction_equals_energy_derivative():
     """int (p x P e_z).e_z dA per element (autodiff P) = dE_e/dtau, an independent route."""
     model, q, x = _torsion(6, 1e-4, 1e5, 0.05)
-    _, _, _, m_e, owner = model.fns["observables"](jnp.asarray(x), q, model.args)
+    _, _, _, m_e, owner, _ = model.fns["observables"](jnp.asarray(x), q, model.args)
     d = model.fns["element_tau_derivative"](jnp.asarray(x), q, model.args)
     assert float(jnp.max(jnp.abs(m_e - d))) <= 1e-12 * float(jnp.max(jnp.abs(d)))
 
@@ -111,7 +111,7 @@ def test_pure_gel_free_swelling_is_homogeneous(T):
     res = newton(lambda x: F["energy_with_floor"](x, q, A), lambda x: F["residual_and_tangent"](x, q, A),
                  model.solver, np.zeros(model.nfree), rtol=1e-10, force_scale=1.0)
     assert res.converged, res.message
-    u, tau, lam, _, _ = F["observables"](jnp.asarray(res.x), q, A)
+    u, tau, lam, _, _, _ = F["observables"](jnp.asarray(res.x), q, A)
     ratio = lamT / float(lam0)
     assert abs(float(tau)) * a < 1e-12
     assert abs(float(lam) - ratio) < 1e-8

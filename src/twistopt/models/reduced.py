@@ -187,13 +187,15 @@ def section_load(am: ActuatorReduced, design, material, T, pH, tau=0.0) -> ra.Lo
 
 class SectionState(NamedTuple):
     """Physical observables of one equilibrium (SI): u [nn, 3] m, tau rad/m, lambda_z,
-    strip_moment [nstrips] N m, core_moment N m, element_moment [ne] N m."""
+    strip_moment [nstrips] N m, core_moment N m, element_moment [ne] N m, resultants
+    (`SectionResultants`: force and moment of all section tractions)."""
     u: Any
     tau: Any
     lambda_z: Any
     strip_moment: Any
     core_moment: Any
     element_moment: Any
+    resultants: Any = None
 
 
 def at_temperature(q: ra.Load, T) -> ra.Load:
@@ -205,15 +207,20 @@ def at_temperature(q: ra.Load, T) -> ra.Load:
 
 def observe(am: ActuatorReduced, x, q: ra.Load) -> SectionState:
     """Observables of a (dimensionless, free) state x for Load q; a JAX function of (x, q)."""
-    u, tau, lam, m, owner = am.model.fns["observables"](jnp.asarray(x), q, am.model.args)
-    return SectionState(u, tau, lam, owner[:-1], owner[-1], m)
+    u, tau, lam, m, owner, r = am.model.fns["observables"](jnp.asarray(x), q, am.model.args)
+    return SectionState(u, tau, lam, owner[:-1], owner[-1], m, SectionResultants.of(r))
 
 
 class SectionResultants(NamedTuple):
     """Force (N) and moment about the section centre (N m) of a state's section tractions P e_z:
     force = (V_x, V_y, N), moment = (M_x, M_y, M_z) (`reduced_section.element_resultants`)."""
-    force: np.ndarray
-    moment: np.ndarray
+    force: Any
+    moment: Any
+
+    @classmethod
+    def of(cls, r) -> "SectionResultants":
+        """From the [6] vector (force, moment) of the model's `observables` (JAX; traceable)."""
+        return cls(r[:3], r[3:])
 
     @property
     def bending_moment(self) -> float:
@@ -249,14 +256,13 @@ def section_resultants(am: ActuatorReduced, x, q: ra.Load) -> SectionResultants:
     centre, so the in-plane moment (M_x, M_y) and force (V_x, V_y) are reactions: zero in states
     with the section's n-fold symmetry, not in states that broke it, where a free rod would
     bend (its uniform state is then a helix, `benchmarks/reduced_bending.py`)."""
-    r = np.asarray(am.model.fns["section_resultants"](jnp.asarray(x), q, am.model.args))
-    return SectionResultants(r[:3], r[3:])
+    return observe(am, x, q).resultants
 
 
 def gel_jacobians(am: ActuatorReduced, x, q: ra.Load):
     """(J [ng, 4], dA [ng, 4] m^2) at the Gauss points of the gel elements: the swelling ratio
     from the free-swollen reference (~1 swollen, ~0.1 collapsed at pH 2) and the weights."""
-    u, tau, lam, _, _ = am.model.fns["observables"](jnp.asarray(x), q, am.model.args)
+    u, tau, lam, _, _, _ = am.model.fns["observables"](jnp.asarray(x), q, am.model.args)
     ids = np.flatnonzero(am.model.phase == 0)
     cells = am.model.cells[ids]
     dNdX, dA = rs.quad_geometry(q.X, jnp.asarray(cells))
@@ -513,7 +519,7 @@ def solve_ramp(am: ActuatorReduced, design, material=MaterialVector(), pH=2.0, t
         count["its"] = 0
         negs.append(neg)
         rows.append(observe(am, x, q_b))
-        bend.append(section_resultants(am, x, q_b).bending_moment)
+        bend.append(rows[-1].resultants.bending_moment)
         res_norms.append(residual_norm(x, q_b))
     k = len(rows)
     tau = np.array([float(r.tau) for r in rows])

@@ -199,10 +199,8 @@ def _make_functions(energies, ndof, nn, prescribe_tau, nnz, nstrips, present, re
     """Jitted pure functions of (x_free, Load, index args); closes over static sizes only."""
     kernels = {name: rs.element_energy(energies, name == "elastomer")
                for name in ("gel", "elastomer")}
-    moments = {name: rs.element_moment(energies, name == "elastomer")
-               for name in ("gel", "elastomer")}
-    resultant_kernels = {name: rs.element_resultants(energies, name == "elastomer")
-                         for name in ("gel", "elastomer")}
+    resultants = {name: rs.element_resultants(energies, name == "elastomer")
+                  for name in ("gel", "elastomer")}
     tangents = {name: rs.element_residual_and_tangent(energies, name == "elastomer")
                 for name in ("gel", "elastomer")}
 
@@ -305,39 +303,25 @@ def _make_functions(energies, ndof, nn, prescribe_tau, nnz, nstrips, present, re
         return r + dr
 
     def observables(x, q, A):
-        """Physical (u [nn,3] m, tau rad/m, lam, element moments [ne] N m, per-owner moments)."""
+        """Physical (u [nn,3] m, tau rad/m, lam, element moments [ne] N m, per-owner moments,
+        section resultants [6]: force N and moment N m about the centre of all section tractions,
+        `reduced_section.element_resultants`), from one pass over the Gauss-point stresses."""
         z = full_vector(x, q, A)
         sc = jax.lax.stop_gradient(q.scales)
         u = sc.ell * z[:3 * nn].reshape(nn, 3)
         tau, lam = z[ndof - 2] / sc.ell, 1.0 + z[ndof - 1]
         dNdX, dA = geometry(q, A)
         x3 = jnp.concatenate([q.X, jnp.zeros((nn, 1), q.X.dtype)], axis=1) + u
-        m = jnp.zeros(A["cells"].shape[0], dtype=x.dtype)
+        r = jnp.zeros((A["cells"].shape[0], 6), dtype=x.dtype)
         for g in present:
             ids = A[g]
             sb = sbar(element_vectors(z, A, g), g)
-            mg = jax.vmap(moments[g], in_axes=(0, 0, 0, None, None, None, 0 if sb is not None else None))(
+            rg = jax.vmap(resultants[g], in_axes=(0, 0, 0, None, None, None, 0 if sb is not None else None))(
                 x3[A["cells"][ids]], dNdX[ids], dA[ids], tau, lam, q.material, sb)
-            m = m.at[ids].set(mg)
+            r = r.at[ids].set(rg)
+        m = r[:, 5]
         owner = jax.ops.segment_sum(m, A["owner"], num_segments=nstrips + 1)
-        return u, tau, lam, m, owner
-
-    def section_resultants(x, q, A):
-        """[6]: force (N) and moment about the centre (N m) of all section tractions
-        (`reduced_section.element_resultants`)."""
-        z = full_vector(x, q, A)
-        sc = jax.lax.stop_gradient(q.scales)
-        x3 = jnp.concatenate([q.X, jnp.zeros((nn, 1), q.X.dtype)], axis=1) + sc.ell * z[:3 * nn].reshape(nn, 3)
-        tau, lam = z[ndof - 2] / sc.ell, 1.0 + z[ndof - 1]
-        dNdX, dA = geometry(q, A)
-        out = jnp.zeros(6, dtype=x.dtype)
-        for g in present:
-            ids = A[g]
-            sb = sbar(element_vectors(z, A, g), g)
-            out = out + jnp.sum(jax.vmap(resultant_kernels[g], in_axes=(0, 0, 0, None, None, None,
-                                                                        0 if sb is not None else None))(
-                x3[A["cells"][ids]], dNdX[ids], dA[ids], tau, lam, q.material, sb), axis=0)
-        return out
+        return u, tau, lam, m, owner, jnp.sum(r, axis=0)
 
     def element_tau_derivative(x, q, A):
         """dE_e/dtau of every element (N m): an independent route to the element moment."""
@@ -365,5 +349,4 @@ def _make_functions(energies, ndof, nn, prescribe_tau, nnz, nstrips, present, re
                 linearised_residual=jax.jit(linearised_residual),
                 observables=jax.jit(observables),
                 element_tau_derivative=jax.jit(element_tau_derivative),
-                section_resultants=jax.jit(section_resultants),
                 full_vector=jax.jit(full_vector))

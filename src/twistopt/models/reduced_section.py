@@ -188,34 +188,19 @@ def element_energy(energies: SectionEnergies, elastomer: bool):
     return energy
 
 
-def element_moment(energies: SectionEnergies, elastomer: bool):
-    """(x_e, dNdX_e, dA_e, tau, lam, mat, sbar_e=None) -> z-moment of the section tractions (N m).
-
-    M_e = sum_q [p_q x (dE_e/dF_q) e_z] . e_z, where dE_e/dF_q = dA_q P_q is the
-    first Piola stress at Gauss point q (including the mean-dilatation pressure and the
-    regularisation's penalty stress) from autodiff: int (y x P e_z) . e_z dA over the element.
-    """
-    e_of_F = element_energy_of_F(energies, elastomer)
-
-    def moment(x_e, dNdX_e, dA_e, tau, lam, mat, sbar_e=None):
-        Fq, p = gauss_kinematics(x_e, dNdX_e, tau, lam)
-        P_dA = jax.grad(e_of_F)(Fq, dA_e, mat, sbar_e, dNdX_e)    # [q, 3, 3]
-        t = P_dA[:, :, 2]                                           # traction on the section
-        return jnp.sum(p[:, 0] * t[:, 1] - p[:, 1] * t[:, 0])
-    return moment
-
-
 def element_resultants(energies: SectionEnergies, elastomer: bool):
     """(x_e, dNdX_e, dA_e, tau, lam, mat, sbar_e=None) -> [6]: the force (N) and the moment about
     the section centre (N m) of the element's section tractions t = P e_z, (sum_q t_q dA_q,
-    sum_q p_q x t_q dA_q).
+    sum_q p_q x t_q dA_q), where dE_e/dF_q = dA_q P_q is the first Piola stress at Gauss point q
+    (including the mean-dilatation pressure and the regularisation's penalty stress) from autodiff.
 
-    The z-moment is `element_moment`'s.  The in-plane components are what the kinematics of
-    GEOMETRY.md (twist about z, no curvature) leaves as reactions: the bending moments M_x, M_y
-    are dE/dk_x, dE/dk_y of a uniform curvature K = (k_x, k_y, tau) of the helical rod
-    F~ = [p_X, p_Y, K x p + v] at K = (0, 0, tau), and the shear forces V_x, V_y are dE/dv_x,
-    dE/dv_y.  A free rod in a uniform state has all of them zero; a state with the section's
-    n-fold symmetry has them zero by symmetry, a state that broke it need not (tests).
+    The z-moment int (y x P e_z) . e_z dA is the element's torque (the strip and core moments).  The in-plane
+    components are what the kinematics of GEOMETRY.md (twist about z, no curvature) leaves as
+    reactions: the bending moments M_x, M_y are dE/dk_x, dE/dk_y of a uniform curvature
+    K = (k_x, k_y, tau) of the helical rod F~ = [p_X, p_Y, K x p + v] at K = (0, 0, tau), and the
+    shear forces V_x, V_y are dE/dv_x, dE/dv_y.  A free rod in a uniform state has all of them
+    zero; a state with the section's n-fold symmetry has them zero by symmetry, a state that broke
+    it need not (tests).
     """
     e_of_F = element_energy_of_F(energies, elastomer)
 
