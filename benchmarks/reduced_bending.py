@@ -1,144 +1,138 @@
-"""How far the reduced model's state is from the exact uniform state of a free rod (issue 4).
+"""The reduced model's twist kinematics against the helical one: what a free rod does where the
+state broke every rotational symmetry of the section (issue 4).
 
-    python benchmarks/reduced_bending.py [--polygon 6] [--level 1] [--aspect 1.0] [--T 320] [--mu MU]
+    python benchmarks/reduced_bending.py [--designs 4:1 6:1 5:1 3:1 6:0.5 6:1.5] [--level 1] [--T 320]
+                                         [--ph 2] [--mu MU] [--json FILE]
 
-GEOMETRY.md's reduced kinematics y = Q(tau Z) p + lam Z e_z twists the rod about z and allows no
-bending.  It is exact where the state keeps a rotational symmetry of the section (the bending
-moment and shear force then vanish by symmetry).  A free prismatic rod's uniform states are the
-helices y = R(Z) p + r(Z), R' = R K^, r' = R v, i.e.
-    F~ = [p_X, p_Y, K x p + v],  K = (k_x, k_y, tau),  v = (v_x, v_y, lam),
-so this script heats the design with `reduced.solve_ramp` to T, prints the state's section
-resultants (`reduced.section_resultants`: the bending moment and shear the kinematics holds as
-reactions) and then minimises the helical energy from that state (dense Newton, autodiff
-Hessian, the tilt of the section fixed by pinning u_z of the nodes farthest along +x and +y;
-a state that is a saddle of the helical energy is left along its softest mode first):
-the change of the twist rate, the curvature a free rod takes, the energy released.
+Each design (n:b/c) is heated to T twice with `reduced.solve_ramp`: with GEOMETRY.md's kinematics
+(twist about z, no curvature: `Settings(kinematics="twist")`) and with the helical kinematics
+(`"helical"`: a free rod's uniform state F~ = [p_X, p_Y, K x p + v]).  The twist state is then
+moved onto the helical model's pins (`reduced.helical_state`, the same rod), its inertia under the
+helical kinematics counted, left along its softest mode if it is a saddle there, and minimised.
+Printed per design: the twist state's bending reaction (over the ramp's largest summed strip torque), the twist
+rates about the rod's axis of the three states (twist ramp, its helical relaxation, helical ramp),
+the stretch, the radius of the helix the section's centroid traces, the energy released.
 """
 from __future__ import annotations
 
 import argparse
+import json
 import time
 
 import numpy as np
-import jax
 import jax.numpy as jnp
 
 import twistopt  # noqa: F401
 from twistopt.config import load_config
 from twistopt.mesh import actuator
-from twistopt.models import reduced as R, reduced_section as rs
+from twistopt.models import reduced as R
+
+EDGE = 200e-6
 
 
-def helical_energy(am, q):
-    """E(zz) / (NkT a^2) for zz = [z (the model's full dimensionless vector), k_x a, k_y a, v_x, v_y]."""
-    M, A = am.model, am.model.args
-    nn, ndof = M.nnodes, M.ndof
-    ell, sig = float(q.scales.ell), float(q.scales.sigma)
-    dNdX, dA = rs.quad_geometry(q.X, A["cells"])
-    X3 = jnp.concatenate([q.X, jnp.zeros((nn, 1))], axis=1)
-    NG = jnp.asarray(rs._N_GAUSS)
-    e_of_F = {g: rs.element_energy_of_F(M.energies, g == "elastomer") for g in ("gel", "elastomer")}
-
-    def energy(zz):
-        z, g = zz[:ndof], zz[ndof:]
-        K = jnp.stack([g[0] / ell, g[1] / ell, z[ndof - 2] / ell])
-        v = jnp.stack([g[2], g[3], 1.0 + z[ndof - 1]])
-        x3 = X3 + ell * z[:3 * nn].reshape(nn, 3)
-        E = 0.0
-        for name in ("gel", "elastomer"):
-            ids = A[name]
-
-            def one(x_e, dN, da, name=name):
-                grad = jnp.einsum("ai,qaj->qij", x_e, dN)
-                p = NG @ x_e
-                third = jnp.cross(jnp.broadcast_to(K, p.shape), p) + v
-                return e_of_F[name](jnp.concatenate([grad, third[:, :, None]], axis=2), da, q.material)
-            E = E + jnp.sum(jax.vmap(one)(x3[A["cells"][ids]], dNdX[ids], dA[ids]))
-        return E / (sig * ell ** 2)
-    return energy
+def relax(ah, xh, qh):
+    """(x, its, negative eigenvalues before) of the helical minimum reached from xh."""
+    neg = R.negative_eigenvalues(ah, xh, qh)
+    if neg:
+        x, its, _ = R.leave_unstable_state(ah, xh, qh, dict(R.NEWTON_OPTIONS))
+        return x, its, neg
+    res = R.solve_at(ah, qh, xh, max_iter=400, indefinite="positive")
+    return res.x, res.iterations, neg
 
 
-def newton_min(f, x0, tol=1e-10, max_iter=80):
-    """Dense Newton with a backtracking line search and an eigenvalue shift where indefinite."""
-    g_f, H_f, E_f = jax.jit(jax.grad(f)), jax.jit(jax.hessian(f)), jax.jit(f)
-    x = np.asarray(x0, float).copy()
-    for it in range(max_iter):
-        g = np.asarray(g_f(x))
-        if np.linalg.norm(g) < tol:
-            return x, it, np.linalg.norm(g), np.linalg.eigvalsh(np.asarray(H_f(x)))[0]
-        H = np.asarray(H_f(x))
-        w0 = np.linalg.eigvalsh(H)[0]
-        dx = -np.linalg.solve(H if w0 > 0 else H + (1.1 * abs(w0) + 1e-8) * np.eye(x.size), g)
-        E0, a = float(E_f(x)), 1.0
-        while a > 1e-8 and not float(E_f(x + a * dx)) <= E0 + 1e-14 * abs(E0):
-            a *= 0.5
-        x = x + a * dx
-    g = np.asarray(g_f(x))
-    raise RuntimeError(f"helical Newton not converged after {max_iter} iterations: |g| = {np.linalg.norm(g):.2e}")
+def one(n, aspect, level, T, ph, mu):
+    topo = actuator.build_section_topology(n, level)
+    am = R.make_reduced_model(topo)
+    ah = R.make_reduced_model(topo, R.Settings(kinematics="helical"))
+    d = actuator.make_design(EDGE, aspect, 0.5, 0.0, 5 * EDGE)
+    mat = R.MaterialVector(mu_ratio=mu)
+    temps = np.append(np.arange(290.0, T, 1.0), T)
+    t0 = time.perf_counter()
+    rt = R.solve_ramp(am, d, mat, ph, temperatures=temps, on_failure="stop")
+    t_twist = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    rh = R.solve_ramp(ah, d, mat, ph, temperatures=temps, on_failure="stop")
+    t_helical = time.perf_counter() - t0
+    row = dict(n=n, aspect=aspect, level=level, T=T, ph=ph, mu=mu, twist_dofs=int(am.model.nfree),
+               helical_dofs=int(ah.model.nfree), twist_ramp_s=t_twist, helical_ramp_s=t_helical,
+               twist_reached=float(rt.T[-1]), helical_reached=float(rh.T[-1]))
+    if rt.T[-1] != T:
+        row["error"] = f"twist ramp stopped at {rt.T[-1]} K: {rt.message}"
+        return row
+    q, qh = R.section_load(am, d, mat, T, ph), R.section_load(ah, d, mat, T, ph)
+    # the ramp's largest summed strip torque (as `reduced.bending_note`): an untwisted state has ~0 torque
+    strips = float(np.max(np.sum(np.abs(rt.strip_moment), axis=1)))
+    xh = R.helical_state(am, rt.x, q, ah)
+    E0 = float(am.model.fns["energy"](jnp.asarray(rt.x), q, am.model.args))
+    x2, its, neg = relax(ah, xh, qh)
+    s2 = R.observe(ah, x2, qh)
+    E2 = float(ah.model.fns["energy"](jnp.asarray(x2), qh, ah.model.args))
+    row.update(tau_twist=float(rt.tau[-1]), lam_twist=float(rt.lambda_z[-1]), asym_twist=float(rt.asymmetry[-1]),
+               bending_over_torque=float(rt.bending[-1]) / strips if strips > 0 else 0.0,
+               rho_twist_a=float(rt.centreline_radius[-1]) / EDGE,
+               helical_negative_eigenvalues=int(neg), relax_iterations=int(its),
+               tau_relaxed=float(s2.tau), lam_relaxed=float(s2.lambda_z),
+               rho_relaxed_a=float(s2.centreline_radius) / EDGE,
+               energy_change=(E2 - E0) / abs(E0) if E0 else 0.0,
+               strip_torque_relaxed=float(np.sum(np.abs(np.asarray(s2.strip_moment)))) / strips if strips > 0 else 0.0)
+    if rh.T[-1] == T:
+        Eh = float(ah.model.fns["energy"](jnp.asarray(rh.x), qh, ah.model.args))
+        row.update(tau_helical_ramp=float(rh.tau[-1]), lam_helical_ramp=float(rh.lambda_z[-1]),
+                   rho_helical_ramp_a=float(rh.centreline_radius[-1]) / EDGE,
+                   energy_helical_ramp=(Eh - E0) / abs(E0) if E0 else 0.0)
+    else:
+        row["helical_error"] = f"helical ramp stopped at {rh.T[-1]} K: {rh.message}"
+    return row
+
+
+def change(a, b):
+    """b / a - 1 as a percentage, or n/a where a is ~0 (an untwisted state)."""
+    return f"{b / a - 1:+.2%}" if abs(a) > 1e-3 * max(abs(b), 1e-300) and abs(a) > 1e-6 else "n/a"
+
+
+def table(rows):
+    head = ("| n | b/c | twist tau [rad/mm] | bending / max torque | helical eig < 0 | relaxed tau (change) "
+            "| rho/a twist -> relaxed | energy | helical ramp tau (change) | rho/a | energy |")
+    lines = [head, "|" + "|".join(["---"] * (head.count("|") - 1)) + "|"]
+    for r in rows:
+        if "error" in r:
+            lines.append(f"| {r['n']} | {r['aspect']:g} | {r['error']} |")
+            continue
+        ramp = (f"{r['tau_helical_ramp'] / 1e3:.3f} ({change(r['tau_twist'], r['tau_helical_ramp'])}) | "
+                f"{r['rho_helical_ramp_a']:.3f} | {r['energy_helical_ramp']:+.2e}"
+                if "tau_helical_ramp" in r else f"{r['helical_error']} | | ")
+        lines.append(f"| {r['n']} | {r['aspect']:g} | {r['tau_twist'] / 1e3:.3f} | {r['bending_over_torque']:.3g} | "
+                     f"{r['helical_negative_eigenvalues']} | {r['tau_relaxed'] / 1e3:.3f} "
+                     f"({change(r['tau_twist'], r['tau_relaxed'])}) | {r['rho_twist_a']:.3f} -> "
+                     f"{r['rho_relaxed_a']:.3f} | {r['energy_change']:+.2e} | {ramp} |")
+    return "\n".join(lines)
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--polygon", type=int, default=6)
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--designs", nargs="+", default=["4:1", "6:1", "5:1", "3:1", "6:0.5", "6:1.5"],
+                    help="n:b/c pairs")
     ap.add_argument("--level", type=int, default=1)
-    ap.add_argument("--aspect", type=float, default=1.0)
     ap.add_argument("--T", type=float, default=320.0)
     ap.add_argument("--ph", type=float, default=2.0)
     ap.add_argument("--mu", type=float, default=None, help="mu_e/NkT (default: the config's)")
+    ap.add_argument("--json", default=None)
     a = ap.parse_args(argv)
-    edge = 200e-6
     mu = load_config().material.elastomer_shear_ratio if a.mu is None else a.mu
-    am = R.make_reduced_model(actuator.build_section_topology(a.polygon, a.level))
-    design = actuator.make_design(edge, a.aspect, 0.5, 0.0, 5 * edge)
-    mat = R.MaterialVector(mu_ratio=mu)
-    t0 = time.perf_counter()
-    temps = np.append(np.arange(290.0, a.T, 1.0), a.T)
-    red = R.solve_ramp(am, design, mat, a.ph, temperatures=temps, on_failure="stop")
-    if red.T[-1] != a.T:
-        raise SystemExit(f"the reduced ramp stopped at {red.T[-1]} K: {red.message}")
-    q = R.section_load(am, design, mat, a.T, a.ph)
-    res = R.section_resultants(am, red.x, q)
-    strips = float(np.sum(np.abs(red.strip_moment[-1])))
-    print(f"n = {a.polygon}, level {a.level} ({am.model.nfree} free DOFs), b/c {a.aspect:g}, pH {a.ph:g}, "
-          f"mu_e/NkT {mu:g}, T {a.T:g} K; ramp {time.perf_counter() - t0:.1f} s: {red.message}")
-    print(f"reduced state: tau {red.tau[-1]:+.2f} rad/m, lam {red.lambda_z[-1]:.5f}, asymmetry "
-          f"{red.asymmetry[-1]:.2e}; strips' summed |torque| {strips:.4e} N m; bending moment (M_x, M_y) "
-          f"({res.moment[0]:+.3e}, {res.moment[1]:+.3e}) N m = {res.bending_moment / strips:.3g} of it; "
-          f"shear (V_x, V_y) ({res.force[0]:+.3e}, {res.force[1]:+.3e}) N; M_z {res.moment[2]:+.2e}, N {res.force[2]:+.2e}")
-    M, A = am.model, am.model.args
-    ndof, nn = M.ndof, M.nnodes
-    X = np.asarray(q.X)
-    free_u = np.asarray(A["free"])
-    tilt = [3 * int(np.argmax(X[:, 0] - 1e-9 * np.abs(X[:, 1]))) + 2, 3 * int(np.argmax(X[:, 1] - 1e-9 * np.abs(X[:, 0]))) + 2]
-    free = np.concatenate([np.setdiff1d(free_u, tilt), ndof + np.arange(4)])
-    zz0 = np.zeros(ndof + 4)
-    zz0[free_u] = np.asarray(red.x)
-    E = helical_energy(am, q)
-    t1 = time.perf_counter()
-    f = lambda xf: E(jnp.asarray(zz0).at[free].set(xf))   # noqa: E731
-    E0 = float(f(zz0[free]))
-    w, V = np.linalg.eigh(np.asarray(jax.jit(jax.hessian(f))(zz0[free])))
-    start = zz0[free]
-    print(f"the reduced state under the helical kinematics: lowest Hessian eigenvalue {w[0]:+.3e}"
-          + (" -- a saddle: a free rod leaves it by bending; left along that mode" if w[0] < 0 else " (stable)"))
-    if w[0] < 0:                      # step along the softest mode until the energy has dropped
-        for amp in (1e-3, 1e-2, 1e-1):
-            trial = start + amp * V[:, 0]
-            if float(f(trial)) < E0:
-                start = trial
-                break
-    xf, its, gnorm, wmin = newton_min(f, start)
-    zz = zz0.copy()
-    zz[free] = xf
-    ell = edge
-    tau, kx, ky = zz[ndof - 2] / ell, zz[ndof] / ell, zz[ndof + 1] / ell
-    Kn = np.sqrt(kx ** 2 + ky ** 2 + tau ** 2)
-    print(f"helical minimum ({time.perf_counter() - t1:.1f} s, {its} Newton its, |g| {gnorm:.1e}, lowest Hessian "
-          f"eigenvalue {wmin:+.2e}): tau {tau:+.2f} rad/m ({tau / red.tau[-1] - 1:+.3%}), |K| {Kn:.2f} rad/m "
-          f"({Kn / abs(red.tau[-1]) - 1:+.3%}), curvature (k_x, k_y) ({kx:+.2f}, {ky:+.2f}) rad/m, "
-          f"|k_perp|/|tau| {np.hypot(kx, ky) / abs(tau):.4f}, shear (v_x, v_y) ({zz[ndof + 2]:+.5f}, {zz[ndof + 3]:+.5f}), "
-          f"lam {1 + zz[ndof - 1]:.5f}; energy per length {E0:.9f} -> {float(f(xf)):.9f} NkT a^2 "
-          f"({(float(f(xf)) - E0) / abs(E0):+.3%})")
+    rows = []
+    for spec in a.designs:
+        n, aspect = spec.split(":")
+        rows.append(one(int(n), float(aspect), a.level, a.T, a.ph, mu))
+        r = rows[-1]
+        print(f"n = {r['n']}, b/c {r['aspect']:g}: twist ramp {r['twist_ramp_s']:.1f} s ({r['twist_dofs']} DOFs), "
+              f"helical ramp {r['helical_ramp_s']:.1f} s ({r['helical_dofs']} DOFs)", flush=True)
+    print(f"\nlevel {a.level}, {a.T:g} K, pH {a.ph:g}, mu_e/NkT {mu:g}, a = 200 um, c/a 0.5; tau: the twist rate "
+          f"about the rod's axis; rho: the radius of the helix the section's centroid traces; energy: per length, "
+          f"relative to the twist state's\n")
+    print(table(rows))
+    if a.json:
+        with open(a.json, "w") as f:
+            json.dump(rows, f, indent=1)
 
 
 if __name__ == "__main__":

@@ -87,6 +87,11 @@ class Load:
 @dataclass(frozen=True)
 class Model:
     kind: str = _spec("full3d", choices=("full3d", "reduced", "auto"))
+    # "twist" is GEOMETRY.md's reduced kinematics (twist about z, no curvature), exact where the
+    # state keeps a rotational symmetry of the section; "helical" adds uniform bending and shear,
+    # a free rod's uniform state also where the state broke every rotational symmetry.
+    reduced_kinematics: str = _spec("twist", choices=("twist", "helical"),
+                                    doc="the reduced model's kinematics (model.kind = reduced / auto)")
 
 
 @dataclass(frozen=True)

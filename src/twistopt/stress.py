@@ -146,6 +146,13 @@ def stress_cases(quick: bool = True) -> list:
         cases.append(StressCase(f"red-L{la:g}a", "L/a", "reduced", (f"geometry.length_mm={la * 0.2}",), red_T))
     cases.append(StressCase("red-pH11-exact", "pH/T", "reduced", ("load.ph=11.0", 'material.mixing="exact"'),
                             red_T))
+    # the helical kinematics (uniform bending and shear as well): every n, and the extreme strip aspect
+    for n in (3, 4, 5, 6, 7, 8) if not quick else (3,):
+        cases.append(StressCase(f"redh-n{n}", "n", "reduced", (f"geometry.polygon={n}",
+                                                                'model.reduced_kinematics="helical"'), red_T))
+    if not quick:
+        cases.append(StressCase("redh-bc3", "b/c", "reduced", ("geometry.strip_aspect=3.0",
+                                                               'model.reduced_kinematics="helical"'), red_T))
     names = [c.name for c in cases]
     assert len(set(names)) == len(names), "stress case names must be unique"
     return cases

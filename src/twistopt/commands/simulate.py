@@ -16,12 +16,12 @@ from twistopt.io.files import prepare_output_dir, write_csv_atomic, write_json_a
 
 HISTORY_COLUMNS = ("T", "twist", "twist_rate", "strip_moment", "core_moment", "section_moment",
                    "reaction_moment", "axial_stretch", "core_volume_ratio", "max_hencky",
-                   "gel_J_min", "gel_J_max", "end_deflection", "bending_reaction", "newton_iterations",
-                   "negative_eigenvalues")
+                   "gel_J_min", "gel_J_max", "end_deflection", "bending_reaction", "centreline_radius",
+                   "newton_iterations", "negative_eigenvalues")
 CSV_NAMES = ("temperature_K", "twist_rad", "twist_rate_rad_per_m", "strip_moment_Nm", "core_moment_Nm",
              "section_moment_Nm", "reaction_moment_Nm", "axial_stretch", "core_volume_ratio",
              "max_hencky_strain", "gel_J_min", "gel_J_max", "end_deflection_m", "bending_reaction_Nm",
-             "newton_iterations", "negative_eigenvalues")
+             "centreline_radius_m", "newton_iterations", "negative_eigenvalues")
 
 
 def _signed_max(values):
@@ -40,6 +40,8 @@ def summarise(cfg, history, *, model_kind, dofs, elements, runtime_s, newton_ite
         # 3-D: lateral displacement of the end face's centroid (the rod bends once the section's
         # rotational symmetry is lost); reduced: the bending moment its kinematics holds as a reaction
         end_deflection_m=col["end_deflection"], bending_reaction_Nm=col["bending_reaction"],
+        # reduced: the radius of the helix the section's centroid traces about the rod's axis
+        centreline_radius_m=col["centreline_radius"],
         max_twist_rad=_signed_max(col["twist"]), final_twist_rad=col["twist"][-1] if history else None,
         max_strip_moment_Nm=_signed_max(col["strip_moment"]),
         max_reaction_moment_Nm=_signed_max(col["reaction_moment"]),
@@ -121,7 +123,7 @@ def _run_reduced(cfg, out, choice) -> int:
                        runtime_s=time.perf_counter() - t0, newton_iterations=res["newton_iterations"],
                        converged=True, message=res["message"], snaps=res["snaps"],
                        extra=dict(model_choice=choice.reason, warnings=res["warnings"],
-                                  newton_work=res["newton_work"],
+                                  newton_work=res["newton_work"], reduced_kinematics=cfg.model.reduced_kinematics,
                                   clamped_end_correction_a=res["clamped_end_correction"],
                                   clamped_end_correction_provenance=res["clamped_end_correction_provenance"]))
     return _finish(cfg, out, result, res["history"])

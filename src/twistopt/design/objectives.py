@@ -100,6 +100,9 @@ class ReducedEvaluator:
         topo = design_section(self.n, refinement, grading, chirality=chirality, has_offset=space.has_offset,
                               grading_power=grading_power)
         sample = R.as_design(space.design_vector(self.n, space.centre()))
+        if settings.kinematics != "twist":
+            raise ValueError(f"model.reduced_kinematics = {settings.kinematics!r}: the design objective takes the "
+                             "twist kinematics only (allowed: 'twist')")
         self.am = R.make_reduced_model(topo, settings, sample_design=sample)
         T0 = settings.T0
         self.temperatures = (np.asarray(ramp_temperatures, float) if ramp_temperatures is not None

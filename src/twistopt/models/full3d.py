@@ -67,6 +67,7 @@ class ActuatorSpec:
     grading_power: float = 1.0     # or by the power map (MeshResolution.interface_power)
     gradient_length: float = 0.0   # gel gradient regularisation [m] (reduced model only)
     gradient_penalty: float = 20.0
+    reduced_kinematics: str = "twist"   # the reduced model's kinematics ("twist" or "helical")
 
     @property
     def design(self):
@@ -94,7 +95,8 @@ def spec_from_config(cfg) -> ActuatorSpec:
         elastomer_bulk_ratio=m.elastomer_bulk_ratio, refinement=cfg.mesh.refinement,
         axial_refinement=cfg.mesh.axial_refinement, grading=cfg.mesh.grading,
         grading_power=cfg.mesh.grading_power,
-        gradient_length=m.gradient_length_um * 1e-6, gradient_penalty=m.gradient_penalty)
+        gradient_length=m.gradient_length_um * 1e-6, gradient_penalty=m.gradient_penalty,
+        reduced_kinematics=cfg.model.reduced_kinematics)
 
 
 def _topology_flags(spec: ActuatorSpec) -> dict:

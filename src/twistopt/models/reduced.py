@@ -70,6 +70,8 @@ SNAP_ITERATIONS = 400
 #: `section_asymmetry` above which a ramp's message says the state broke the n-fold symmetry
 #: (symmetric states measure 1e-16 .. 1e-10; the square's broken ones 0.5-0.9).
 ASYMMETRY_WARNING = 1e-6
+#: The reduced model's kinematics (`Settings.kinematics`).
+KINEMATICS = ("twist", "helical")
 
 
 class MaterialVector(NamedTuple):
@@ -90,13 +92,16 @@ class Settings(NamedTuple):
     """Fixed (non-differentiated) settings: mixing (static str), base GelParams for the
     other constants, kappa/mu_e, reference temperature T0 [K]; the gel's gradient
     regularisation (reduced_section.regularisation_density): length l [m] (0: none, the
-    local model), penalty H / NkT(290 K)."""
+    local model), penalty H / NkT(290 K); kinematics: "twist" (GEOMETRY.md: twist about z, no
+    curvature) or "helical" (also uniform bending and shear: a free rod's uniform state whatever
+    symmetry it keeps, reduced_section)."""
     mixing: str = "truncated"
     base_params: GelParams = GelParams()
     bulk_ratio: float = elastomer_model.default_bulk_ratio
     T0: float = REFERENCE_TEMPERATURE
     gradient_length: float = 0.0
     gradient_penalty: float = GRADIENT_PENALTY
+    kinematics: str = "twist"
 
 
 class ActuatorReduced(NamedTuple):
@@ -110,7 +115,7 @@ def settings_from_spec(spec) -> Settings:
     """The reduced model's Settings of a `full3d.ActuatorSpec` (a validated config)."""
     return Settings(mixing=spec.mixing, base_params=spec.params, bulk_ratio=spec.elastomer_bulk_ratio,
                     T0=spec.T_reference, gradient_length=spec.gradient_length,
-                    gradient_penalty=spec.gradient_penalty)
+                    gradient_penalty=spec.gradient_penalty, kinematics=spec.reduced_kinematics)
 
 
 def make_reduced_model(topology, settings: Settings = Settings(), *, backend: str = "auto",
@@ -127,6 +132,8 @@ def make_reduced_model(topology, settings: Settings = Settings(), *, backend: st
         raise ValueError(f"bulk_ratio must be >= 10 (kappa/mu_e), got {settings.bulk_ratio}")
     if not settings.gradient_length >= 0.0:
         raise ValueError(f"gradient_length must be >= 0 m, got {settings.gradient_length}")
+    if settings.kinematics not in KINEMATICS:
+        raise ValueError(f"kinematics must be one of {KINEMATICS}, got {settings.kinematics!r}")
     if settings.gradient_length > 0.0 and not settings.gradient_penalty > 0.0:
         raise ValueError(f"gradient_penalty must be > 0 with a gradient length, got {settings.gradient_penalty}")
     sec = topology.section if isinstance(topology, actuator.ActuatorTopology) else topology
@@ -139,7 +146,8 @@ def make_reduced_model(topology, settings: Settings = Settings(), *, backend: st
     en = energies if energies is not None else rs.default_energies(settings.mixing)
     model = ra.build_reduced_model(sec.quads, sec.phase, sec.strip_index, X, en,
                                    prescribe_tau=prescribe_tau, backend=backend,
-                                   regularised=settings.gradient_length > 0.0)
+                                   regularised=settings.gradient_length > 0.0,
+                                   helical=settings.kinematics == "helical")
     return ActuatorReduced(sec, model, settings)
 
 
@@ -188,7 +196,12 @@ def section_load(am: ActuatorReduced, design, material, T, pH, tau=0.0) -> ra.Lo
 class SectionState(NamedTuple):
     """Physical observables of one equilibrium (SI): u [nn, 3] m, tau rad/m, lambda_z,
     strip_moment [nstrips] N m, core_moment N m, element_moment [ne] N m, resultants
-    (`SectionResultants`: force and moment of all section tractions)."""
+    (`SectionResultants`: force and moment of all section tractions).  The helical kinematics:
+    tau, lambda_z and the moments are the twist rate about the rod's axis, the stretch along it and
+    the torques about it (`reduced_assembly`'s rod_axis); curvature (k_x, k_y) rad/m and shear
+    (v_x, v_y) are in the pins' section frame (gauge-dependent; zeros for the twist kinematics);
+    centreline_radius [m] is the radius of the helix the section's area centroid traces about the
+    rod's axis (0 where the centroid is on the axis, as in every state with a rotational symmetry)."""
     u: Any
     tau: Any
     lambda_z: Any
@@ -196,6 +209,9 @@ class SectionState(NamedTuple):
     core_moment: Any
     element_moment: Any
     resultants: Any = None
+    curvature: Any = None
+    shear: Any = None
+    centreline_radius: Any = None
 
 
 def at_temperature(q: ra.Load, T) -> ra.Load:
@@ -208,7 +224,9 @@ def at_temperature(q: ra.Load, T) -> ra.Load:
 def observe(am: ActuatorReduced, x, q: ra.Load) -> SectionState:
     """Observables of a (dimensionless, free) state x for Load q; a JAX function of (x, q)."""
     u, tau, lam, m, owner, r = am.model.fns["observables"](jnp.asarray(x), q, am.model.args)
-    return SectionState(u, tau, lam, owner[:-1], owner[-1], m, SectionResultants.of(r))
+    h = am.model.fns["helix"](jnp.asarray(x), q, am.model.args)
+    return SectionState(u, tau, lam, owner[:-1], owner[-1], m, SectionResultants.of(r), h["curvature"],
+                        h["shear"], h["centreline_radius"])
 
 
 class SectionResultants(NamedTuple):
@@ -229,24 +247,45 @@ class SectionResultants(NamedTuple):
         return float(np.hypot(*self.moment[:2]))
 
 
-#: A state's bending moment over its strips' summed |torques| above which a ramp's message says
+#: A state's bending moment over the ramp's largest summed strip |torque| above which its message says
 #: the reduced model is not exact there (states with some rotational symmetry: ~1e-13 .. 1e-10).
 BENDING_WARNING = 1e-6
 
 
 def bending_note(T, bending, strip_moments) -> Optional[str]:
     """A ramp's note where its states (temperatures T [nT], `ReducedResult.bending` [nT] N m, strip
-    moments [nT, nstrips] N m) carry a bending reaction above BENDING_WARNING of the strips' summed
-    |torques|; None where none does."""
-    torque = np.sum(np.abs(np.asarray(strip_moments, dtype=np.float64).reshape(len(T), -1)), axis=1)
-    ratio = np.divide(np.asarray(bending, dtype=np.float64), torque, out=np.zeros(len(T)), where=torque > 0)
+    moments [nT, nstrips] N m) carry a bending reaction above BENDING_WARNING of the ramp's largest
+    summed strip |torque|; None where none does."""
+    # against the ramp's largest summed torque: a state's own torque can be ~0 (untwisted, or the
+    # helical model's round-off bending over an untwisted state's round-off torque gave 1.7e99)
+    torque = np.max(np.sum(np.abs(np.asarray(strip_moments, dtype=np.float64).reshape(len(T), -1)), axis=1))
+    if not torque > 0.0:
+        return None
+    ratio = np.asarray(bending, dtype=np.float64) / torque
     if not np.any(ratio > BENDING_WARNING):
         return None
     worst = int(np.argmax(ratio))
     return (f"from T = {T[int(np.argmax(ratio > BENDING_WARNING))]:g} K the states carry a bending moment that the "
-            f"reduced kinematics (no curvature) holds as a reaction, up to {ratio[worst]:.2g} of the strips' summed "
-            f"torques (T = {T[worst]:g} K): a free rod bends there, so the reduced model is not exact "
+            f"reduced kinematics (no curvature) holds as a reaction, up to {ratio[worst]:.2g} of the ramp's largest "
+            f"summed strip torque (T = {T[worst]:g} K): a free rod bends there, so the reduced model is not exact "
             f"(benchmarks/reduced_bending.py)")
+
+
+#: Centreline radius / a above which a ramp's message says the rod winds about its axis (the twist
+#: kinematics' asymmetric states reach 0.12, the helical triangle 1.2 on level 1 and 25 on level 2).
+WOBBLE_WARNING = 0.25
+
+
+def wobble_note(T, radius_over_a) -> Optional[str]:
+    """A ramp's note where the section's centroid winds about the rod's axis at more than
+    WOBBLE_WARNING a (`ReducedResult.centreline_radius` / a, [nT]); None where it never does."""
+    rho = np.asarray(radius_over_a, dtype=np.float64)
+    if not np.any(rho > WOBBLE_WARNING):
+        return None
+    worst = int(np.argmax(rho))
+    return (f"from T = {T[int(np.argmax(rho > WOBBLE_WARNING))]:g} K the section's centroid winds about the rod's "
+            f"axis at up to {rho[worst]:.3g} a (T = {T[worst]:g} K): the rod is bent, and tau is the rotation rate "
+            f"of its sections about the axis of that helix, not the twist of a straight rod")
 
 
 def section_resultants(am: ActuatorReduced, x, q: ra.Load) -> SectionResultants:
@@ -259,15 +298,67 @@ def section_resultants(am: ActuatorReduced, x, q: ra.Load) -> SectionResultants:
     return observe(am, x, q).resultants
 
 
+def helical_state(am: ActuatorReduced, x, q: ra.Load, helical: ActuatorReduced) -> np.ndarray:
+    """The state x of `am` (any kinematics) as a free vector of the helical model `helical` of the
+    same topology: the same deformed rod, moved rigidly onto the helical model's pins.
+
+    A rigid rotation Q of the section (p -> Q p, K -> Q K, v -> Q v) leaves the rod's energy
+    unchanged; Q is the one that puts the deformed positions of the +x and +y tilt gauge nodes back
+    in the plane z = 0 and the +x gauge node at its reference y (the pins of
+    `reduced_assembly._pinned_dofs`; the centre node stays at the origin)."""
+    m, h = am.model, helical.model
+    if not h.helical:
+        raise ValueError("helical_state: the target model must have kinematics = 'helical'")
+    if m.nnodes != h.nnodes or m.regularised != h.regularised or not np.array_equal(m.cells, h.cells):
+        raise ValueError("helical_state: the two models must share the section topology and regularisation")
+    z = np.asarray(m.fns["full_vector"](jnp.asarray(x), q, m.args), dtype=np.float64)
+    ell = float(q.scales.ell)
+    nn = m.nnodes
+    X3 = np.concatenate([np.asarray(q.X), np.zeros((nn, 1))], axis=1)
+    P = X3 + ell * z[:3 * nn].reshape(nn, 3)
+    hx = m.fns["helix"](jnp.asarray(x), q, m.args)
+    kv = np.concatenate([np.asarray(hx["curvature"]), np.asarray(hx["shear"])])
+    K = np.array([kv[0], kv[1], z[m.ndof - 2] / ell])
+    v = np.array([kv[2], kv[3], 1.0 + z[m.ndof - 1]])
+    gx, gy = int(h.pinned[4]) // 3, int(h.pinned[5]) // 3       # u_z pins of the +x and +y gauge nodes
+    if np.abs(z[3 * (int(h.pinned[0]) // 3):][:3]).max() > 0.0:  # both models pin the centre node at u = 0
+        raise RuntimeError("helical_state: the centre node of the source state is not at the origin")
+    n = np.cross(P[gx], P[gy])
+    n /= np.linalg.norm(n)
+    g = P[gx] / np.linalg.norm(P[gx])
+    t = np.cross(n, g)
+    s_ = X3[gx, 1] / np.linalg.norm(P[gx])
+    c_ = np.sqrt(1.0 - s_ ** 2)
+    Q = np.stack([c_ * g - s_ * t, s_ * g + c_ * t, n])
+    P, K, v = P @ Q.T, Q @ K, Q @ v
+    zh = np.zeros(h.ndof)
+    zh[:3 * nn] = ((P - X3) / ell).reshape(-1)
+    if h.regularised:
+        zh[3 * nn:4 * nn] = z[3 * nn:4 * nn]
+    zh[h.ndof - 6:h.ndof - 2] = [K[0] * ell, K[1] * ell, v[0], v[1]]
+    zh[h.ndof - 2], zh[h.ndof - 1] = K[2] * ell, v[2] - 1.0
+    pinned_vals = zh[h.pinned]
+    scale = max(np.abs(zh[:3 * nn]).max(), 1e-300)
+    if np.abs(pinned_vals).max() > 1e-9 * scale:
+        raise RuntimeError(f"helical_state: the pinned DOFs came out at {np.abs(pinned_vals).max():.2e} (internal error)")
+    return zh[h.free]
+
+
 def gel_jacobians(am: ActuatorReduced, x, q: ra.Load):
     """(J [ng, 4], dA [ng, 4] m^2) at the Gauss points of the gel elements: the swelling ratio
     from the free-swollen reference (~1 swollen, ~0.1 collapsed at pH 2) and the weights."""
-    u, tau, lam, _, _, _ = am.model.fns["observables"](jnp.asarray(x), q, am.model.args)
+    m = am.model
+    z = m.fns["full_vector"](jnp.asarray(x), q, m.args)
+    ell = q.scales.ell
+    u = ell * z[:3 * m.nnodes].reshape(m.nnodes, 3)
+    tau, lam = z[m.ndof - 2] / ell, 1.0 + z[m.ndof - 1]          # the section frame's, not rod_axis'
+    hx = m.fns["helix"](jnp.asarray(x), q, m.args)
+    kv = jnp.concatenate([hx["curvature"], hx["shear"]]) if m.helical else None
     ids = np.flatnonzero(am.model.phase == 0)
     cells = am.model.cells[ids]
     dNdX, dA = rs.quad_geometry(q.X, jnp.asarray(cells))
     x3 = jnp.concatenate([q.X, jnp.zeros((q.X.shape[0], 1))], axis=1) + u
-    Fq = jax.vmap(lambda xe, d: rs.gauss_kinematics(xe, d, tau, lam)[0])(x3[cells], dNdX)
+    Fq = jax.vmap(lambda xe, d: rs.gauss_kinematics(xe, d, tau, lam, kv)[0])(x3[cells], dNdX)
     return det3(Fq), dA
 
 
@@ -318,7 +409,10 @@ class ReducedResult(NamedTuple):
     residual [nT]: ||r|| (dimensionless) at each state (as `reduced_batch.BatchRamp.residual`);
     work: the Newton work record (`stepping.count_newton`) of every solve the ramp made, failed
     attempts, snaps and the retried segments included (newton_iterations counts the recorded ones);
-    saddles: T [K] of every unstable state (negative tangent eigenvalues) left along its softest mode."""
+    saddles: T [K] of every unstable state (negative tangent eigenvalues) left along its softest mode;
+    centreline_radius [nT] m: the radius of the helix the section's area centroid traces about the
+    rod's axis (0 in states with a rotational symmetry; past a break of every one, the centreline's
+    wobble, which a 3-D rod shows as a sideways offset of its end face)."""
     T: np.ndarray
     tau: np.ndarray
     lambda_z: np.ndarray
@@ -338,6 +432,7 @@ class ReducedResult(NamedTuple):
     work: Any = None
     saddles: list = []
     bending: Any = None
+    centreline_radius: Any = None
 
 
 def _rotation(n: int) -> np.ndarray:
@@ -532,6 +627,10 @@ def solve_ramp(am: ActuatorReduced, design, material=MaterialVector(), pH=2.0, t
         note = bending_note(T[:k], np.array(bend), np.array([np.asarray(r.strip_moment) for r in rows]))
         if note:
             events.append(note)
+    rho = np.array([float(r.centreline_radius) for r in rows])
+    wound = wobble_note(T[:k], rho / float(design.edge))
+    if wound:
+        events.append(wound)
     conv = np.zeros(T.size, dtype=bool)
     conv[:k] = True
     if snaps:
@@ -544,7 +643,8 @@ def solve_ramp(am: ActuatorReduced, design, material=MaterialVector(), pH=2.0, t
                          np.array([float(r.core_moment) for r in rows]),
                          np.asarray(twist_angle(am, tau, design)), np.array(its), np.array(negs),
                          conv, x, msg, count["steps"], snaps=snaps, asymmetry=asym,
-                         residual=np.array(res_norms), work=work, saddles=saddles, bending=np.array(bend))
+                         residual=np.array(res_norms), work=work, saddles=saddles, bending=np.array(bend),
+                         centreline_radius=rho)
 
 
 def design_path(am: ActuatorReduced, x0, design0, design1, material, T, pH, *, step: float = 0.25,

@@ -19,7 +19,10 @@ z).  p -> R_z p and p -> p + t e_z are exact symmetries of F~; in-plane
 translations are not once tau != 0 (they move the twist axis), but for an
 n-fold symmetric section (n >= 2) symmetry puts the axis at the centre, so
 pinning the centre node is exact there.  With `prescribe_tau` the twist rate
-is a given value, not an unknown (torsion tests).
+is a given value, not an unknown (torsion tests).  With `helical` the rod may
+also bend and shear uniformly (reduced_section's helical kinematics): four
+more globals z = (k_x ell, k_y ell, v_x, v_y), and u_z of the nodes farthest
+along +x and +y pinned (the section's tilts, now rigid motions).
 """
 from __future__ import annotations
 
@@ -32,6 +35,10 @@ import jax.numpy as jnp
 
 from twistopt.solve import linear
 from twistopt.models import reduced_section as rs
+
+
+#: |K| ell at or below which a rod counts as untwisted (round-off; `rod_axis`).
+UNTWISTED = 1e-10
 
 
 class Scales(NamedTuple):
@@ -85,8 +92,9 @@ class ReducedModel:
     cells [ne, 4] counter-clockwise quads; phase [ne] (0 gel, 1 elastomer);
     strip_index [ne] (-1 core); nstrips; energies (static callables);
     prescribe_tau; regularised: the gel carries the nodal field sbar (DOFs 3 nn .. 4 nn - 1;
-    reduced_section's gradient-regularised gel); pinned: pinned global DOF ids; free: free
-    global DOF ids.  DOF order: u (3 per node), [sbar - 1 (1 per node)], tau ell, lambda_z - 1.
+    reduced_section's gradient-regularised gel); helical: the helical kinematics (curvature and
+    shear unknowns); pinned: pinned global DOF ids; free: free global DOF ids.  DOF order:
+    u (3 per node), [sbar - 1 (1 per node)], [k_x ell, k_y ell, v_x, v_y], tau ell, lambda_z - 1.
     """
     cells: np.ndarray = field(repr=False)
     phase: np.ndarray = field(repr=False)
@@ -103,18 +111,25 @@ class ReducedModel:
     solver: Any = field(repr=False)
     fns: dict = field(repr=False)
     args: dict = field(repr=False)
+    helical: bool = False
 
     @property
     def ndof(self) -> int:
-        return (4 if self.regularised else 3) * self.nnodes + 2
+        return (4 if self.regularised else 3) * self.nnodes + 2 + (4 if self.helical else 0)
+
+    @property
+    def helical_dofs(self) -> np.ndarray:
+        """Global ids of (k_x ell, k_y ell, v_x, v_y) (empty unless helical)."""
+        return np.arange(self.ndof - 6, self.ndof - 2) if self.helical else np.zeros(0, dtype=np.int64)
 
     @property
     def nfree(self) -> int:
         return self.free.size
 
 
-def _pinned_dofs(X):
-    """Centre node (u_x, u_y, u_z) and u_y of the node farthest along +x."""
+def _pinned_dofs(X, helical=False):
+    """Centre node (u_x, u_y, u_z) and u_y of the node farthest along +x; helical: also u_z of
+    that node and of the node farthest along +y."""
     X = np.asarray(X, dtype=np.float64)
     size = np.ptp(X, axis=0).max()
     centre = int(np.argmin(np.hypot(X[:, 0], X[:, 1])))
@@ -123,12 +138,17 @@ def _pinned_dofs(X):
                          f"is at {X[centre].tolist()}")
     far = np.flatnonzero(X[:, 0] >= X[:, 0].max() - 1e-9 * size)
     gauge = int(far[np.argmin(np.abs(X[far, 1]))])
-    return np.array([3 * centre, 3 * centre + 1, 3 * centre + 2, 3 * gauge + 1])
+    pins = [3 * centre, 3 * centre + 1, 3 * centre + 2, 3 * gauge + 1]
+    if helical:
+        up = np.flatnonzero(X[:, 1] >= X[:, 1].max() - 1e-9 * size)
+        tilt_y = int(up[np.argmin(np.abs(X[up, 0]))])
+        pins += [3 * gauge + 2, 3 * tilt_y + 2]
+    return np.array(pins)
 
 
 def build_reduced_model(cells, phase, strip_index, X_sample, energies: rs.SectionEnergies, *,
                         prescribe_tau: bool = False, regularised: bool = False,
-                        backend: str = "auto") -> ReducedModel:
+                        helical: bool = False, backend: str = "auto") -> ReducedModel:
     """Set up the reduced model of a section mesh (static; once per topology).
 
     cells [ne, 4] (int, counter-clockwise); phase [ne] (0 gel, 1 elastomer);
@@ -136,7 +156,8 @@ def build_reduced_model(cells, phase, strip_index, X_sample, energies: rs.Sectio
     coordinates of one design, used only to pick the pinned nodes and check the
     orientation.  regularised: add the gel's nodal field sbar (its energy needs
     SectionMaterial.reg_penalty / reg_gradient and a GelState with lam0); the sbar of nodes in
-    no gel element is pinned.  backend: linear solver of twistopt.solve.linear.
+    no gel element is pinned.  helical: the helical kinematics (uniform bending and shear, see
+    reduced_section).  backend: linear solver of twistopt.solve.linear.
     """
     cells = np.asarray(cells, dtype=np.int64)
     phase = np.asarray(phase, dtype=np.int64)
@@ -157,10 +178,16 @@ def build_reduced_model(cells, phase, strip_index, X_sample, energies: rs.Sectio
         raise ValueError(f"cells: quad {bad} is inverted or not counter-clockwise "
                          f"(det J min {det[bad].min():.3e})")
     nn = X_sample.shape[0]
-    ndof = (4 if regularised else 3) * nn + 2
+    ndof = (4 if regularised else 3) * nn + 2 + (4 if helical else 0)
+    globals_ = [ndof - 2, ndof - 1] + (list(range(ndof - 6, ndof - 2)) if helical else [])
     edofs = np.concatenate([(3 * cells[:, :, None] + np.arange(3)).reshape(ne, 12),
-                            np.broadcast_to([ndof - 2, ndof - 1], (ne, 2))], axis=1)
-    pinned = _pinned_dofs(X_sample)
+                            np.broadcast_to(globals_, (ne, len(globals_)))], axis=1)
+    if helical and prescribe_tau:
+        raise ValueError("helical with prescribe_tau: under the helical kinematics a rotation of the section mixes "
+                         "the twist rate with the curvature, so a prescribed tau has no gauge-free meaning")
+    pinned = _pinned_dofs(X_sample, helical)
+    if helical and np.unique(pinned).size != pinned.size:
+        raise ValueError("helical: the section's tilt gauge nodes coincide (a section without nodes off both axes?)")
     if prescribe_tau:
         pinned = np.append(pinned, ndof - 2)
     if regularised:
@@ -189,13 +216,14 @@ def build_reduced_model(cells, phase, strip_index, X_sample, energies: rs.Sectio
         owner=jnp.asarray(np.where(strip_index >= 0, strip_index, nstrips)))
     present = tuple(g for g in ("gel", "elastomer") if groups[g].size)
     fns = _make_functions(energies, ndof, nn, bool(prescribe_tau), int(indices.size), nstrips,
-                          present, bool(regularised))
+                          present, bool(regularised), bool(helical))
     solver = linear.analyse(indptr, indices, backend)
     return ReducedModel(cells, phase, strip_index, nstrips, nn, energies, bool(prescribe_tau),
-                        bool(regularised), pinned, free, indptr, indices, solver, fns, args)
+                        bool(regularised), pinned, free, indptr, indices, solver, fns, args, bool(helical))
 
 
-def _make_functions(energies, ndof, nn, prescribe_tau, nnz, nstrips, present, regularised=False):
+def _make_functions(energies, ndof, nn, prescribe_tau, nnz, nstrips, present, regularised=False,
+                    helical=False):
     """Jitted pure functions of (x_free, Load, index args); closes over static sizes only."""
     kernels = {name: rs.element_energy(energies, name == "elastomer")
                for name in ("gel", "elastomer")}
@@ -215,12 +243,30 @@ def _make_functions(energies, ndof, nn, prescribe_tau, nnz, nstrips, present, re
         dNdX, dA = rs.quad_geometry(q.X, A["cells"])
         return dNdX, dA
 
+    ng = 6 if helical else 2                                       # global unknowns per element vector
+
     def element_vectors(z, A, name):
-        return z[A["edofs_" + name]]                               # [e, 14] (gel, regularised: 18)
+        return z[A["edofs_" + name]]                 # [e, 12 + ng] (+ 4 sbar: the regularised gel)
 
     def sbar(ze, name):
         """The regularised gel's nodal field sbar_e = 1 + z (None where there is none)."""
-        return 1.0 + ze[..., 14:18] if (regularised and name == "gel") else None
+        return 1.0 + ze[..., 12 + ng:16 + ng] if (regularised and name == "gel") else None
+
+    def kv_of(ze, ell):
+        """The helical (k_x, k_y, v_x, v_y) of an element vector (None: twist kinematics)."""
+        if not helical:
+            return None
+        return jnp.stack([ze[14] / ell, ze[15] / ell, ze[16], ze[17]])
+
+    def helical_globals(z, ell):
+        """(k_x [rad/m], k_y, v_x, v_y) of a full vector (None: twist kinematics)."""
+        if not helical:
+            return None
+        return jnp.stack([z[ndof - 6] / ell, z[ndof - 5] / ell, z[ndof - 4], z[ndof - 3]])
+
+    def global_scaling(ell):
+        """d(physical globals)/d(z): tau, lam, [k_x, k_y, v_x, v_y]."""
+        return jnp.stack([1.0 / ell, 1.0] + ([1.0 / ell, 1.0 / ell, 1.0, 1.0] if helical else []))
 
     def local_energy(kernel, q, X3e, dNdX_e, dA_e, name):
         sc = jax.lax.stop_gradient(q.scales)
@@ -228,7 +274,7 @@ def _make_functions(energies, ndof, nn, prescribe_tau, nnz, nstrips, present, re
         def f(ze):
             x_e = X3e + sc.ell * ze[:12].reshape(4, 3)
             return kernel(x_e, dNdX_e, dA_e, ze[12] / sc.ell, 1.0 + ze[13], q.material,
-                          sbar(ze, name)) / (sc.sigma * sc.ell ** 2)
+                          sbar(ze, name), kv_of(ze, sc.ell)) / (sc.sigma * sc.ell ** 2)
         return f
 
     def group_terms(z, q, A, name, what):
@@ -248,9 +294,9 @@ def _make_functions(energies, ndof, nn, prescribe_tau, nnz, nstrips, present, re
             # (dE/dz, d2E/dz2) from the Gauss-point stresses and material tangents, in the
             # dimensionless unknowns: x_e = X + ell z_u, tau = z_tau / ell, lam = 1 + z_lam
             r, K = tangents[name](X3e_ + sc.ell * ze_[:12].reshape(4, 3), dNdX_, dA_, ze_[12] / sc.ell,
-                                  1.0 + ze_[13], q.material, sbar(ze_, name))
-            d = jnp.concatenate([jnp.full(12, sc.ell), jnp.stack([1.0 / sc.ell, 1.0]),
-                                 jnp.ones(ze_.shape[0] - 14)])
+                                  1.0 + ze_[13], q.material, sbar(ze_, name), kv_of(ze_, sc.ell))
+            d = jnp.concatenate([jnp.full(12, sc.ell), global_scaling(sc.ell),
+                                 jnp.ones(ze_.shape[0] - 12 - ng)])
             e_scale = 1.0 / (sc.sigma * sc.ell ** 2)
             K = K * d[:, None] * d[None, :] * e_scale
             return K if what == "tangent" else (r * d * e_scale, K)
@@ -302,42 +348,96 @@ def _make_functions(energies, ndof, nn, prescribe_tau, nnz, nstrips, present, re
         r, dr = jax.jvp(lambda qq: residual(x, qq, A), (q,), (dq,))
         return r + dr
 
+    def rod_axis(tau, lam, kv, ell):
+        """(K, v, K^, c, tau*, lam*) of a state's globals: the helical rod turns at |K| about the
+        axis K^, which passes through the section point c = K x v / |K|^2 (its material points on
+        the axis move along it); tau* = sign(K_z) |K| is the twist rate about that axis and
+        lam* = v . K^ the stretch along it.  The twist kinematics: K^ = e_z, c = 0, tau* = tau,
+        lam* = lam.  An untwisted rod (|K| ell <= UNTWISTED: round-off) is straight along v:
+        K^ = v / |v|, c = 0, lam* = |v|."""
+        K = jnp.stack([kv[0], kv[1], tau])
+        v = jnp.stack([kv[2], kv[3], lam])
+        nK = jnp.sqrt(jnp.sum(K ** 2))
+        turned = nK * ell > UNTWISTED
+        safe = jnp.where(turned, nK, 1.0)
+        khat = jnp.where(turned, K / safe, v / jnp.sqrt(jnp.sum(v ** 2)))
+        c = jnp.where(turned, jnp.cross(K, v) / safe ** 2, 0.0)
+        tau_star = jnp.where(K[2] < 0.0, -nK, nK)
+        return K, v, khat, c, tau_star, jnp.dot(v, khat)
+
     def observables(x, q, A):
         """Physical (u [nn,3] m, tau rad/m, lam, element moments [ne] N m, per-owner moments,
         section resultants [6]: force N and moment N m about the centre of all section tractions,
-        `reduced_section.element_resultants`), from one pass over the Gauss-point stresses."""
+        `reduced_section.element_resultants`), from one pass over the Gauss-point stresses.
+        Helical: tau, lam and the element moments are `rod_axis`'s twist rate about the rod's
+        axis, stretch along it and torques about it (gauge-free); the resultants are in the
+        section frame of the pins."""
         z = full_vector(x, q, A)
         sc = jax.lax.stop_gradient(q.scales)
         u = sc.ell * z[:3 * nn].reshape(nn, 3)
         tau, lam = z[ndof - 2] / sc.ell, 1.0 + z[ndof - 1]
+        kv = helical_globals(z, sc.ell)
         dNdX, dA = geometry(q, A)
         x3 = jnp.concatenate([q.X, jnp.zeros((nn, 1), q.X.dtype)], axis=1) + u
         r = jnp.zeros((A["cells"].shape[0], 6), dtype=x.dtype)
         for g in present:
             ids = A[g]
             sb = sbar(element_vectors(z, A, g), g)
-            rg = jax.vmap(resultants[g], in_axes=(0, 0, 0, None, None, None, 0 if sb is not None else None))(
-                x3[A["cells"][ids]], dNdX[ids], dA[ids], tau, lam, q.material, sb)
+            rg = jax.vmap(resultants[g], in_axes=(0, 0, 0, None, None, None, 0 if sb is not None else None, None))(
+                x3[A["cells"][ids]], dNdX[ids], dA[ids], tau, lam, q.material, sb, kv)
             r = r.at[ids].set(rg)
-        m = r[:, 5]
+        if helical:
+            _, _, khat, c, tau, lam = rod_axis(tau, lam, kv, sc.ell)
+            m = (r[:, 3:] - jnp.cross(c, r[:, :3])) @ khat       # torque about the rod's axis
+        else:
+            m = r[:, 5]
         owner = jax.ops.segment_sum(m, A["owner"], num_segments=nstrips + 1)
         return u, tau, lam, m, owner, jnp.sum(r, axis=0)
 
+    def helix(x, q, A):
+        """The rod of a state: dict(curvature (k_x, k_y) rad/m and shear (v_x, v_y) in the pins'
+        section frame (gauge-dependent; zeros for the twist kinematics), centreline_radius [m]: the
+        radius of the helix the section's area centroid traces about the rod's axis (gauge-free; 0
+        where the centroid is on the axis, as in every state with a rotational symmetry)."""
+        z = full_vector(x, q, A)
+        sc = jax.lax.stop_gradient(q.scales)
+        kv = helical_globals(z, sc.ell) if helical else jnp.zeros(4, dtype=x.dtype)
+        K, v, khat, _, _, _ = rod_axis(z[ndof - 2] / sc.ell, 1.0 + z[ndof - 1], kv, sc.ell)
+        _, dA = geometry(q, A)
+        p = jnp.concatenate([q.X, jnp.zeros((nn, 1), q.X.dtype)], axis=1) + sc.ell * z[:3 * nn].reshape(nn, 3)
+        pq = jnp.einsum("qa,eai->eqi", jnp.asarray(rs._N_GAUSS), p[A["cells"]])
+        centroid = jnp.einsum("eq,eqi->i", dA, pq) / jnp.sum(dA)
+        vc = v + jnp.cross(K, centroid)                          # the centroid's r' in the section frame
+        nK = jnp.sqrt(jnp.sum(K ** 2))
+        turned = nK * sc.ell > UNTWISTED                         # else the centroid's offset from the axis
+        radius = jnp.where(turned, jnp.linalg.norm(vc - jnp.dot(vc, khat) * khat) / jnp.where(turned, nK, 1.0),
+                           jnp.linalg.norm(centroid - jnp.dot(centroid, khat) * khat))
+        return dict(curvature=kv[:2], shear=kv[2:], centreline_radius=radius)
+
     def element_tau_derivative(x, q, A):
-        """dE_e/dtau of every element (N m): an independent route to the element moment."""
+        """dE_e/dtau of every element (N m): an independent route to the element moment.
+        Helical: the derivative along (dK, dv) = (K^, -K^ x c), the torque about the rod's axis."""
         z = full_vector(x, q, A)
         sc = jax.lax.stop_gradient(q.scales)
         out = jnp.zeros(A["cells"].shape[0], dtype=x.dtype)
         dNdX, dA = geometry(q, A)
         X3 = jnp.concatenate([q.X, jnp.zeros((nn, 1), q.X.dtype)], axis=1)
+        tau0, lam0 = z[ndof - 2] / sc.ell, 1.0 + z[ndof - 1]
+        kv0 = helical_globals(z, sc.ell)
+        if helical:
+            _, _, khat, c, _, _ = rod_axis(tau0, lam0, kv0, sc.ell)
+            dv = -jnp.cross(khat, c)
+            tangent = (khat[2], dv[2], jnp.stack([khat[0], khat[1], dv[0], dv[1]]))
         for g in present:
             ids = A[g]
             ze = element_vectors(z, A, g)
 
             def one(ze_, X3e_, dNdX_, dA_, g=g):
                 x_e = X3e_ + sc.ell * ze_[:12].reshape(4, 3)
-                return jax.grad(kernels[g], argnums=3)(x_e, dNdX_, dA_, ze_[12] / sc.ell, 1.0 + ze_[13],
-                                                       q.material, sbar(ze_, g))
+                if not helical:
+                    return jax.grad(kernels[g], argnums=3)(x_e, dNdX_, dA_, tau0, lam0, q.material, sbar(ze_, g))
+                f = lambda t, l, k: kernels[g](x_e, dNdX_, dA_, t, l, q.material, sbar(ze_, g), k)  # noqa: E731
+                return jax.jvp(f, (tau0, lam0, kv0), tangent)[1]
             out = out.at[ids].set(jax.vmap(one)(ze, X3[A["cells"][ids]], dNdX[ids], dA[ids]))
         return out
 
@@ -348,5 +448,6 @@ def _make_functions(energies, ndof, nn, prescribe_tau, nnz, nstrips, present, re
                 residual_and_tangent=jax.jit(residual_and_tangent),
                 linearised_residual=jax.jit(linearised_residual),
                 observables=jax.jit(observables),
+                helix=jax.jit(helix),
                 element_tau_derivative=jax.jit(element_tau_derivative),
                 full_vector=jax.jit(full_vector))

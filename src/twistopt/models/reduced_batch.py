@@ -133,6 +133,9 @@ def build_ramp(am: R.ActuatorReduced, temperatures, *, rtol: float = RTOL, momen
     temperatures: [nT] K, monotonic, the first = the model's T0 (state x = 0 there).
     moments=False skips the moment integrals (a twist-only scene).
     """
+    if am.model.helical:
+        raise ValueError("the compiled batch ramp takes the twist kinematics only (reduced_kinematics = 'twist'); "
+                         "run the helical kinematics with reduced.solve_ramp")
     T = np.asarray(temperatures, dtype=np.float64)
     if T.ndim != 1 or T.size < 2 or abs(T[0] - am.settings.T0) > 1e-12:
         raise ValueError(f"temperatures must be a 1-D array of >= 2 values starting at T0 = "

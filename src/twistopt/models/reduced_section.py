@@ -103,18 +103,34 @@ def quad_jacobians_numpy(X, cells) -> np.ndarray:
     return jac[..., 0, 0] * jac[..., 1, 1] - jac[..., 0, 1] * jac[..., 1, 0]
 
 
-def gauss_kinematics(x_e, dNdX_e, tau, lam):
+def gauss_kinematics(x_e, dNdX_e, tau, lam, kv=None):
     """F~ [4q, 3, 3] and p [4q, 3] at the Gauss points of one element.
 
     x_e [4, 3]: current positions p of the element's nodes (m);
-    dNdX_e [4q, 4a, 2]; tau (rad/m); lam (axial stretch).
+    dNdX_e [4q, 4a, 2]; tau (rad/m); lam (axial stretch); kv: None (GEOMETRY.md's kinematics,
+    twist about z) or the helical rod's (k_x, k_y [rad/m], v_x, v_y): F~'s third column is then
+    K x p + v with K = (k_x, k_y, tau), v = (v_x, v_y, lam) (the helical kinematics, below).
     """
     # broadcast multiply-adds, not einsum: XLA runs these tiny contractions (4 terms) as fused
     # loops, while dot_generals under the element vmap cost a call each
     grad = sum(x_e[a][None, :, None] * dNdX_e[:, a, None, :] for a in range(4))     # [q, 3, 2]
     p = sum(jnp.asarray(_N_GAUSS)[:, a, None] * x_e[a][None, :] for a in range(4))  # [q, 3]
     third = tau * jnp.stack([-p[:, 1], p[:, 0], jnp.zeros_like(p[:, 0])], -1) + lam * _EZ
+    if kv is not None:      # + (k_x e_x + k_y e_y) x p + v_x e_x + v_y e_y
+        kx, ky, vx, vy = kv[0], kv[1], kv[2], kv[3]
+        third = third + jnp.stack([ky * p[:, 2] + vx, -kx * p[:, 2] + vy, kx * p[:, 1] - ky * p[:, 0]], -1)
     return jnp.concatenate([grad, third[:, :, None]], axis=2), p
+
+
+# The helical kinematics (model option): a free prismatic rod's uniform states are the helices
+# y = R(Z) p + r(Z), R' = R K^, r' = R v, i.e. F~ = [p_X, p_Y, K x p + v].  GEOMETRY.md's
+# kinematics is K = (0, 0, tau), v = (0, 0, lam); it is exact where the state keeps a rotational
+# symmetry of the section (the bending moment and shear force then vanish by symmetry), and holds
+# them as reactions where the state broke it (`element_resultants`).  The helical model adds
+# (k_x, k_y, v_x, v_y) as unknowns, and with them three more rigid motions to fix: rotations of the
+# section about x and y (p -> Q p, K -> Q K, v -> Q v) and in-plane translations (p -> p + c,
+# v -> v - K x c), fixed by the centre node's pins.
+# The model pins u_z of the nodes farthest along +x and +y (the tilts).
 
 
 def pointwise_energy(Fq, dA, W, mat):
@@ -179,17 +195,18 @@ def element_energy_of_F(energies: SectionEnergies, elastomer: bool):
 
 
 def element_energy(energies: SectionEnergies, elastomer: bool):
-    """(x_e [4,3], dNdX_e, dA_e, tau, lam, mat, sbar_e=None) -> element energy per unit length (J/m)."""
+    """(x_e [4,3], dNdX_e, dA_e, tau, lam, mat, sbar_e=None, kv=None) -> element energy per unit
+    length (J/m); kv: the helical kinematics' (k_x, k_y, v_x, v_y) (`gauss_kinematics`)."""
     e_of_F = element_energy_of_F(energies, elastomer)
 
-    def energy(x_e, dNdX_e, dA_e, tau, lam, mat, sbar_e=None):
-        Fq, _ = gauss_kinematics(x_e, dNdX_e, tau, lam)
+    def energy(x_e, dNdX_e, dA_e, tau, lam, mat, sbar_e=None, kv=None):
+        Fq, _ = gauss_kinematics(x_e, dNdX_e, tau, lam, kv)
         return e_of_F(Fq, dA_e, mat, sbar_e, dNdX_e)
     return energy
 
 
 def element_resultants(energies: SectionEnergies, elastomer: bool):
-    """(x_e, dNdX_e, dA_e, tau, lam, mat, sbar_e=None) -> [6]: the force (N) and the moment about
+    """(x_e, dNdX_e, dA_e, tau, lam, mat, sbar_e=None, kv=None) -> [6]: the force (N) and the moment about
     the section centre (N m) of the element's section tractions t = P e_z, (sum_q t_q dA_q,
     sum_q p_q x t_q dA_q), where dE_e/dF_q = dA_q P_q is the first Piola stress at Gauss point q
     (including the mean-dilatation pressure and the regularisation's penalty stress) from autodiff.
@@ -200,45 +217,63 @@ def element_resultants(energies: SectionEnergies, elastomer: bool):
     K = (k_x, k_y, tau) of the helical rod F~ = [p_X, p_Y, K x p + v] at K = (0, 0, tau), and the
     shear forces V_x, V_y are dE/dv_x, dE/dv_y.  A free rod in a uniform state has all of them
     zero; a state with the section's n-fold symmetry has them zero by symmetry, a state that broke
-    it need not (tests).
+    it need not (tests).  Under the helical kinematics (kv) they are dE/dK, dE/dv there, so a
+    helical equilibrium has them zero.
     """
     e_of_F = element_energy_of_F(energies, elastomer)
 
-    def resultants(x_e, dNdX_e, dA_e, tau, lam, mat, sbar_e=None):
-        Fq, p = gauss_kinematics(x_e, dNdX_e, tau, lam)
+    def resultants(x_e, dNdX_e, dA_e, tau, lam, mat, sbar_e=None, kv=None):
+        Fq, p = gauss_kinematics(x_e, dNdX_e, tau, lam, kv)
         t = jax.grad(e_of_F)(Fq, dA_e, mat, sbar_e, dNdX_e)[:, :, 2]     # [q, 3]: dA_q P_q e_z
         return jnp.concatenate([jnp.sum(t, axis=0), jnp.sum(jnp.cross(p, t), axis=0)])
     return resultants
 
 
-#: (e_z x e_k)_i as a matrix [i, k]: the twist term tau e_z x p of F~'s third column.
-_EZ_CROSS = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
+
+def _cross_matrix(K):
+    """[K]_x [3, 3]: (K x w)_i = [K]_x[i, k] w_k."""
+    zero = jnp.zeros_like(K[0])
+    return jnp.stack([jnp.stack([zero, -K[2], K[1]]), jnp.stack([K[2], zero, -K[0]]),
+                      jnp.stack([-K[1], K[0], zero])])
 
 
-def kinematics_jacobian(x_e, dNdX_e, tau):
+#: (e_j x e_k)_i = eps_ijk as matrices [j][i, k]: d^2 F~_i2 / dK_j dp_k.
+_EPS = np.array([[[0, 0, 0], [0, 0, -1], [0, 1, 0]],
+                 [[0, 0, 1], [0, 0, 0], [-1, 0, 0]],
+                 [[0, -1, 0], [1, 0, 0], [0, 0, 0]]], dtype=np.float64)
+
+
+def kinematics_jacobian(x_e, dNdX_e, tau, kv=None):
     """B_q = dF~_q/dz [4q, 3, 3, 14] for z = (x_e [4,3] flattened, tau, lam), in closed form:
-    dF~_iJ/dx_ak = delta_ik dN_a/dX_J (J < 2) and tau N_a (e_z x e_k)_i (J = 2);
-    dF~_i2/dtau = (e_z x p)_i; dF~_22/dlam = 1."""
+    dF~_iJ/dx_ak = delta_ik dN_a/dX_J (J < 2) and N_a [K]_x[i, k] (J = 2, K = (0, 0, tau));
+    dF~_i2/dtau = (e_z x p)_i; dF~_22/dlam = 1.  With the helical kv: [4q, 3, 3, 18] for
+    z = (x_e, tau, lam, k_x, k_y, v_x, v_y), K = (k_x, k_y, tau): dF~_i2/dk_j = (e_j x p)_i,
+    dF~_i2/dv_j = delta_ij."""
     nq = dNdX_e.shape[0]
     eye = jnp.eye(3)
+    K = jnp.stack([jnp.zeros_like(tau), jnp.zeros_like(tau), tau]) if kv is None else jnp.stack([kv[0], kv[1], tau])
     Bu = jnp.einsum("ik,qaJ->qiJak", eye, dNdX_e)                             # [q, 3, 2, 4, 3]
-    Bz = tau * jnp.einsum("ik,qa->qiak", jnp.asarray(_EZ_CROSS), jnp.asarray(_N_GAUSS))[:, :, None]
+    Bz = jnp.einsum("ik,qa->qiak", _cross_matrix(K), jnp.asarray(_N_GAUSS))[:, :, None]
     Bu = jnp.concatenate([Bu, Bz], axis=2).reshape(nq, 3, 3, 12)
     p = jnp.asarray(_N_GAUSS) @ x_e
-    Bt = jnp.zeros((nq, 3, 3), x_e.dtype).at[:, 0, 2].set(-p[:, 1]).at[:, 1, 2].set(p[:, 0])
-    Bl = jnp.zeros((nq, 3, 3), x_e.dtype).at[:, 2, 2].set(1.0)
-    return jnp.concatenate([Bu, Bt[..., None], Bl[..., None]], axis=-1)
+    cols = [jnp.einsum("ik,qk->qi", jnp.asarray(_EPS[2]), p), jnp.broadcast_to(_EZ, (nq, 3))]   # tau, lam
+    if kv is not None:
+        cols += [jnp.einsum("ik,qk->qi", jnp.asarray(_EPS[0]), p), jnp.einsum("ik,qk->qi", jnp.asarray(_EPS[1]), p),
+                 jnp.broadcast_to(eye[0], (nq, 3)), jnp.broadcast_to(eye[1], (nq, 3))]
+    Bg = jnp.zeros((nq, 3, 3, len(cols)), x_e.dtype).at[:, :, 2, :].set(jnp.stack(cols, axis=-1))
+    return jnp.concatenate([Bu, Bg], axis=-1)
 
 
 def element_residual_and_tangent(energies: SectionEnergies, elastomer: bool):
-    """(x_e [4,3], dNdX_e, dA_e, tau, lam, mat, sbar_e=None) -> (dE_e/dz [14], d2E_e/dz2 [14, 14])
-    for z = (x_e, tau, lam) (with sbar_e: [18] and [18, 18] for z = (x_e, tau, lam, sbar_e)), from one evaluation of the Gauss-point stresses P_q and material
+    """(x_e [4,3], dNdX_e, dA_e, tau, lam, mat, sbar_e=None, kv=None) -> (dE_e/dz [14], d2E_e/dz2 [14, 14])
+    for z = (x_e, tau, lam) (with the helical kv: z = (x_e, tau, lam, k_x, k_y, v_x, v_y) [18]; with
+    sbar_e: z continued by sbar_e [4]), from one evaluation of the Gauss-point stresses P_q and material
     tangents A_q (the energies' closed forms, else jax.grad / jax.hessian of the point energy):
 
         r = sum_q dA_q B_q^T P_q,    K = sum_q dA_q B_q^T A_q B_q + P_q : d2F~_q/dz2,
 
-    B_q = `kinematics_jacobian`; F~ is bilinear in (tau, p), so the geometric term only
-    couples tau with the displacements: d2F~_i2/dtau dx_ak = N_a (e_z x e_k)_i.  Mean
+    B_q = `kinematics_jacobian`; F~ is bilinear in (K, p), so the geometric term only
+    couples the curvatures with the displacements: d2F~_i2/dK_j dx_ak = N_a (e_j x e_k)_i.  Mean
     dilatation folds U'(theta) cof F and U'(theta) d2J/dF2 into P_q and A_q and adds
     A_e U''(theta) g g^T, g = d theta/dz.  Not a dense Hessian of the element energy; equal
     to jax.grad / jax.hessian of `element_energy` (tests).  The regularisation's penalty
@@ -249,10 +284,11 @@ def element_residual_and_tangent(energies: SectionEnergies, elastomer: bool):
     def point(W, closed):
         return closed if closed is not None else (lambda F, m: (jax.grad(W)(F, m), jax.hessian(W)(F, m)))
 
-    def kernel(x_e, dNdX_e, dA_e, tau, lam, mat, sbar_e=None):
-        Fq, _ = gauss_kinematics(x_e, dNdX_e, tau, lam)
+    def kernel(x_e, dNdX_e, dA_e, tau, lam, mat, sbar_e=None, kv=None):
+        Fq, _ = gauss_kinematics(x_e, dNdX_e, tau, lam, kv)
         nq = Fq.shape[0]
-        B = kinematics_jacobian(x_e, dNdX_e, tau).reshape(nq, 9, 14)
+        nz = 14 if kv is None else 18
+        B = kinematics_jacobian(x_e, dNdX_e, tau, kv).reshape(nq, 9, nz)
         if elastomer:
             area = jnp.sum(dA_e)
             theta = jnp.sum(dA_e * det3(Fq)) / area
@@ -281,9 +317,11 @@ def element_residual_and_tangent(energies: SectionEnergies, elastomer: bool):
         AB = jax.lax.optimization_barrier(sum(Aw[:, :, l, None] * B[:, None, l, :] for l in range(9)))
         K = sum(B[q, j, :, None] * AB[q, j, None, :] for q in range(nq) for j in range(9))
         Pz = Pw.reshape(nq, 3, 3)[:, :, 2]                                     # [q, i]
-        WtP = sum(Pz[:, i, None] * jnp.asarray(_EZ_CROSS)[i][None, :] for i in range(3))   # [q, k]
-        g = sum(jnp.asarray(_N_GAUSS)[q][:, None] * WtP[q][None, :] for q in range(nq)).reshape(12)
-        K = K.at[12, :12].add(g).at[:12, 12].add(g)
+        # the curvatures' rows of the geometric term (tau: z index 12; k_x, k_y: 14, 15)
+        for j, row in ((2, 12),) + (((0, 14), (1, 15)) if kv is not None else ()):
+            WtP = sum(Pz[:, i, None] * jnp.asarray(_EPS[j])[i][None, :] for i in range(3))   # [q, k]
+            g = sum(jnp.asarray(_N_GAUSS)[q][:, None] * WtP[q][None, :] for q in range(nq)).reshape(12)
+            K = K.at[row, :12].add(g).at[:12, row].add(g)
         if elastomer:
             cw = cof.reshape(nq, 9) * dA_e[:, None]
             gth = sum(cw[:, j, None] * B[:, j, :] for j in range(9)).sum(axis=0) / area

@@ -62,15 +62,17 @@ def simulate_reduced(spec, T_start: float, T_end: float, *, step: float = 1.0, m
                             section_moment=float(np.sum(strips) + res.core_moment[i]),
                             reaction_moment=0.0, axial_stretch=float(res.lambda_z[i]),
                             core_volume_ratio=None, max_hencky=None, bending_reaction=float(res.bending[i]),
+                            centreline_radius=float(res.centreline_radius[i]),
                             newton_iterations=int(res.newton_iterations[i]),
                             negative_eigenvalues=int(res.negative_eigenvalues[i])))
     broken = reduced.symmetry_break(res.T, res.asymmetry)
     warnings = [] if broken is None else [
         reduced.symmetry_break_note(spec.polygon, *broken) + ": which state past the collapse a ramp reaches "
         "depends on the mesh here; compare section levels (docs/measurements.md)"]
-    bending = reduced.bending_note(res.T, res.bending, res.strip_moment)
-    if bending:
-        warnings.append(bending)
+    for note in (reduced.bending_note(res.T, res.bending, res.strip_moment),
+                 reduced.wobble_note(res.T, res.centreline_radius / spec.edge)):
+        if note:
+            warnings.append(note)
     return dict(history=history, message=res.message, newton_iterations=int(np.sum(res.newton_iterations)),
                 newton_work=dict(res.work), warnings=warnings,
                 snaps=res.snaps,
