@@ -17,10 +17,16 @@ from twistopt.cli import main
     (["swell", "nonexistent.toml"], ["nonexistent.toml", "does not exist"]),
     (["swell", "--set", "nonsense"], ["section.key=value"]),
     (["swell", "--set", "model.kind=fem2d"], ["model.kind", "fem2d"]),
+    (["swell", "--set", "model.reduced_kinematics=bent"], ["model.reduced_kinematics", "bent", "helical"]),
+    (["optimise", "--set", "model.reduced_kinematics=helical", "--out", "OUT"],
+     ["model.reduced_kinematics", "helical", "'twist'"]),
+    (["sweep", "--set", "model.reduced_kinematics=helical", "--set", "sweep.strip_aspect=[0.5, 1.0]",
+      "--out", "OUT"], ["model.reduced_kinematics", "helical", "'twist'"]),
     (["frobnicate"], ["frobnicate"]),
 ])
-def test_bad_input_one_line_exit_2(argv, words, capsys):
-    code = main(argv)
+def test_bad_input_one_line_exit_2(argv, words, capsys, tmp_path):
+    out = tmp_path / "out"
+    code = main([str(out) if a == "OUT" else a for a in argv])
     captured = capsys.readouterr()
     assert code == 2
     err = captured.err.strip()
@@ -29,6 +35,7 @@ def test_bad_input_one_line_exit_2(argv, words, capsys):
     for w in words:
         assert w in err, (w, err)
     assert captured.out == ""
+    assert not out.exists()                     # nothing written, not even the folder
 
 
 def test_unknown_key_in_config_file(tmp_path, capsys):

@@ -215,3 +215,20 @@ def test_wobble_note_names_the_first_and_the_widest_state():
     assert R.wobble_note(T, np.array([0.0, 0.1, 0.2])) is None
     note = R.wobble_note(T, np.array([0.0, 0.3, 1.2]))
     assert "from T = 315 K" in note and "up to 1.2 a (T = 320 K)" in note
+
+
+def test_simulate_runs_the_helical_kinematics_and_reports_it(tmp_path):
+    import csv
+    import json
+
+    from twistopt.cli import main
+    code = main(["simulate", "--set", "model.kind=reduced", "--set", "model.reduced_kinematics=helical",
+                 "--set", "load.T_end_K=296", "--set", "output.plot=false", "--out", str(tmp_path)])
+    assert code == 0
+    saved = json.loads((tmp_path / "result.json").read_text())
+    assert saved["reduced_kinematics"] == "helical" and saved["converged"] is True
+    assert saved["config"]["model"]["reduced_kinematics"] == "helical"
+    assert len(saved["centreline_radius_m"]) == len(saved["temperature_K"])
+    with open(tmp_path / "history.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert "centreline_radius_m" in rows[0] and float(rows[-1]["axial_stretch"]) < 1.0

@@ -126,6 +126,9 @@ def run(args) -> int:
     if not 290.0 < cfg.load.T_end_K <= 400.0 or cfg.load.T_start_K != cfg.load.T_reference_K:
         raise ConfigError(f"config: load.T_end_K = {cfg.load.T_end_K!r} must be in (290, 400] K and "
                           f"load.T_start_K = T_reference_K for optimise (a heating ramp from the reference)")
+    if cfg.model.reduced_kinematics != "twist":       # before the output folder exists
+        raise ConfigError(f"config: model.reduced_kinematics = {cfg.model.reduced_kinematics!r}: the design "
+                          "objective takes the twist kinematics only (allowed: 'twist')")
     out = prepare_output_dir(args.out)
     from twistopt.design.driver import optimise
     from twistopt.design.objectives import ReducedEvaluator

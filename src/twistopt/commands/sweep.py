@@ -51,6 +51,9 @@ def grid(cfg):
 def run(args) -> int:
     cfg = config_from_args(args)
     swept, pts = grid(cfg)
+    if cfg.model.reduced_kinematics != "twist":      # before the output folder exists
+        raise ConfigError(f"config: model.reduced_kinematics = {cfg.model.reduced_kinematics!r}: sweep takes the "
+                          "twist kinematics only (allowed: 'twist'); run the helical kinematics with twistopt simulate")
     out = prepare_output_dir(args.out)
     from twistopt.commands.optimise import reduced_inputs
     from twistopt.design.objectives import branch_state, design_section

@@ -252,22 +252,25 @@ class SectionResultants(NamedTuple):
 BENDING_WARNING = 1e-6
 
 
-def bending_note(T, bending, strip_moments) -> Optional[str]:
+def bending_note(T, bending, strip_moments, moment_scale: float = 0.0) -> Optional[str]:
     """A ramp's note where its states (temperatures T [nT], `ReducedResult.bending` [nT] N m, strip
-    moments [nT, nstrips] N m) carry a bending reaction above BENDING_WARNING of the ramp's largest
-    summed strip |torque|; None where none does."""
-    # against the ramp's largest summed torque: a state's own torque can be ~0 (untwisted, or the
-    # helical model's round-off bending over an untwisted state's round-off torque gave 1.7e99)
+    moments [nT, nstrips] N m) carry a bending reaction above BENDING_WARNING of the reference moment:
+    the ramp's largest summed strip |torque|, or 1e-6 moment_scale (N k T a^3) where that is larger
+    (an untwisted ramp's torques are round-off); None where none does."""
+    # against the ramp's largest summed torque, not each state's own: that can be ~0 (untwisted, or
+    # the helical model's round-off bending over an untwisted state's round-off torque gave 1.7e99)
     torque = np.max(np.sum(np.abs(np.asarray(strip_moments, dtype=np.float64).reshape(len(T), -1)), axis=1))
-    if not torque > 0.0:
+    reference = max(float(torque), 1e-6 * float(moment_scale))
+    if not reference > 0.0:
         return None
-    ratio = np.asarray(bending, dtype=np.float64) / torque
+    ratio = np.asarray(bending, dtype=np.float64) / reference
     if not np.any(ratio > BENDING_WARNING):
         return None
     worst = int(np.argmax(ratio))
     return (f"from T = {T[int(np.argmax(ratio > BENDING_WARNING))]:g} K the states carry a bending moment that the "
             f"reduced kinematics (no curvature) holds as a reaction, up to {ratio[worst]:.2g} of the ramp's largest "
-            f"summed strip torque (T = {T[worst]:g} K): a free rod bends there, so the reduced model is not exact "
+            f"summed strip torque{'' if reference == torque else ' (here 1e-6 N k T a^3: the ramp stays untwisted)'} "
+            f"(T = {T[worst]:g} K): a free rod bends there, so the reduced model is not exact "
             f"(benchmarks/reduced_bending.py)")
 
 
@@ -624,7 +627,8 @@ def solve_ramp(am: ActuatorReduced, design, material=MaterialVector(), pH=2.0, t
     if broken:
         events.append(symmetry_break_note(am.topology.n, *broken)
                       + ": another mesh or path may reach a different state")
-        note = bending_note(T[:k], np.array(bend), np.array([np.asarray(r.strip_moment) for r in rows]))
+        note = bending_note(T[:k], np.array(bend), np.array([np.asarray(r.strip_moment) for r in rows]),
+                            float(q0.scales.sigma) * float(q0.scales.ell) ** 3)
         if note:
             events.append(note)
     rho = np.array([float(r.centreline_radius) for r in rows])

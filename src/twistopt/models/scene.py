@@ -69,7 +69,8 @@ def simulate_reduced(spec, T_start: float, T_end: float, *, step: float = 1.0, m
     warnings = [] if broken is None else [
         reduced.symmetry_break_note(spec.polygon, *broken) + ": which state past the collapse a ramp reaches "
         "depends on the mesh here; compare section levels (docs/measurements.md)"]
-    for note in (reduced.bending_note(res.T, res.bending, res.strip_moment),
+    moment_scale = float(reduced.stress_scale(spec.params.Nv, spec.params.v)) * spec.edge ** 3   # N k T a^3
+    for note in (reduced.bending_note(res.T, res.bending, res.strip_moment, moment_scale),
                  reduced.wobble_note(res.T, res.centreline_radius / spec.edge)):
         if note:
             warnings.append(note)
