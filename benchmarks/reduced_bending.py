@@ -10,8 +10,9 @@ Each design (n:b/c) is heated to T twice with `reduced.solve_ramp`: with GEOMETR
 moved onto the helical model's pins (`reduced.helical_state`, the same rod), its inertia under the
 helical kinematics counted, left along its softest mode if it is a saddle there, and minimised.
 Printed per design: the twist state's bending reaction (over the ramp's largest summed strip torque), the twist
-rates about the rod's axis of the three states (twist ramp, its helical relaxation, helical ramp),
-the stretch, the radius of the helix the section's centroid traces, the energy released.
+rates of the three states (twist ramp: about z; its helical relaxation and the helical ramp: the
+Kirchhoff-Cosserat twist of the section centroid's line), the radius of the helix the section's
+centroid traces, the energy released.
 """
 from __future__ import annotations
 
@@ -129,8 +130,8 @@ def main(argv=None):
         print(f"n = {r['n']}, b/c {r['aspect']:g}: twist ramp {r['twist_ramp_s']:.1f} s ({r['twist_dofs']} DOFs), "
               f"helical ramp {r['helical_ramp_s']:.1f} s ({r['helical_dofs']} DOFs)", flush=True)
     print(f"\nlevel {a.level}, {a.T:g} K, pH {a.ph:g}, mu_e/NkT {mu:g}, a = 200 um, c/a 0.5; tau: the twist rate "
-          f"about the rod's axis; rho: the radius of the helix the section's centroid traces; energy: per length, "
-          f"relative to the twist state's\n")
+          f"(helical: of the section centroid's line); rho: the radius of the helix the section's centroid traces; "
+          f"energy: per length, relative to the twist state's\n")
     print(table(rows))
     if a.json:
         with open(a.json, "w") as f:

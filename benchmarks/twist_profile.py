@@ -106,13 +106,22 @@ def main(argv=None):
     ap.add_argument("--every", type=int, default=2, help="print every k-th node layer")
     ap.add_argument("--relax-middle", type=float, nargs="+", default=None, metavar="Z/A",
                     help="start the reduced model from the 3-D layers nearest these Z/a")
-    ap.add_argument("--save", default=None, help="write the 3-D state (X, x, nsec) to this .npz")
+    ap.add_argument("--save", default=None, help="write the 3-D state (X, x, nsec, T) to this .npz")
+    ap.add_argument("--load", default=None, help="take the 3-D state from a --save file (same arguments) "
+                                                 "instead of running it; only --relax-middle is then done")
     a = ap.parse_args(argv)
     base = load_config(overrides=[f"geometry.polygon={a.polygon}"] + a.set)
     edge = base.geometry.edge_um * 1e-6
     cfg = load_config(overrides=[f"geometry.polygon={a.polygon}", f"geometry.length_mm={a.length * edge * 1e3!r}",
                                  f"mesh.axial_refinement={a.axial}"] + a.set)
     spec = F.spec_from_config(cfg)
+    if a.load:
+        saved = np.load(a.load)
+        X, x, nsec = saved["X"], saved["x"], int(saved["nsec"])
+        Z = X.reshape(-1, nsec, 3)[:, 0, 2]
+        print(f"3-D state from {a.load} (T = {float(saved['T']):g} K, {X.shape[0]} nodes)")
+        relax_layers(spec, float(saved["T"]), X, x, nsec, Z, a.relax_middle or [a.length / 2], edge)
+        return
     t0 = time.perf_counter()
     res = F.simulate(spec, cfg.load.T_start_K, a.T_end)
     model = res["model"]

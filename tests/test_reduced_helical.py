@@ -118,8 +118,8 @@ def test_energy_is_the_written_out_helix_and_invariant_under_rigid_motions():
 
 def test_a_twist_state_moved_onto_the_helical_pins_keeps_its_energy_and_observables():
     """`helical_state` moves any state of the twist kinematics rigidly onto the helical model's pins:
-    the energy, the twist rate about the axis, the stretch along it and every strip's torque are
-    unchanged (the rod is the same), and so is the helix its centroid traces."""
+    the energy, the helix the centroid traces and the centroid line's twist, stretch and torque
+    (computed here from the twist representation: K = tau e_z, v = lam e_z) are unchanged."""
     d = actuator.make_design(A0, 1.0, 0.5, 0.0, 1e-3)
     am, ah = _models(5, d)
     q = R.at_temperature(R.section_load(am, d, R.MaterialVector(), 290.0, PH), 310.0)
@@ -132,19 +132,25 @@ def test_a_twist_state_moved_onto_the_helical_pins_keeps_its_energy_and_observab
     Eh = float(ah.model.fns["energy"](jnp.asarray(xh), qh, ah.model.args))
     assert abs(Eh - E) <= 1e-12 * abs(E)
     s, sh = R.observe(am, x, q), R.observe(ah, xh, qh)
-    u, K, v = _rod(ah, xh, qh)
+    _, K, _ = _rod(ah, xh, qh)
     assert np.hypot(*K[:2]) > 1e-2 * abs(K[2])                  # the random warping tilts the section
-    assert abs(float(sh.tau) - float(s.tau)) <= 1e-12 * abs(float(s.tau))
-    assert abs(float(sh.lambda_z) - float(s.lambda_z)) <= 1e-12
-    np.testing.assert_allclose(np.asarray(sh.strip_moment), np.asarray(s.strip_moment), rtol=1e-9,
-                               atol=1e-12 * np.abs(np.asarray(s.strip_moment)).max())
-    # the centroid's helix: about the z axis for the twist kinematics (the centroid's in-plane
-    # distance from it, recomputed here), the same helix after the move
+    # the centroid line of the twist representation, recomputed here
     dNdX, dA = rs.quad_geometry(q.X, am.model.args["cells"])
     X3 = jnp.concatenate([q.X, jnp.zeros((am.model.nnodes, 1))], axis=1) + jnp.asarray(s.u)
     pq = jnp.einsum("qa,eai->eqi", jnp.asarray(rs._N_GAUSS), X3[am.model.args["cells"]])
-    centroid = np.asarray(jnp.einsum("eq,eqi->i", dA, pq) / jnp.sum(dA))
-    assert abs(float(s.centreline_radius) - np.hypot(*centroid[:2])) <= 1e-12 * A0
+    pc = np.asarray(jnp.einsum("eq,eqi->i", dA, pq) / jnp.sum(dA))
+    tau, lam = float(s.tau), float(s.lambda_z)
+    vc = np.array([-tau * pc[1], tau * pc[0], lam])
+    t = vc / np.linalg.norm(vc)
+    assert abs(float(sh.tau) - tau * t[2]) <= 1e-12 * abs(tau)
+    assert abs(float(sh.lambda_z) - np.linalg.norm(vc)) <= 1e-12
+    assert abs(float(sh.bending_curvature) - abs(tau) * np.hypot(t[0], t[1])) <= 1e-9 * abs(tau)
+    res = s.resultants                                            # total force and moment about the centre
+    torque = float(np.dot(np.asarray(res.moment) - np.cross(pc, np.asarray(res.force)), t))
+    total = float(np.sum(np.asarray(sh.strip_moment)) + float(sh.core_moment))
+    assert abs(total - torque) <= 1e-9 * np.abs(np.asarray(res.moment)).max()
+    # the centroid's helix: about the z axis for the twist kinematics, the same helix after the move
+    assert abs(float(s.centreline_radius) - np.hypot(*pc[:2])) <= 1e-12 * A0
     assert float(s.centreline_radius) > 1e-3 * A0
     assert abs(float(sh.centreline_radius) - float(s.centreline_radius)) <= 1e-9 * float(s.centreline_radius)
     # already on the helical pins: moved by the identity
@@ -228,7 +234,33 @@ def test_simulate_runs_the_helical_kinematics_and_reports_it(tmp_path):
     saved = json.loads((tmp_path / "result.json").read_text())
     assert saved["reduced_kinematics"] == "helical" and saved["converged"] is True
     assert saved["config"]["model"]["reduced_kinematics"] == "helical"
-    assert len(saved["centreline_radius_m"]) == len(saved["temperature_K"])
+    assert len(saved["centreline_radius_m"]) == len(saved["bending_curvature_per_m"]) == len(saved["temperature_K"])
     with open(tmp_path / "history.csv") as f:
         rows = list(csv.DictReader(f))
-    assert "centreline_radius_m" in rows[0] and float(rows[-1]["axial_stretch"]) < 1.0
+    assert "centreline_radius_m" in rows[0] and "bending_curvature_per_m" in rows[0]
+    assert float(rows[-1]["axial_stretch"]) < 1.0
+
+
+def test_a_left_handed_rod_has_negative_twist_and_positive_stretch():
+    """The twist's sign is the rod's handedness about its own centroid line (the line's tangent points
+    where the rod goes): the mirror image z -> -z of a state turns its twist, not its stretch."""
+    d = actuator.make_design(A0, 1.0, 0.5, 0.0, 1e-3)
+    _, am = _models(4, d)
+    q = R.at_temperature(R.section_load(am, d, R.MaterialVector(), 290.0, PH), 305.0)
+    m = am.model
+    x = np.asarray(_random_helical_state(m, 5))
+    s = R.observe(am, x, q)
+    # the mirror y -> M y(X, Y, -Z), M = diag(1, 1, -1): F~ -> M F~ M, so p -> M p, and with
+    # M (a x b) = -(M a x M b): K -> M K, v -> -M v, i.e. u_z, tau, v_x, v_y change sign, k_x, k_y do not
+    free = np.asarray(m.free)
+    zf = np.asarray(m.fns["full_vector"](jnp.asarray(x), q, m.args)).copy()
+    zf[2:3 * m.nnodes:3] *= -1.0
+    zf[m.helical_dofs[2:]] *= -1.0
+    zf[m.ndof - 2] *= -1.0
+    xm = zf[free]
+    sm = R.observe(am, xm, q)
+    E = float(m.fns["energy"](jnp.asarray(x), q, m.args))
+    assert abs(float(m.fns["energy"](jnp.asarray(xm), q, m.args)) - E) <= 1e-12 * abs(E)
+    assert float(s.tau) > 0 and float(sm.tau) < 0
+    assert abs(float(sm.tau) + float(s.tau)) <= 1e-12 * float(s.tau)
+    assert abs(float(sm.lambda_z) - float(s.lambda_z)) <= 1e-12 and float(sm.lambda_z) > 0

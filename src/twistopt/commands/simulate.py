@@ -17,11 +17,12 @@ from twistopt.io.files import prepare_output_dir, write_csv_atomic, write_json_a
 HISTORY_COLUMNS = ("T", "twist", "twist_rate", "strip_moment", "core_moment", "section_moment",
                    "reaction_moment", "axial_stretch", "core_volume_ratio", "max_hencky",
                    "gel_J_min", "gel_J_max", "end_deflection", "bending_reaction", "centreline_radius",
+                   "bending_curvature",
                    "newton_iterations", "negative_eigenvalues")
 CSV_NAMES = ("temperature_K", "twist_rad", "twist_rate_rad_per_m", "strip_moment_Nm", "core_moment_Nm",
              "section_moment_Nm", "reaction_moment_Nm", "axial_stretch", "core_volume_ratio",
              "max_hencky_strain", "gel_J_min", "gel_J_max", "end_deflection_m", "bending_reaction_Nm",
-             "centreline_radius_m", "newton_iterations", "negative_eigenvalues")
+             "centreline_radius_m", "bending_curvature_per_m", "newton_iterations", "negative_eigenvalues")
 
 
 def _signed_max(values):
@@ -42,6 +43,8 @@ def summarise(cfg, history, *, model_kind, dofs, elements, runtime_s, newton_ite
         end_deflection_m=col["end_deflection"], bending_reaction_Nm=col["bending_reaction"],
         # reduced: the radius of the helix the section's centroid traces about the rod's axis
         centreline_radius_m=col["centreline_radius"],
+        # reduced: the curvature of the centroid line's frame (0 in states with a rotational symmetry)
+        bending_curvature_per_m=col["bending_curvature"],
         max_twist_rad=_signed_max(col["twist"]), final_twist_rad=col["twist"][-1] if history else None,
         max_strip_moment_Nm=_signed_max(col["strip_moment"]),
         max_reaction_moment_Nm=_signed_max(col["reaction_moment"]),

@@ -197,11 +197,13 @@ class SectionState(NamedTuple):
     """Physical observables of one equilibrium (SI): u [nn, 3] m, tau rad/m, lambda_z,
     strip_moment [nstrips] N m, core_moment N m, element_moment [ne] N m, resultants
     (`SectionResultants`: force and moment of all section tractions).  The helical kinematics:
-    tau, lambda_z and the moments are the twist rate about the rod's axis, the stretch along it and
-    the torques about it (`reduced_assembly`'s rod_axis); curvature (k_x, k_y) rad/m and shear
-    (v_x, v_y) are in the pins' section frame (gauge-dependent; zeros for the twist kinematics);
-    centreline_radius [m] is the radius of the helix the section's area centroid traces about the
-    rod's axis (0 where the centroid is on the axis, as in every state with a rotational symmetry)."""
+    tau, lambda_z and the moments are the Kirchhoff-Cosserat twist rate of the line of the
+    section's area centroid, that line's stretch and the torques about it (`reduced_assembly`'s
+    rod_frame); curvature (k_x, k_y) rad/m and shear (v_x, v_y) are in the pins' section frame
+    (gauge-dependent; zeros for the twist kinematics); bending_curvature [rad/m] is the centroid
+    line's curvature of the frame (0 for a straight rod); centreline_radius [m] the radius of the
+    helix the centroid traces about the axis K (0 where it is on the axis, as in every state with a
+    rotational symmetry)."""
     u: Any
     tau: Any
     lambda_z: Any
@@ -212,6 +214,7 @@ class SectionState(NamedTuple):
     curvature: Any = None
     shear: Any = None
     centreline_radius: Any = None
+    bending_curvature: Any = None
 
 
 def at_temperature(q: ra.Load, T) -> ra.Load:
@@ -226,7 +229,7 @@ def observe(am: ActuatorReduced, x, q: ra.Load) -> SectionState:
     u, tau, lam, m, owner, r = am.model.fns["observables"](jnp.asarray(x), q, am.model.args)
     h = am.model.fns["helix"](jnp.asarray(x), q, am.model.args)
     return SectionState(u, tau, lam, owner[:-1], owner[-1], m, SectionResultants.of(r), h["curvature"],
-                        h["shear"], h["centreline_radius"])
+                        h["shear"], h["centreline_radius"], h["bending_curvature"])
 
 
 class SectionResultants(NamedTuple):
@@ -287,8 +290,8 @@ def wobble_note(T, radius_over_a) -> Optional[str]:
         return None
     worst = int(np.argmax(rho))
     return (f"from T = {T[int(np.argmax(rho > WOBBLE_WARNING))]:g} K the section's centroid winds about the rod's "
-            f"axis at up to {rho[worst]:.3g} a (T = {T[worst]:g} K): the rod is bent, and tau is the rotation rate "
-            f"of its sections about the axis of that helix, not the twist of a straight rod")
+            f"axis at up to {rho[worst]:.3g} a (T = {T[worst]:g} K): the rod is bent as well as twisted "
+            f"(compare bending_curvature with tau), and theta = tau L is not the rotation of its end")
 
 
 def section_resultants(am: ActuatorReduced, x, q: ra.Load) -> SectionResultants:
@@ -354,7 +357,7 @@ def gel_jacobians(am: ActuatorReduced, x, q: ra.Load):
     z = m.fns["full_vector"](jnp.asarray(x), q, m.args)
     ell = q.scales.ell
     u = ell * z[:3 * m.nnodes].reshape(m.nnodes, 3)
-    tau, lam = z[m.ndof - 2] / ell, 1.0 + z[m.ndof - 1]          # the section frame's, not rod_axis'
+    tau, lam = z[m.ndof - 2] / ell, 1.0 + z[m.ndof - 1]          # the section frame's, not rod_frame's
     hx = m.fns["helix"](jnp.asarray(x), q, m.args)
     kv = jnp.concatenate([hx["curvature"], hx["shear"]]) if m.helical else None
     ids = np.flatnonzero(am.model.phase == 0)
@@ -415,7 +418,8 @@ class ReducedResult(NamedTuple):
     saddles: T [K] of every unstable state (negative tangent eigenvalues) left along its softest mode;
     centreline_radius [nT] m: the radius of the helix the section's area centroid traces about the
     rod's axis (0 in states with a rotational symmetry; past a break of every one, the centreline's
-    wobble, which a 3-D rod shows as a sideways offset of its end face)."""
+    wobble, which a 3-D rod shows as a sideways offset of its end face); bending_curvature [nT] rad/m:
+    the curvature of the centroid line's frame (0 in states with a rotational symmetry)."""
     T: np.ndarray
     tau: np.ndarray
     lambda_z: np.ndarray
@@ -436,6 +440,7 @@ class ReducedResult(NamedTuple):
     saddles: list = []
     bending: Any = None
     centreline_radius: Any = None
+    bending_curvature: Any = None
 
 
 def _rotation(n: int) -> np.ndarray:
@@ -648,7 +653,8 @@ def solve_ramp(am: ActuatorReduced, design, material=MaterialVector(), pH=2.0, t
                          np.asarray(twist_angle(am, tau, design)), np.array(its), np.array(negs),
                          conv, x, msg, count["steps"], snaps=snaps, asymmetry=asym,
                          residual=np.array(res_norms), work=work, saddles=saddles, bending=np.array(bend),
-                         centreline_radius=rho)
+                         centreline_radius=rho,
+                         bending_curvature=np.array([float(r.bending_curvature) for r in rows]))
 
 
 def design_path(am: ActuatorReduced, x0, design0, design1, material, T, pH, *, step: float = 0.25,

@@ -37,7 +37,7 @@ from twistopt.solve import linear
 from twistopt.models import reduced_section as rs
 
 
-#: |K| ell at or below which a rod counts as untwisted (round-off; `rod_axis`).
+#: |K| ell at or below which a rod counts as untwisted (round-off; the helix radius of `rod_frame`).
 UNTWISTED = 1e-10
 
 
@@ -348,30 +348,40 @@ def _make_functions(energies, ndof, nn, prescribe_tau, nnz, nstrips, present, re
         r, dr = jax.jvp(lambda qq: residual(x, qq, A), (q,), (dq,))
         return r + dr
 
-    def rod_axis(tau, lam, kv, ell):
-        """(K, v, K^, c, tau*, lam*) of a state's globals: the helical rod turns at |K| about the
-        axis K^, which passes through the section point c = K x v / |K|^2 (its material points on
-        the axis move along it); tau* = sign(K_z) |K| is the twist rate about that axis and
-        lam* = v . K^ the stretch along it.  The twist kinematics: K^ = e_z, c = 0, tau* = tau,
-        lam* = lam.  An untwisted rod (|K| ell <= UNTWISTED: round-off) is straight along v:
-        K^ = v / |v|, c = 0, lam* = |v|."""
-        K = jnp.stack([kv[0], kv[1], tau])
-        v = jnp.stack([kv[2], kv[3], lam])
+    def rod_frame(z, q, A):
+        """The rod of a full vector z, in terms no rigid motion changes (Kirchhoff-Cosserat, about the
+        line of the section's area centroid pc): K, v in the pins' frame; the centroid line's tangent
+        t = vc / |vc|, vc = v + K x pc; the twist rate tau_c = K . t; the line's stretch lam_c = |vc|;
+        the bending curvature |K - (K . t) t|; the radius of the helix the centroid traces about the
+        axis K / |K| (0 where it is on the axis; the centroid's offset from the z axis when |K| ell <=
+        UNTWISTED).  For the twist kinematics of a state that keeps a rotational symmetry, pc = 0 and
+        t = e_z: tau_c = tau, lam_c = lam."""
+        sc = jax.lax.stop_gradient(q.scales)
+        kv = helical_globals(z, sc.ell) if helical else jnp.zeros(4, dtype=z.dtype)
+        K = jnp.stack([kv[0], kv[1], z[ndof - 2] / sc.ell])
+        v = jnp.stack([kv[2], kv[3], 1.0 + z[ndof - 1]])
+        _, dA = geometry(q, A)
+        p = jnp.concatenate([q.X, jnp.zeros((nn, 1), q.X.dtype)], axis=1) + sc.ell * z[:3 * nn].reshape(nn, 3)
+        pq = jnp.einsum("qa,eai->eqi", jnp.asarray(rs._N_GAUSS), p[A["cells"]])
+        pc = jnp.einsum("eq,eqi->i", dA, pq) / jnp.sum(dA)
+        vc = v + jnp.cross(K, pc)
+        lam_c = jnp.sqrt(jnp.sum(vc ** 2))
+        t = vc / lam_c
+        tau_c = jnp.dot(K, t)
         nK = jnp.sqrt(jnp.sum(K ** 2))
-        turned = nK * ell > UNTWISTED
-        safe = jnp.where(turned, nK, 1.0)
-        khat = jnp.where(turned, K / safe, v / jnp.sqrt(jnp.sum(v ** 2)))
-        c = jnp.where(turned, jnp.cross(K, v) / safe ** 2, 0.0)
-        tau_star = jnp.where(K[2] < 0.0, -nK, nK)
-        return K, v, khat, c, tau_star, jnp.dot(v, khat)
+        turned = nK * sc.ell > UNTWISTED
+        khat = K / jnp.where(turned, nK, 1.0)
+        radius = jnp.where(turned, jnp.linalg.norm(vc - jnp.dot(vc, khat) * khat) / jnp.where(turned, nK, 1.0),
+                           jnp.linalg.norm(pc[:2]))
+        return dict(K=K, v=v, kv=kv, centroid=pc, tangent=t, tau=tau_c, lam=lam_c,
+                    bending=jnp.linalg.norm(K - tau_c * t), radius=radius)
 
     def observables(x, q, A):
         """Physical (u [nn,3] m, tau rad/m, lam, element moments [ne] N m, per-owner moments,
         section resultants [6]: force N and moment N m about the centre of all section tractions,
         `reduced_section.element_resultants`), from one pass over the Gauss-point stresses.
-        Helical: tau, lam and the element moments are `rod_axis`'s twist rate about the rod's
-        axis, stretch along it and torques about it (gauge-free); the resultants are in the
-        section frame of the pins."""
+        Helical: tau, lam and the element moments are `rod_frame`'s twist rate, stretch and torques
+        about the centroid line (gauge-free); the resultants are in the section frame of the pins."""
         z = full_vector(x, q, A)
         sc = jax.lax.stop_gradient(q.scales)
         u = sc.ell * z[:3 * nn].reshape(nn, 3)
@@ -387,36 +397,25 @@ def _make_functions(energies, ndof, nn, prescribe_tau, nnz, nstrips, present, re
                 x3[A["cells"][ids]], dNdX[ids], dA[ids], tau, lam, q.material, sb, kv)
             r = r.at[ids].set(rg)
         if helical:
-            _, _, khat, c, tau, lam = rod_axis(tau, lam, kv, sc.ell)
-            m = (r[:, 3:] - jnp.cross(c, r[:, :3])) @ khat       # torque about the rod's axis
+            f = rod_frame(z, q, A)
+            tau, lam = f["tau"], f["lam"]
+            m = (r[:, 3:] - jnp.cross(f["centroid"], r[:, :3])) @ f["tangent"]   # torque about the centroid line
         else:
             m = r[:, 5]
         owner = jax.ops.segment_sum(m, A["owner"], num_segments=nstrips + 1)
         return u, tau, lam, m, owner, jnp.sum(r, axis=0)
 
     def helix(x, q, A):
-        """The rod of a state: dict(curvature (k_x, k_y) rad/m and shear (v_x, v_y) in the pins'
-        section frame (gauge-dependent; zeros for the twist kinematics), centreline_radius [m]: the
-        radius of the helix the section's area centroid traces about the rod's axis (gauge-free; 0
-        where the centroid is on the axis, as in every state with a rotational symmetry)."""
-        z = full_vector(x, q, A)
-        sc = jax.lax.stop_gradient(q.scales)
-        kv = helical_globals(z, sc.ell) if helical else jnp.zeros(4, dtype=x.dtype)
-        K, v, khat, _, _, _ = rod_axis(z[ndof - 2] / sc.ell, 1.0 + z[ndof - 1], kv, sc.ell)
-        _, dA = geometry(q, A)
-        p = jnp.concatenate([q.X, jnp.zeros((nn, 1), q.X.dtype)], axis=1) + sc.ell * z[:3 * nn].reshape(nn, 3)
-        pq = jnp.einsum("qa,eai->eqi", jnp.asarray(rs._N_GAUSS), p[A["cells"]])
-        centroid = jnp.einsum("eq,eqi->i", dA, pq) / jnp.sum(dA)
-        vc = v + jnp.cross(K, centroid)                          # the centroid's r' in the section frame
-        nK = jnp.sqrt(jnp.sum(K ** 2))
-        turned = nK * sc.ell > UNTWISTED                         # else the centroid's offset from the axis
-        radius = jnp.where(turned, jnp.linalg.norm(vc - jnp.dot(vc, khat) * khat) / jnp.where(turned, nK, 1.0),
-                           jnp.linalg.norm(centroid - jnp.dot(centroid, khat) * khat))
-        return dict(curvature=kv[:2], shear=kv[2:], centreline_radius=radius)
+        """The rod of a state (`rod_frame`): dict(curvature (k_x, k_y) rad/m and shear (v_x, v_y) in
+        the pins' section frame (gauge-dependent; zeros for the twist kinematics), bending_curvature
+        rad/m and centreline_radius m (gauge-free))."""
+        f = rod_frame(full_vector(x, q, A), q, A)
+        return dict(curvature=f["kv"][:2], shear=f["kv"][2:], bending_curvature=f["bending"],
+                    centreline_radius=f["radius"])
 
     def element_tau_derivative(x, q, A):
         """dE_e/dtau of every element (N m): an independent route to the element moment.
-        Helical: the derivative along (dK, dv) = (K^, -K^ x c), the torque about the rod's axis."""
+        Helical: the derivative along (dK, dv) = (t, -t x pc), the torque about the centroid line."""
         z = full_vector(x, q, A)
         sc = jax.lax.stop_gradient(q.scales)
         out = jnp.zeros(A["cells"].shape[0], dtype=x.dtype)
@@ -425,9 +424,10 @@ def _make_functions(energies, ndof, nn, prescribe_tau, nnz, nstrips, present, re
         tau0, lam0 = z[ndof - 2] / sc.ell, 1.0 + z[ndof - 1]
         kv0 = helical_globals(z, sc.ell)
         if helical:
-            _, _, khat, c, _, _ = rod_axis(tau0, lam0, kv0, sc.ell)
-            dv = -jnp.cross(khat, c)
-            tangent = (khat[2], dv[2], jnp.stack([khat[0], khat[1], dv[0], dv[1]]))
+            f = rod_frame(z, q, A)
+            t, pc = f["tangent"], f["centroid"]
+            dv = -jnp.cross(t, pc)
+            tangent = (t[2], dv[2], jnp.stack([t[0], t[1], dv[0], dv[1]]))
         for g in present:
             ids = A[g]
             ze = element_vectors(z, A, g)

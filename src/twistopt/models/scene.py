@@ -63,6 +63,7 @@ def simulate_reduced(spec, T_start: float, T_end: float, *, step: float = 1.0, m
                             reaction_moment=0.0, axial_stretch=float(res.lambda_z[i]),
                             core_volume_ratio=None, max_hencky=None, bending_reaction=float(res.bending[i]),
                             centreline_radius=float(res.centreline_radius[i]),
+                            bending_curvature=float(res.bending_curvature[i]),
                             newton_iterations=int(res.newton_iterations[i]),
                             negative_eigenvalues=int(res.negative_eigenvalues[i])))
     broken = reduced.symmetry_break(res.T, res.asymmetry)
