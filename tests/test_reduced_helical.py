@@ -1,7 +1,7 @@
 """The reduced model's helical kinematics (`Settings(kinematics="helical")`): a free rod's uniform
 state F~ = [p_X, p_Y, K x p + v], K = (k_x, k_y, tau), v = (v_x, v_y, lam).
 
-Independent routes: the helical energy written out here with jnp.cross; jax.grad / jax.hessian of
+Independent routes: the helical energy written out with jnp.cross (reference_helix.py); jax.grad / jax.hessian of
 the element energy against the closed-form residual and tangent; the section resultants (autodiff of
 the Gauss-point stresses) against the curvature and shear rows of the residual; rigid motions of the
 rod, which must leave its energy and its gauge-free observables unchanged."""
@@ -13,6 +13,7 @@ import pytest
 import twistopt  # noqa: F401
 from twistopt.mesh import actuator
 from twistopt.models import reduced as R, reduced_section as rs
+from reference_helix import helical_energy
 
 A0, PH = 200e-6, 2.0
 
@@ -31,29 +32,6 @@ def _random_helical_state(m, seed, scale=3e-3):
         x[np.searchsorted(free, dof)] = val
     x[np.searchsorted(free, m.ndof - 2)] = 0.5                        # tau a
     return jnp.asarray(x)
-
-
-def _written_out_energy(am, q):
-    """E(u [nn, 3] m, K [3] 1/m, v [3]) [J/m] of the helical rod, written out here."""
-    M, A = am.model, am.model.args
-    dNdX, dA = rs.quad_geometry(q.X, A["cells"])
-    X3 = jnp.concatenate([q.X, jnp.zeros((q.X.shape[0], 1))], axis=1)
-    NG = jnp.asarray(rs._N_GAUSS)
-
-    def energy(u, K, v):
-        x3, E = X3 + u, 0.0
-        for g in ("gel", "elastomer"):
-            ids = A[g]
-            e_of_F = rs.element_energy_of_F(M.energies, g == "elastomer")
-
-            def one(x_e, dN, da):
-                grad = jnp.einsum("ai,qaj->qij", x_e, dN)
-                p = NG @ x_e
-                third = jnp.cross(jnp.broadcast_to(K, p.shape), p) + v
-                return e_of_F(jnp.concatenate([grad, third[:, :, None]], axis=2), da, q.material)
-            E = E + jnp.sum(jax.vmap(one)(x3[A["cells"][ids]], dNdX[ids], dA[ids]))
-        return E
-    return energy
 
 
 def _rod(am, x, q):
@@ -100,7 +78,7 @@ def test_energy_is_the_written_out_helix_and_invariant_under_rigid_motions():
     q = R.at_temperature(R.section_load(am, d, R.MaterialVector(), 290.0, PH), 305.0)
     x = _random_helical_state(am.model, 7)
     u, K, v = _rod(am, x, q)
-    E = _written_out_energy(am, q)
+    E = helical_energy(am, q)
     model_E = float(am.model.fns["energy"](x, q, am.model.args)) * float(q.scales.sigma) * A0 ** 2
     e0 = float(E(jnp.asarray(u), jnp.asarray(K), jnp.asarray(v)))
     assert abs(model_E - e0) <= 1e-12 * abs(e0)

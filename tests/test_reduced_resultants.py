@@ -2,41 +2,18 @@
 (twist about z, no curvature, axis pinned at the centre) holds as reactions.
 
 Independent route: the helical rod F~ = [p_X, p_Y, K x p + v], K = (k_x, k_y, tau),
-v = (v_x, v_y, lam), is written out here and differentiated by central finite differences:
+v = (v_x, v_y, lam), is written out in reference_helix.py and differentiated by central finite differences:
 dE/dK = the moment and dE/dv = the force of the section tractions, for any state."""
 import numpy as np
-import jax
 import jax.numpy as jnp
 import pytest
 
 import twistopt  # noqa: F401
 from twistopt.mesh import actuator
-from twistopt.models import reduced as R, reduced_section as rs
+from twistopt.models import reduced as R
+from reference_helix import helical_energy
 
 A0, PH = 200e-6, 2.0
-
-
-def _helical_energy(am, q, u):
-    """E(K, v) [J/m] of the section state u [nn, 3] (m) under the helical kinematics."""
-    M, A = am.model, am.model.args
-    dNdX, dA = rs.quad_geometry(q.X, A["cells"])
-    x3 = jnp.concatenate([q.X, jnp.zeros((q.X.shape[0], 1))], axis=1) + u
-    NG = jnp.asarray(rs._N_GAUSS)
-
-    def energy(K, v):
-        E = 0.0
-        for g in ("gel", "elastomer"):
-            ids = A[g]
-            e_of_F = rs.element_energy_of_F(M.energies, g == "elastomer")
-
-            def one(x_e, dN, da):
-                grad = jnp.einsum("ai,qaj->qij", x_e, dN)
-                p = NG @ x_e
-                third = jnp.cross(jnp.broadcast_to(K, p.shape), p) + v
-                return e_of_F(jnp.concatenate([grad, third[:, :, None]], axis=2), da, q.material)
-            E = E + jnp.sum(jax.vmap(one)(x3[A["cells"][ids]], dNdX[ids], dA[ids]))
-        return E
-    return energy
 
 
 def _state(am, x, q):
@@ -60,7 +37,8 @@ def test_resultants_are_the_energy_derivatives_of_curvature_and_shear(square):
     x[-2:] = [0.4, -0.05]                                        # tau a = 0.4, lam - 1 = -0.05
     u, tau, lam = _state(square, x, q)
     res = R.section_resultants(square, x, q)
-    E = _helical_energy(square, q, u)
+    E_u = helical_energy(square, q)
+    E = lambda K, v: E_u(jnp.asarray(u), K, v)   # noqa: E731
     K0, v0 = np.array([0.0, 0.0, tau]), np.array([0.0, 0.0, lam])
     hK, hv = 1e-3 / A0, 1e-6
     dK = [(float(E(jnp.asarray(K0 + hK * e), jnp.asarray(v0))) - float(E(jnp.asarray(K0 - hK * e), jnp.asarray(v0))))
