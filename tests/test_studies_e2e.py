@@ -106,3 +106,55 @@ def test_a_failed_case_is_kept_and_the_study_goes_on(tmp_path, monkeypatch):
     assert [float(r["temperature_K"]) for r in _csv(tmp_path / "length" / "cases" / "length_mm_0p5" / "history.csv")] == [291.0]
     text = write_report(tmp_path, tmp_path).read_text()
     assert "| length_mm_0p5 | 0.5 | FAILED |" in text
+
+
+@pytest.fixture(scope="module")
+def reduced_length_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("studies_reduced")
+    rc = main(["study", "length", "--set", "model.kind=reduced", "--set", "mesh.refinement=1",
+               "--set", "load.T_end_K=314", "--set", "study.values=[0.5, 1.0]",
+               "--set", "study.snapshots_K=[292.0]", "--out", str(out)])
+    assert rc == 0
+    return out
+
+
+def test_a_reduced_study_matches_simulate_and_writes_no_fields(reduced_length_run, tmp_path):
+    folder = reduced_length_run / "length"
+    rows = _csv(folder / "summary.csv")
+    assert [r["model"] for r in rows] == ["reduced", "reduced"]
+    assert json.loads((folder / "study.json").read_text())["models"] == ["reduced"]
+    # the same case through `twistopt simulate` (its own path through the CLI and the files)
+    rc = main(["simulate", "--set", "model.kind=reduced", "--set", "mesh.refinement=1", "--set", "load.T_end_K=314",
+               "--set", "geometry.length_mm=1.0", "--set", "output.plot=false", "--out", str(tmp_path / "sim")])
+    assert rc == 0
+    sim = json.loads((tmp_path / "sim" / "result.json").read_text())
+    case = folder / "cases" / "length_mm_1"
+    hist = _csv(case / "history.csv")
+    assert [float(h["temperature_K"]) for h in hist] == pytest.approx(sim["temperature_K"], abs=1e-12)
+    assert [float(h["twist_rad"]) for h in hist] == pytest.approx(sim["twist_rad"], rel=1e-9)
+    assert float(rows[1]["max_strip_moment_Nm"]) == pytest.approx(sim["max_strip_moment_Nm"], rel=1e-9)
+    assert sim["max_twist_rad"] > 0.0
+    assert not list(case.glob("*.vtu")) and json.loads((case / "result.json").read_text())["snapshots"] == []
+    # the uniform state does not know L: the twist rate is the same for both lengths
+    rates = [float(_csv(folder / "cases" / r["case"] / "history.csv")[-1]["twist_rate_rad_per_m"]) for r in rows]
+    assert rates[0] == pytest.approx(rates[1], rel=1e-9)
+
+
+def test_report_sets_the_reduced_studies_beside_the_3d(length_run, reduced_length_run, tmp_path):
+    rc = main(["study", "report", "--results", str(length_run), "--compare", str(reduced_length_run),
+               "--out", str(tmp_path)])
+    assert rc == 0
+    text = (tmp_path / "reproduction.md").read_text()
+    assert "| finding (STUDIES.md) | 3-D verdict | 3-D computed | reduced verdict | reduced computed |" in text
+    assert "### reduced: length (complete)" in text and "### length (complete)" in text
+    line = next(s for s in text.splitlines() if s.startswith("| Length:"))
+    assert line.count(" | ") == 4 and "not run" not in line     # five cells: both models judged
+    assert "--set model.kind=reduced" in text
+
+
+def test_reduced_blocked_end_study_is_refused_before_any_file(tmp_path, capsys):
+    rc = main(["study", "blocked-end", "--set", "model.kind=reduced", "--out", str(tmp_path / "b")])
+    assert rc == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "load.block_at_rad" in err and "full3d" in err
+    assert not (tmp_path / "b").exists()

@@ -86,6 +86,8 @@ def build_parser() -> argparse.ArgumentParser:
     study.add_argument("--out", required=True, metavar="DIR", help="result folder (report: where the .md goes)")
     study.add_argument("--results", default=None, metavar="DIR",
                        help="report only: folder holding one sub-folder per study (default: the --out folder)")
+    study.add_argument("--compare", default=None, metavar="DIR",
+                       help="report only: the same studies run with --set model.kind=reduced, set beside the 3-D")
     study.set_defaults(handler="twistopt.commands.study:run")
 
     st = sub.add_parser("stress", help="numerical stress test: sweep inputs to their limits, classify each run")

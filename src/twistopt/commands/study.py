@@ -20,7 +20,8 @@ def run(args) -> int:
     if name == "report":
         from twistopt.studies.report import write_report
 
-        path = write_report(Path(args.results) if args.results else Path(args.out), Path(args.out))
+        path = write_report(Path(args.results) if args.results else Path(args.out), Path(args.out),
+                            compare=args.compare)
         print(f"report -> {path}")
         return 0
     if name in VERIFY:

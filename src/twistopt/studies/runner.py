@@ -5,13 +5,15 @@ Design: a study config (configs/studies/NAME.toml) holds a [study] table (title,
 are merged over the base run config (configs/default.toml). `load_study` turns it into a
 `Study` of validated `Config`s, one per value, with the `--set` overrides applied to every
 case (a "study.KEY=VALUE" override edits the [study] table itself). `run_study` runs each
-case with `models.full3d.simulate` and writes, under the output folder:
+case with `models.full3d.simulate` (or, with `--set model.kind=reduced`, the reduced model's
+ramp: theta = tau (L - l_c a), no fields, no blocked end) and writes, under the output folder:
 
     NAME/summary.csv, NAME/study.json, NAME/twist_moment.png,
     NAME/cases/<label>/{history.csv, result.json, hencky_<T>K.vtu ...}
 
 VTU snapshots are written from `simulate`'s on_step the first time T reaches each snapshot
 temperature (at the converged step that crosses it; its exact T is in the file name list).
+The reduced model has no 3-D field to write: its cases record no snapshots.
 """
 from __future__ import annotations
 
@@ -31,7 +33,7 @@ STUDY_DIR = Path(__file__).resolve().parents[3] / "configs" / "studies"
 STUDIES = ("cross-section", "size", "strip-aspect", "length", "environment", "blocked-end")
 SUMMARY_COLUMNS = ("case", "value", "max_twist_rad", "T_at_max_twist_K", "final_twist_rad",
                    "max_strip_moment_Nm", "max_reaction_moment_Nm", "edge_um", "dofs", "steps", "snaps",
-                   "runtime_s", "message", "converged")
+                   "runtime_s", "message", "converged", "model")
 
 
 @dataclass(frozen=True)
@@ -121,8 +123,18 @@ def load_study(name: str, *, config_path=None, base_path=None, overrides=()) -> 
         d = apply_overrides(d, case_over)
         if d[section].get(key, 0) is None:
             del d[section][key]
-        cases.append(Case(_label(parameter, value), value, from_dict(d)))
+        cfg = from_dict(d)
+        if cfg.load.block_at_rad is not None and _model_kind(cfg) == "reduced":
+            raise ConfigError(f"config: model.kind = {cfg.model.kind!r} picks the reduced model, which has no ends: "
+                              f"case {value!r} with load.block_at_rad = {cfg.load.block_at_rad!r} needs 'full3d'")
+        cases.append(Case(_label(parameter, value), value, cfg))
     return Study(name, str(table.get("title", name)), parameter, snaps, tuple(cases), table)
+
+
+def _model_kind(cfg) -> str:
+    from twistopt.models.scene import choose_model
+
+    return choose_model(cfg).kind
 
 
 def _snapshot_writer(case_dir: Path, spec, snapshots):
@@ -148,12 +160,48 @@ def _snapshot_writer(case_dir: Path, spec, snapshots):
     return on_step, written
 
 
+def run_reduced_case(case: Case, case_dir: Path) -> dict:
+    """One reduced-model ramp; writes history.csv and result.json (no fields); returns the summary."""
+    from twistopt.commands.simulate import summarise, write_history
+    from twistopt.io.files import write_json_atomic
+    from twistopt.models.full3d import spec_from_config
+    from twistopt.models.scene import choose_model, simulate_reduced
+
+    cfg = case.config
+    spec = spec_from_config(cfg)
+    spec.design
+    case_dir.mkdir(parents=True, exist_ok=True)
+    s = cfg.solver
+    extra = dict(case=case.label, value=case.value, snapshots=[], model_choice=choose_model(cfg).reason,
+                 reduced_kinematics=cfg.model.reduced_kinematics)
+    t0 = time.perf_counter()
+    try:
+        res = simulate_reduced(spec, cfg.load.T_start_K, cfg.load.T_end_K, step=s.step_K, min_step=s.min_step_K,
+                               max_step=s.max_step_K, linear=s.linear)
+    except RuntimeError as fail:   # SolveFailure included: the study goes on, the message is kept
+        result = summarise(cfg, [], model_kind="reduced", dofs=None, elements=None,
+                           runtime_s=time.perf_counter() - t0, newton_iterations=None, converged=False,
+                           message="FAILED: " + str(fail).splitlines()[0], extra=extra)
+        write_json_atomic(case_dir / "result.json", result)
+        return result
+    extra.update(warnings=res["warnings"], clamped_end_correction_a=res["clamped_end_correction"],
+                 clamped_end_correction_provenance=res["clamped_end_correction_provenance"])
+    result = summarise(cfg, res["history"], model_kind="reduced", dofs=res["dofs"], elements=res["elements"],
+                       runtime_s=time.perf_counter() - t0, newton_iterations=res["newton_iterations"],
+                       converged=True, message=res["message"], snaps=res["snaps"], extra=extra)
+    write_history(case_dir / "history.csv", res["history"])
+    write_json_atomic(case_dir / "result.json", result)
+    return result
+
+
 def run_case(case: Case, case_dir: Path, snapshots=(), progress: Optional[Callable] = None) -> dict:
-    """One 3-D ramp; writes history.csv, result.json and the VTU snapshots; returns the summary."""
+    """One ramp; writes history.csv, result.json and (3-D) the VTU snapshots; returns the summary."""
     from twistopt.commands.simulate import summarise, write_history
     from twistopt.models.full3d import simulate, spec_from_config
 
     cfg = case.config
+    if _model_kind(cfg) == "reduced":
+        return run_reduced_case(case, case_dir)
     spec = spec_from_config(cfg)
     spec.design
     case_dir.mkdir(parents=True, exist_ok=True)
@@ -195,7 +243,7 @@ def _summary_row(case: Case, r: dict) -> list:
     k = int(np.argmax(np.abs(tw)))
     return [case.label, case.value, r["max_twist_rad"], r["temperature_K"][k] if tw.size else "", r["final_twist_rad"],
             r["max_strip_moment_Nm"], r["max_reaction_moment_Nm"], case.config.geometry.edge_um, r["dofs"],
-            len(tw), len(r["snaps"]), r["runtime_s"], r["message"], bool(r["converged"])]
+            len(tw), len(r["snaps"]), r["runtime_s"], r["message"], bool(r["converged"]), r["model"]]
 
 
 def run_study(study: Study, out, progress: Optional[Callable] = None) -> dict:
@@ -216,8 +264,10 @@ def run_study(study: Study, out, progress: Optional[Callable] = None) -> dict:
         cases.append(dict(label=case.label, value=case.value, config=case.config.to_dict()))
         write_csv_atomic(folder / "summary.csv", SUMMARY_COLUMNS, rows)   # partial results survive a kill
     plot_twist_and_moment(folder / "twist_moment.png", curves, title=study.title)
-    failed = [row[0] for row in rows if not row[-1]]
-    record = dict(name=study.name, title=study.title, parameter=study.parameter, study=study.table,
+    converged = SUMMARY_COLUMNS.index("converged")
+    failed = [row[0] for row in rows if not row[converged]]
+    models = sorted({_model_kind(c.config) for c in study.cases})
+    record = dict(name=study.name, title=study.title, parameter=study.parameter, study=study.table, models=models,
                   cases=cases, failed=failed, runtime_s=time.perf_counter() - t0)
     write_json_atomic(folder / "study.json", record)
     return record
