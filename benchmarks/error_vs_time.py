@@ -6,7 +6,8 @@ For each model, a ladder of meshes (refinement level l, element size h ~ 1/l in 
 direction) and of step controls (solver.max_step_K) is run on the paper's square
 actuator (a = 200 um, b = c = a/2, pH 2, truncated mixing, mu_e/NkT = 1).  Observables:
   * twist and strip moment at T_obs = 300 K (before the transition: cheap and smooth);
-  * full mode only: the max twist over 290 -> 320 K (through the limit point).
+  * full mode only: the max twist over 290 -> 320 K (through the limit point), and the
+    twist, strip moment (and, reduced, stretch) at 320 K.
 The reference is a Richardson extrapolation from the three finest levels: the observed
 rate p solves (q1 - q2)/(q2 - q3) = (h1^p - h2^p)/(h2^p - h3^p) (bracketed root in
 p in [0.2, 8]; if there is none -- non-monotone data -- the rate is reported as
@@ -138,6 +139,10 @@ def run_reduced(level, max_step, quick, warm):
                stretch_obs=float(res.lambda_z[i]))
     if not quick:
         out["max_twist"] = float(res.theta[np.argmax(np.abs(res.theta))])
+        # the uniform state stays untwisted before ~306 K: past the transition is where it has an error
+        if np.isclose(res.T[-1], T[-1]):
+            out.update(twist_end=float(res.theta[-1]), moment_end=float(np.mean(res.strip_moment[-1])),
+                       stretch_end=float(res.lambda_z[-1]))
     return out
 
 
@@ -177,7 +182,7 @@ def analyse(rows, observables, ladder_step=None):
 
 def table(rows, analysis, model):
     keys = [k for k in ("twist_obs", "moment_obs", "stretch_obs", "twist_pre", "moment_pre", "max_twist", "twist_end",
-                      "moment_end")
+                      "moment_end", "stretch_end")
             if k in rows[0]]
     head = "| level | max_step [K] | DOFs | time [s] | Newton | " + " | ".join(
         f"{k} | err" for k in keys) + " |"
@@ -297,7 +302,7 @@ def main(argv=None):
             print(f"{model} level {lv} step {st:g}: {brief}", flush=True)
         obs = ["twist_obs", "moment_obs"] + (["stretch_obs"] if model == "reduced" else []) + \
               ([] if a.quick else ["max_twist"] + (["twist_pre", "moment_pre", "twist_end", "moment_end"]
-                                                if model == "full3d" else []))
+                                                if model == "full3d" else ["twist_end", "moment_end", "stretch_end"]))
         if not rows:
             continue
         an = analyse(rows, obs, steps[-1])

@@ -28,13 +28,15 @@ ROOT = Path(__file__).resolve().parents[1]
 PY = sys.executable
 
 
-def suite(quick: bool):
-    """(name, argv (OUT = the benchmark's folder), title, markdown file written by it or None)."""
+def suite(quick: bool, error_models=None):
+    """(name, argv (OUT = the benchmark's folder), title, markdown file written by it or None).
+    error_models: error_vs_time's --models (default both; the full 3-D ladder takes hours)."""
     q = ["--quick"] if quick else []
+    em = ["--models", *error_models] if error_models else []
     return [
         # full: the 3-D mesh ladder l = 1, 2, 3 at the default max_step 2 K, the step ladder (1, 0.5 K) on
         # level 1; --reuse resumes from OUT/rows.jsonl (level 3 alone is most of an hour)
-        ("error_vs_time", ["benchmarks/error_vs_time.py", *q, "--out", "OUT",
+        ("error_vs_time", ["benchmarks/error_vs_time.py", *q, *em, "--out", "OUT",
                            *([] if quick else ["--levels", "1", "2", "3", "--steps", "0.5", "1", "2", "--step-level",
                                                "1", "--reuse"])], "Run time against error", "error_vs_time.md"),
         # the pre-transition twist at 300.5 K: single meshes and three-level extrapolations, uniform
@@ -137,6 +139,10 @@ def document(recs, folders, titles, mds, meta, quick) -> str:
     if not quick and max(loads) > 1.5:
         lines += [f"**The machine was not quiet for all of this run** (1-min load average up to {max(loads):.1f} on "
                   f"{os.cpu_count()} cores; each section gives its own): times are upper bounds.", ""]
+    if meta.get("error_models") and set(meta["error_models"]) != {"full3d", "reduced"}:
+        lines += [f"`error_vs_time` ran for {', '.join(meta['error_models'])} only (`--error-models`): the 3-D mesh "
+                  "ladder 1-3 through the transition takes hours on this machine; its last run is in "
+                  "`docs/measurements.md`.", ""]
     lines += ["## Machine", "",
               f"- CPU: {m['cpu']}", f"- cores: {m['cores']}", f"- memory: {m['memory']}",
               f"- platform: {m['platform']}, Python {m['python']}",
@@ -144,7 +150,7 @@ def document(recs, folders, titles, mds, meta, quick) -> str:
               f"the last: {last['load_end']:.2f} (each benchmark's own start/end load is in its section); when this "
               f"document was written: {meta['load_start']:.2f} -> {meta['load_end']:.2f}"
               + (" (some benchmarks reused from an earlier run with --reuse)" if meta.get("reused") else ""), ""]
-    missing = [n for n, *_ in suite(quick) if n not in recs]
+    missing = [n for n, *_ in suite(quick, meta.get("error_models")) if n not in recs]
     if missing:
         lines += ["**Not in this document** (left out with --only): " + ", ".join(missing) + ".", ""]
     lines += summary(folders)
@@ -209,12 +215,14 @@ def main(argv=None):
     ap.add_argument("--doc", default=str(ROOT / "docs" / "benchmarks.md"))
     ap.add_argument("--reuse", action="store_true", help="keep benchmarks that already have a run.json")
     ap.add_argument("--only", nargs="+", default=None)
+    ap.add_argument("--error-models", nargs="+", default=None, choices=["full3d", "reduced"],
+                    help="error_vs_time's models (default both; the full 3-D ladder 1-3 takes hours)")
     a = ap.parse_args(argv)
     out = Path(a.out) if a.out else ROOT / "benchmarks" / "out" / ("quick" if a.quick else "full")
-    meta = dict(machine=machine(), load_start=os.getloadavg()[0], argv=list(sys.argv[1:] if argv is None else argv),
+    meta = dict(error_models=a.error_models, machine=machine(), load_start=os.getloadavg()[0], argv=list(sys.argv[1:] if argv is None else argv),
                 date=datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"))
     recs, folders, titles, mds = {}, {}, {}, {}
-    for name, argv_, title, md in suite(a.quick):
+    for name, argv_, title, md in suite(a.quick, a.error_models):
         if a.only and name not in a.only:
             continue
         folders[name], titles[name], mds[name] = out / name, title, md
