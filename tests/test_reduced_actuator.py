@@ -185,3 +185,14 @@ def test_reduced_simulate_writes_the_newton_work(tmp_path):
     w = saved["newton_work"]
     assert saved["model"] == "reduced" and saved["converged"] is True
     assert w["attempts"] >= 1 and w["iterations"] - w["failed_iterations"] >= saved["newton_iterations"] > 0
+    assert not any("l_c" in x for x in saved["warnings"])      # before the twist onset: no accuracy note
+
+
+def test_reduced_accuracy_note_names_what_was_measured():
+    from twistopt.models import scene
+
+    assert scene.reduced_accuracy_note(5, 305.9) is None
+    for n in range(3, 9):
+        note = scene.reduced_accuracy_note(n, 320.0)
+        assert f"n = {n}:" in note and "l_c = 0" in note
+        assert ("not measured" in note) == (n in (3, 7, 8))

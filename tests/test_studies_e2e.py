@@ -134,6 +134,8 @@ def test_a_reduced_study_matches_simulate_and_writes_no_fields(reduced_length_ru
     assert [float(h["twist_rad"]) for h in hist] == pytest.approx(sim["twist_rad"], rel=1e-9)
     assert float(rows[1]["max_strip_moment_Nm"]) == pytest.approx(sim["max_strip_moment_Nm"], rel=1e-9)
     assert sim["max_twist_rad"] > 0.0
+    # past the twist onset a reduced run says how far it is known to agree with 3-D
+    assert any("placeholder l_c = 0" in w and "n = 4" in w for w in sim["warnings"])
     assert not list(case.glob("*.vtu")) and json.loads((case / "result.json").read_text())["snapshots"] == []
     # the uniform state does not know L: the twist rate is the same for both lengths
     rates = [float(_csv(folder / "cases" / r["case"] / "history.csv")[-1]["twist_rate_rad_per_m"]) for r in rows]

@@ -13,9 +13,35 @@ from typing import NamedTuple
 
 import numpy as np
 
-#: L/a from which `model.kind = "auto"` picks the reduced model (issue 4: the reduced
-#: model is claimed within 1 % of 3-D in the middle region for L/a >= 10).
+#: L/a from which `model.kind = "auto"` picks the reduced model: where the uniform middle
+#: region dominates.  How close it is to 3-D there is measured for a few designs only
+#: (REDUCED_AGREEMENT); every reduced run past the transition says so in its warnings.
 AUTO_REDUCED_MIN_ASPECT = 10.0
+
+#: Temperature from which the reduced (uniform) state twists [K]: below it the uniform state of the
+#: paper's designs stays untwisted and a 3-D rod's twist is made at its ends (docs/measurements.md).
+REDUCED_TWIST_ONSET_K = 306.0
+
+#: The reduced model against the 3-D rod's middle past the transition, as measured (pH 2, b/c 1,
+#: c/a 0.5, mu_e/NkT 0.9674, level-1 section; docs/measurements.md, 2026-12-20).
+REDUCED_AGREEMENT = {
+    3: "not measured at L/a >= 10 (at L/a = 5 the 3-D middle slope was 0.79 x the reduced rate at 320 K)",
+    4: "the 3-D plateau of an L = 10a rod lies within 0.4 % of the reduced twist rate with 4x axial layers, "
+       "1.7-2.5 % below it with 2x (pH 2 and 11)",
+    5: "the 3-D middle of an L = 10a rod twists the other way (-4.95..-5.11 against +6.54 rad/mm at a = 200 um): "
+       "past the transition the reduced ramp reaches one of several uniform states, not the one the ends select",
+    6: "the 3-D middle of an L = 10a rod twists 7.4-8.7 % slower than the reduced rate, and not uniformly",
+}
+
+
+def reduced_accuracy_note(polygon: int, T_end: float) -> str | None:
+    """What is known of this reduced run's agreement with 3-D (None before the twist onset)."""
+    if T_end < REDUCED_TWIST_ONSET_K:
+        return None
+    known = REDUCED_AGREEMENT.get(polygon, "not measured against 3-D")
+    return (f"reduced model past {REDUCED_TWIST_ONSET_K:g} K, n = {polygon}: {known}; theta = tau (L - l_c a) uses "
+            "the placeholder l_c = 0, while measured l_c ran from -3.24 a to +2.50 a (L/a = 5, 320 K; "
+            "docs/measurements.md), so theta may be off by |l_c| a / L besides")
 
 
 class ModelChoice(NamedTuple):
@@ -72,7 +98,8 @@ def simulate_reduced(spec, T_start: float, T_end: float, *, step: float = 1.0, m
         "depends on the mesh here; compare section levels (docs/measurements.md)"]
     moment_scale = float(reduced.stress_scale(spec.params.Nv, spec.params.v)) * spec.edge ** 3   # N k T a^3
     for note in (reduced.bending_note(res.T, res.bending, res.strip_moment, moment_scale),
-                 reduced.wobble_note(res.T, res.centreline_radius / spec.edge)):
+                 reduced.wobble_note(res.T, res.centreline_radius / spec.edge),
+                 reduced_accuracy_note(spec.polygon, float(res.T[-1]))):
         if note:
             warnings.append(note)
     return dict(history=history, message=res.message, newton_iterations=int(np.sum(res.newton_iterations)),
