@@ -163,6 +163,19 @@ def test_report_judges_follow_the_stated_trends():
     assert report.steepest_temperature(T, np.where(T > 305.0, 1.0, 0.0)) == pytest.approx(305.5)
 
 
+def test_transition_is_judged_on_the_base_ph_runs():
+    T = np.linspace(290, 320, 31)
+
+    def run(ph, jump):
+        return dict(ph=ph, T=T, twist=np.where(T > jump, 1.0, 0.0))
+
+    # pH 9 jumps later (the paper's own pH finding): it is reported, not judged
+    verdict, evidence = report.judge_transition([run(2.0, 305.0), run(2.0, 307.0), run(9.0, 314.0)])
+    assert verdict == "agree" and "305.5-307.5 K over the 2 runs at pH 2" in evidence and "305.5-314.5 K" in evidence
+    assert report.judge_transition([run(2.0, 312.0), run(9.0, 305.0)])[0] == "disagree"
+    assert report.judge_transition([run(9.0, 305.0)]) is None
+
+
 def test_report_without_results_says_not_run(tmp_path):
     path = report.write_report(tmp_path / "none", tmp_path / "docs")
     text = Path(path).read_text()

@@ -51,6 +51,7 @@ def load_study_results(folder: Path) -> dict | None:
         cfg = json.loads(res.read_text())["config"] if res.exists() else {}
         r["shear_ratio"] = cfg.get("material", {}).get("elastomer_shear_ratio")
         r["refinement"] = cfg.get("mesh", {}).get("refinement")
+        r["ph"] = cfg.get("load", {}).get("ph")
         r["model"] = r.get("model") or "full3d"   # summaries written before the column existed are 3-D
     meta = folder / "study.json"
     complete = meta.exists()
@@ -112,15 +113,20 @@ def judge_shape(s):
 
 
 def judge_transition(all_rows):
+    """On the runs at the paper's base pH 2 (its own pH finding moves the transition up with pH);
+    the evidence also gives the range over every run."""
     # only ramps that went through the transition region (up to at least 310 K) can show it
-    temps = [steepest_temperature(r["T"], r["twist"]) for r in all_rows
-             if r["T"].size > 2 and r["T"].max() >= 310.0]
-    temps = [t for t in temps if math.isfinite(t)]
-    if not temps:
+    runs = [(r.get("ph"), steepest_temperature(r["T"], r["twist"])) for r in all_rows
+            if r["T"].size > 2 and r["T"].max() >= 310.0]
+    runs = [(ph, t) for ph, t in runs if math.isfinite(t)]
+    base = [t for ph, t in runs if ph is not None and abs(ph - 2.0) < 1e-9]
+    if not base:
         return None
-    ok = all(300.0 <= t <= 310.0 for t in temps)
-    return (_verdict(ok), f"steepest twist change at {min(temps):.1f}-{max(temps):.1f} K over {len(temps)} runs "
-            f"(median {np.median(temps):.1f} K; criterion 300-310 K)")
+    temps = [t for _, t in runs]
+    ok = all(300.0 <= t <= 310.0 for t in base)
+    return (_verdict(ok), f"steepest twist change at {min(base):.1f}-{max(base):.1f} K over the {len(base)} runs at "
+            f"pH 2 (median {np.median(base):.1f} K; criterion 300-310 K); {min(temps):.1f}-{max(temps):.1f} K over "
+            f"all {len(temps)} runs")
 
 
 def judge_size(s):
