@@ -158,6 +158,8 @@ def test_report_judges_follow_the_stated_trends():
     assert report.judge_size(_rows([100, 200], [3.0, 5.0], [1e-10, 8e-10]))[0] == "disagree"
     assert report.judge_length(_rows([0.5, 1.0, 2.0], [1.0, 2.0, 4.0], [1.0, 1.0, 1.05]))[0] == "agree"
     assert report.judge_length(_rows([0.5, 1.0, 2.0], [1.0, 1.0, 1.0], [1.0, 1.0, 1.0]))[0] == "disagree"
+    verdict, evidence = report.judge_length(_rows([0.5, 1.0, 2.0], [3.5, 5.0, 8.0], [1.0, 1.0, 1.0]))
+    assert verdict == "disagree" and "twist = 2 rad + 3 rad/mm x L (largest residual 0 %" in evidence
     T = np.linspace(290, 320, 31)
     assert report.onset_temperature(T, np.clip(T - 300.0, 0, None)) == pytest.approx(302.0)  # 10 % of 20
     assert report.steepest_temperature(T, np.where(T > 305.0, 1.0, 0.0)) == pytest.approx(305.5)

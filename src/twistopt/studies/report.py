@@ -154,9 +154,13 @@ def judge_length(s):
     spread_tw = float(np.ptp(per_L) / np.mean(per_L))
     spread_m = float(np.ptp(m) / np.mean(m))
     ok = spread_tw < 0.25 and spread_m < 0.25
+    # not part of the verdict: the straight line through the twists says how much is made at the ends
+    slope, end = np.polyfit(L, tw, 1)
+    worst = float(np.max(np.abs(end + slope * L - tw)) / np.max(tw))
     return (_verdict(ok), f"max abs twist/L [rad/mm]: {', '.join(f'{x:g}: {t:.4g}' for x, t in zip(L, per_L))} "
             f"(spread {100 * spread_tw:.0f} %); max abs moment spread {100 * spread_m:.0f} % "
-            f"(criterion: both < 25 %)")
+            f"(criterion: both < 25 %); straight-line fit twist = {end:.3g} rad + {slope:.3g} rad/mm x L "
+            f"(largest residual {100 * worst:.0f} % of the largest twist)")
 
 
 def judge_aspect(s):
