@@ -154,6 +154,7 @@ def _rows(values, twists, moments, T=None):
 def test_report_judges_follow_the_stated_trends():
     assert report.judge_shape(_rows([3, 4, 5, 6], [1.0, 5.0, 3.0, 2.0], [1, 1, 1, 1]))[0] == "agree"
     assert report.judge_shape(_rows([3, 4, 5, 6], [6.0, 5.0, 3.0, 2.0], [1, 1, 1, 1]))[0] == "disagree"
+    assert "3: 0 (untwisted), 4: 5" in report.judge_shape(_rows([3, 4], [1e-67, 5.0], [1, 1]))[1]
     assert report.judge_size(_rows([100, 200], [5.0, 3.0], [1e-10, 8e-10]))[0] == "agree"
     assert report.judge_size(_rows([100, 200], [3.0, 5.0], [1e-10, 8e-10]))[0] == "disagree"
     assert report.judge_length(_rows([0.5, 1.0, 2.0], [1.0, 2.0, 4.0], [1.0, 1.0, 1.05]))[0] == "agree"

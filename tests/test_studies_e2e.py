@@ -152,6 +152,9 @@ def test_report_sets_the_reduced_studies_beside_the_3d(length_run, reduced_lengt
     line = next(s for s in text.splitlines() if s.startswith("| Length:"))
     assert line.count(" | ") == 4 and "not run" not in line     # five cells: both models judged
     assert "--set model.kind=reduced" in text
+    blocked = next(s for s in text.splitlines() if s.startswith("| Blocked end:"))
+    assert blocked.endswith("| not run | study `blocked-end` has no (or too few) results on disk | - | "
+                            "3-D only: the reduced model has no ends |")
 
 
 def test_reduced_blocked_end_study_is_refused_before_any_file(tmp_path, capsys):

@@ -93,6 +93,11 @@ def _table(rows, key="max_twist_rad"):
     return ", ".join(f"{r['value']}: {r[key]:.4g}" for r in rows)
 
 
+def _twist_text(value: float) -> str:
+    # a state that never left the untwisted branch carries round-off (1e-67 rad), not a twist
+    return "0 (untwisted)" if abs(value) < 1e-12 else f"{value:.4g}"
+
+
 def _verdict(ok: bool) -> str:
     return "agree" if ok else "disagree"
 
@@ -106,7 +111,7 @@ def judge_shape(s):
     checks = {"square most": max(tw, key=tw.get) == 4, "triangle much less (< 1/2 square)": tw[3] < 0.5 * tw[4]}
     if {5, 6} <= set(rows):
         checks["5, 6 in between"] = tw[3] < min(tw[5], tw[6]) and max(tw[5], tw[6]) < tw[4]
-    ev = ("max abs twist [rad] by n: " + ", ".join(f"{n}: {tw[n]:.4g}" for n in sorted(tw)) + "; "
+    ev = ("max abs twist [rad] by n: " + ", ".join(f"{n}: {_twist_text(tw[n])}" for n in sorted(tw)) + "; "
           + ", ".join(f"{k} {'yes' if v else 'no'}" for k, v in checks.items())
           + ("" if {5, 6} <= set(rows) else "; pentagon/hexagon not both computed"))
     return _verdict(all(checks.values())), ev
@@ -227,7 +232,7 @@ def _load_studies(results: Path) -> dict:
     return {name: load_study_results(results / name) for name in STUDY_NAMES}
 
 
-def _findings(studies) -> list:
+def _findings(studies, reduced=False) -> list:
     """(finding, verdict or 'not run', evidence) for each of the paper's findings."""
     all_rows = [r for s in studies.values() if s for r in s["rows"]]
     out = []
@@ -238,7 +243,9 @@ def _findings(studies) -> list:
             s = studies.get(name)
             res = judge(s) if s else None
             note = "" if not s or s["complete"] else " (partial run: only the finished cases)"
-        if res is None:
+        if res is None and reduced and name == "blocked-end":
+            out.append((text, "-", "3-D only: the reduced model has no ends"))
+        elif res is None:
             why = "no ramp up to 310 K on disk" if name == "*" else f"study `{name}` has no (or too few) results on disk"
             out.append((text, "not run", why))
         else:
@@ -290,7 +297,7 @@ def build_report(results: Path, compare: Path | None = None) -> str:
         L += ["| finding (STUDIES.md) | verdict | twistopt computed |", "|---|---|---|"]
         L += [f"| {t} | {v} | {e} |" for t, v, e in mine]
     else:
-        theirs = _findings(other)
+        theirs = _findings(other, reduced=True)
         L += ["| finding (STUDIES.md) | 3-D verdict | 3-D computed | reduced verdict | reduced computed |",
               "|---|---|---|---|---|"]
         L += [f"| {t} | {v} | {e} | {v2} | {e2} |" for (t, v, e), (_, v2, e2) in zip(mine, theirs)]
@@ -405,8 +412,9 @@ def _reduced_note(other) -> list:
             f"on section level(s) {', '.join(map(str, levels))} ({', '.join(map(str, dofs))} DOFs; "
             f"{len(rows)} ramps, {wall:.0f} s in all; model(s) {', '.join(sorted(models))}) and report "
             "theta = tau (L - l_c a) with the clamped-end correction l_c of the reduced model (docs/measurements.md "
-            "gives its provenance). They have no ends: the blocked-end study is 3-D only, and the length trend "
-            "follows from the formula, not from a solve. Past the transition a reduced evaluation is one of several "
+            "gives its provenance). They have no ends: the blocked-end study is 3-D only, and the length and size "
+            "trends follow from the formula and the scale invariance (tau a is the same for every a), not from a "
+            "solve. Past the transition a reduced evaluation is one of several "
             "states and its section mesh moves the twist rate by up to 10 % (docs/measurements.md).", ""]
 
 
