@@ -118,7 +118,7 @@ def reduced_length_run(tmp_path_factory):
     return out
 
 
-def test_a_reduced_study_matches_simulate_and_writes_no_fields(reduced_length_run, tmp_path):
+def test_a_reduced_study_matches_simulate_and_writes_swept_snapshots(reduced_length_run, tmp_path):
     folder = reduced_length_run / "length"
     rows = _csv(folder / "summary.csv")
     assert [r["model"] for r in rows] == ["reduced", "reduced"]
@@ -136,7 +136,14 @@ def test_a_reduced_study_matches_simulate_and_writes_no_fields(reduced_length_ru
     assert sim["max_twist_rad"] > 0.0
     # past the twist onset a reduced run says how far it is known to agree with 3-D
     assert any("placeholder l_c = 0" in w and "n = 4" in w for w in sim["warnings"])
-    assert not list(case.glob("*.vtu")) and json.loads((case / "result.json").read_text())["snapshots"] == []
+    # the snapshot is the uniform state swept over the rod: every layer the same state
+    snap = json.loads((case / "result.json").read_text())["snapshots"]
+    assert [x["snapshot_K"] for x in snap] == [292.0] and snap[0]["T_K"] >= 292.0
+    mesh = meshio.read(case / "hencky_292K.vtu")
+    J = mesh.cell_data["J"][0]
+    assert mesh.points.max(axis=0)[2] == pytest.approx(1e-3) and np.all(J > 0)
+    layers = len(np.unique(mesh.points[:, 2])) - 1
+    assert np.allclose(J.reshape(layers, -1), J[: J.size // layers], rtol=1e-10)
     # the uniform state does not know L: the twist rate is the same for both lengths
     rates = [float(_csv(folder / "cases" / r["case"] / "history.csv")[-1]["twist_rate_rad_per_m"]) for r in rows]
     assert rates[0] == pytest.approx(rates[1], rel=1e-9)

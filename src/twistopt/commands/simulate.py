@@ -102,22 +102,54 @@ def _finish(cfg, out, result, history):
     return 0
 
 
+class _ReducedFieldWriter:
+    """on_fields callback of `scene.simulate_reduced`: the swept uniform state as an XDMF time series
+    (fields.xdmf) and its last state as final.vtu; nothing is left behind on a failure."""
+
+    def __init__(self, out):
+        self.out, self.series, self.last = out, None, None
+
+    def __call__(self, T, X, x, cells, phase):
+        from twistopt.mesh.export import XdmfSeriesWriter, actuator_fields
+
+        if self.series is None:
+            self.series = XdmfSeriesWriter(self.out / "fields.xdmf", X, cells)
+            self.ctx = self.series.__enter__()
+        pd, cd = actuator_fields(X, x, cells, phase)
+        self.ctx.write(float(T), pd, cd)
+        self.last = (X, cells, pd, cd)
+
+    def close(self):
+        from twistopt.mesh.export import write_vtu
+
+        if self.series is not None:
+            self.series.__exit__(None, None, None)
+            write_vtu(self.out / "final.vtu", self.last[0], self.last[1], self.last[2], self.last[3])
+
+    def abort(self, err):
+        if self.series is not None:
+            self.series.__exit__(RuntimeError, err, None)
+
+
 def _run_reduced(cfg, out, choice) -> int:
     from twistopt.models.full3d import spec_from_config
     from twistopt.models.scene import simulate_reduced
 
     if cfg.load.block_at_rad is not None:
         raise ConfigError("config: load.block_at_rad needs model.kind = 'full3d' (the reduced model has no ends)")
-    if cfg.output.fields:
-        raise ConfigError("config: output.fields = true needs model.kind = 'full3d'")
     t0 = time.perf_counter()
     spec = spec_from_config(cfg)
     spec.design
     s = cfg.solver
+    fields = _ReducedFieldWriter(out) if cfg.output.fields else None
     try:
         res = simulate_reduced(spec, cfg.load.T_start_K, cfg.load.T_end_K, step=s.step_K, min_step=s.min_step_K,
-                               max_step=s.max_step_K, linear=s.linear)
+                               max_step=s.max_step_K, linear=s.linear, on_fields=fields)
+        if fields is not None:
+            fields.close()
     except RuntimeError as fail:  # SolveFailure included: keep the diagnosis, then exit 1
+        if fields is not None:
+            fields.abort(fail)
         write_json_atomic(out / "result.json", dict(converged=False, message=str(fail), model="reduced",
                                                     model_choice=choice.reason, ph=cfg.load.ph,
                                                     config=cfg.to_dict(), runtime_s=time.perf_counter() - t0))

@@ -23,7 +23,7 @@ Design (GEOMETRY.md "Reduced model for long actuators"):
 """
 from __future__ import annotations
 
-from typing import Any, NamedTuple, Optional, Sequence
+from typing import Any, Callable, NamedTuple, Optional, Sequence
 
 import numpy as np
 import jax
@@ -304,6 +304,20 @@ def section_resultants(am: ActuatorReduced, x, q: ra.Load) -> SectionResultants:
     return observe(am, x, q).resultants
 
 
+def rod_state(am: ActuatorReduced, x, q: ra.Load):
+    """The uniform rod of a state in the model's own (pinned) frame: (P [nn, 3] m, the deformed section
+    nodes at Z = 0; K [3] rad/m; v [3]) with y(X, Y, Z) = R(Z) P + r(Z), R' = R K^, r' = R v
+    (`reduced_section`'s helical kinematics; the twist kinematics: K = tau e_z, v = lambda_z e_z)."""
+    m = am.model
+    z = np.asarray(m.fns["full_vector"](jnp.asarray(x), q, m.args), dtype=np.float64)
+    ell = float(q.scales.ell)
+    nn = m.nnodes
+    P = np.concatenate([np.asarray(q.X), np.zeros((nn, 1))], axis=1) + ell * z[:3 * nn].reshape(nn, 3)
+    hx = m.fns["helix"](jnp.asarray(x), q, m.args)
+    kv = np.concatenate([np.asarray(hx["curvature"]), np.asarray(hx["shear"])])
+    return P, np.array([kv[0], kv[1], z[m.ndof - 2] / ell]), np.array([kv[2], kv[3], 1.0 + z[m.ndof - 1]])
+
+
 def helical_state(am: ActuatorReduced, x, q: ra.Load, helical: ActuatorReduced) -> np.ndarray:
     """The state x of `am` (any kinematics) as a free vector of the helical model `helical` of the
     same topology: the same deformed rod, moved rigidly onto the helical model's pins.
@@ -321,11 +335,7 @@ def helical_state(am: ActuatorReduced, x, q: ra.Load, helical: ActuatorReduced) 
     ell = float(q.scales.ell)
     nn = m.nnodes
     X3 = np.concatenate([np.asarray(q.X), np.zeros((nn, 1))], axis=1)
-    P = X3 + ell * z[:3 * nn].reshape(nn, 3)
-    hx = m.fns["helix"](jnp.asarray(x), q, m.args)
-    kv = np.concatenate([np.asarray(hx["curvature"]), np.asarray(hx["shear"])])
-    K = np.array([kv[0], kv[1], z[m.ndof - 2] / ell])
-    v = np.array([kv[2], kv[3], 1.0 + z[m.ndof - 1]])
+    P, K, v = rod_state(am, x, q)
     gx, gy = int(h.pinned[4]) // 3, int(h.pinned[5]) // 3       # u_z pins of the +x and +y gauge nodes
     if np.abs(z[3 * (int(h.pinned[0]) // 3):][:3]).max() > 0.0:  # both models pin the centre node at u = 0
         raise RuntimeError("helical_state: the centre node of the source state is not at the origin")
@@ -512,13 +522,14 @@ def symmetry_break_note(n: int, T: float, asymmetry: Optional[float] = None, *,
 def solve_ramp(am: ActuatorReduced, design, material=MaterialVector(), pH=2.0, temperatures=None,
                *, step: float = 1.0, min_step: float = 1e-2, max_step: float = 2.0,
                on_failure: str = "raise", newton_options: Optional[dict] = None,
-               bifurcation_seed: bool = True) -> ReducedResult:
+               bifurcation_seed: bool = True, on_state: Optional[Callable] = None) -> ReducedResult:
     """Quasi-static temperature ramp from the stress-free reference at temperatures[0].
 
     temperatures: increasing or decreasing [nT] K (default 290..320 every 1 K); the first
     must be the reference T0 (the state there is x = 0).  on_failure: "raise" re-raises
     `stepping.SolveFailure`; "stop" returns the converged prefix with converged=False for
-    the rest (arrays are truncated, never NaN-filled) and the failure message.
+    the rest (arrays are truncated, never NaN-filled) and the failure message.  on_state(T, x, q):
+    called with every recorded state (the reference included).
     Between output temperatures the path is followed by `solve.continuation.ramp`: adaptive
     steps down to min_step [K], then a snap past the limit point by energy minimisation at
     T + SNAP_STEP_K (the untwisted square collapses at ~308.5 K: with a 1e-4 K floor and no
@@ -590,6 +601,8 @@ def solve_ramp(am: ActuatorReduced, design, material=MaterialVector(), pH=2.0, t
         return float(np.linalg.norm(np.asarray(am.model.fns["residual"](jnp.asarray(x_), q_, am.model.args))))
 
     rows.append(observe(am, x, q0)), its.append(0), negs.append(0)
+    if on_state is not None:          # e.g. fields for ParaView (`reduced_fields`)
+        on_state(float(T[0]), x, q0)
     res_norms = [residual_norm(x, q0)]
     bend = [0.0]                                   # the reference state is stress free
     for T_a, T_b in zip(T[:-1], T[1:]):
@@ -622,6 +635,8 @@ def solve_ramp(am: ActuatorReduced, design, material=MaterialVector(), pH=2.0, t
         count["its"] = 0
         negs.append(neg)
         rows.append(observe(am, x, q_b))
+        if on_state is not None:
+            on_state(float(T_b), x, q_b)
         bend.append(rows[-1].resultants.bending_moment)
         res_norms.append(residual_norm(x, q_b))
     k = len(rows)

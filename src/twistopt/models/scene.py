@@ -61,8 +61,11 @@ def choose_model(cfg) -> ModelChoice:
 
 
 def simulate_reduced(spec, T_start: float, T_end: float, *, step: float = 1.0, min_step: float = 1e-2,
-                     max_step: float = 2.0, output_step: float = 1.0, linear: str = "auto") -> dict:
-    """The reduced model through the ramp; history rows use the 3-D observable names."""
+                     max_step: float = 2.0, output_step: float = 1.0, linear: str = "auto",
+                     on_fields=None) -> dict:
+    """The reduced model through the ramp; history rows use the 3-D observable names.
+    on_fields(T, X, x, cells, phase): called at every output temperature with the uniform state swept
+    over the rod (`reduced_fields.state_fields`); None computes no fields."""
     from twistopt.models import reduced
     from twistopt.models.full3d import section_topology
 
@@ -77,8 +80,14 @@ def simulate_reduced(spec, T_start: float, T_end: float, *, step: float = 1.0, m
     material = reduced.MaterialVector(spec.elastomer_shear_ratio, spec.params.Nv, spec.params.f, spec.params.pKa)
     count = max(2, int(round(abs(T_end - T_start) / output_step)) + 1)
     temps = np.linspace(T_start, T_end, count)
+    on_state = None
+    if on_fields is not None:
+        from twistopt.models.reduced_fields import state_fields
+
+        def on_state(T, x, q):
+            on_fields(T, *state_fields(am, x, q, spec.length))
     res = reduced.solve_ramp(am, design, material, spec.ph, temps, step=step, min_step=min_step,
-                             max_step=max_step)
+                             max_step=max_step, on_state=on_state)
     history = []
     for i in range(len(res.T)):
         strips = np.atleast_1d(res.strip_moment[i])

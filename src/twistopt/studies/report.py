@@ -271,8 +271,9 @@ def _study_tables(studies, heading="") -> list:
             L.append(f"| {r['case']} | {r['value']} | FAILED | - | - | - | - | - | {r['runtime_s']:.0f} |")
         for r in s.get("failed", []):
             L.append(f"\n{r['case']}: {r['message'][:400]}")
+        swept = all(r.get("model", "full3d") == "reduced" for r in s["rows"])
         fields = (f"; Hencky strain fields `{name}/cases/*/hencky_*K.vtu`"
-                  if any(r.get("model", "full3d") == "full3d" for r in s["rows"]) else "")
+                  + (" (the uniform state swept over the rod, no ends)" if swept else ""))
         L += ["", f"Plot: `{name}/twist_moment.png`; per-case curves `{name}/cases/*/history.csv`{fields}.", ""]
     return L
 

@@ -6,14 +6,15 @@ are merged over the base run config (configs/default.toml). `load_study` turns i
 `Study` of validated `Config`s, one per value, with the `--set` overrides applied to every
 case (a "study.KEY=VALUE" override edits the [study] table itself). `run_study` runs each
 case with `models.full3d.simulate` (or, with `--set model.kind=reduced`, the reduced model's
-ramp: theta = tau (L - l_c a), no fields, no blocked end) and writes, under the output folder:
+ramp: theta = tau (L - l_c a), no blocked end) and writes, under the output folder:
 
     NAME/summary.csv, NAME/study.json, NAME/twist_moment.png,
     NAME/cases/<label>/{history.csv, result.json, hencky_<T>K.vtu ...}
 
 VTU snapshots are written from `simulate`'s on_step the first time T reaches each snapshot
 temperature (at the converged step that crosses it; its exact T is in the file name list).
-The reduced model has no 3-D field to write: its cases record no snapshots.
+The reduced model's snapshots are its uniform state swept over the rod (`models.reduced_fields`):
+the middle of a long rod, without the ends.
 """
 from __future__ import annotations
 
@@ -160,8 +161,28 @@ def _snapshot_writer(case_dir: Path, spec, snapshots):
     return on_step, written
 
 
-def run_reduced_case(case: Case, case_dir: Path) -> dict:
-    """One reduced-model ramp; writes history.csv and result.json (no fields); returns the summary."""
+def _reduced_snapshot_writer(case_dir: Path, snapshots):
+    """on_fields callback of `scene.simulate_reduced` writing hencky_<T>K.vtu (the uniform state swept
+    over the rod) the first time T reaches each snapshot."""
+    from twistopt.mesh.export import actuator_fields, write_vtu
+
+    pending = sorted(snapshots)
+    written = []
+
+    def on_fields(T, X, x, cells, phase):
+        while pending and float(T) >= pending[0] - 1e-9:
+            target = pending.pop(0)
+            pd, cd = actuator_fields(X, x, cells, phase)
+            path = case_dir / f"hencky_{target:g}K.vtu"
+            write_vtu(path, X, cells, pd, cd)
+            written.append(dict(snapshot_K=target, T_K=float(T), file=path.name))
+
+    return (on_fields if pending else None), written
+
+
+def run_reduced_case(case: Case, case_dir: Path, snapshots=()) -> dict:
+    """One reduced-model ramp; writes history.csv, result.json and the snapshots of the uniform
+    state swept over the rod (`reduced_fields`: no ends); returns the summary."""
     from twistopt.commands.simulate import summarise, write_history
     from twistopt.io.files import write_json_atomic
     from twistopt.models.full3d import spec_from_config
@@ -172,12 +193,13 @@ def run_reduced_case(case: Case, case_dir: Path) -> dict:
     spec.design
     case_dir.mkdir(parents=True, exist_ok=True)
     s = cfg.solver
-    extra = dict(case=case.label, value=case.value, snapshots=[], model_choice=choose_model(cfg).reason,
+    on_fields, written = _reduced_snapshot_writer(case_dir, snapshots)
+    extra = dict(case=case.label, value=case.value, snapshots=written, model_choice=choose_model(cfg).reason,
                  reduced_kinematics=cfg.model.reduced_kinematics)
     t0 = time.perf_counter()
     try:
         res = simulate_reduced(spec, cfg.load.T_start_K, cfg.load.T_end_K, step=s.step_K, min_step=s.min_step_K,
-                               max_step=s.max_step_K, linear=s.linear)
+                               max_step=s.max_step_K, linear=s.linear, on_fields=on_fields)
     except RuntimeError as fail:   # SolveFailure included: the study goes on, the message is kept
         result = summarise(cfg, [], model_kind="reduced", dofs=None, elements=None,
                            runtime_s=time.perf_counter() - t0, newton_iterations=None, converged=False,
@@ -201,7 +223,7 @@ def run_case(case: Case, case_dir: Path, snapshots=(), progress: Optional[Callab
 
     cfg = case.config
     if _model_kind(cfg) == "reduced":
-        return run_reduced_case(case, case_dir)
+        return run_reduced_case(case, case_dir, snapshots)
     spec = spec_from_config(cfg)
     spec.design
     case_dir.mkdir(parents=True, exist_ok=True)
