@@ -226,8 +226,7 @@ def at_temperature(q: ra.Load, T) -> ra.Load:
 
 def observe(am: ActuatorReduced, x, q: ra.Load) -> SectionState:
     """Observables of a (dimensionless, free) state x for Load q; a JAX function of (x, q)."""
-    u, tau, lam, m, owner, r = am.model.fns["observables"](jnp.asarray(x), q, am.model.args)
-    h = am.model.fns["helix"](jnp.asarray(x), q, am.model.args)
+    u, tau, lam, m, owner, r, h = am.model.fns["observe"](jnp.asarray(x), q, am.model.args)
     return SectionState(u, tau, lam, owner[:-1], owner[-1], m, SectionResultants.of(r), h["curvature"],
                         h["shear"], h["centreline_radius"], h["bending_curvature"])
 

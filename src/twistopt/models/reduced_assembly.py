@@ -382,6 +382,15 @@ def _make_functions(energies, ndof, nn, prescribe_tau, nnz, nstrips, present, re
         `reduced_section.element_resultants`), from one pass over the Gauss-point stresses.
         Helical: tau, lam and the element moments are `rod_frame`'s twist rate, stretch and torques
         about the centroid line (gauge-free); the resultants are in the section frame of the pins."""
+        return observe(x, q, A)[:6]
+
+    def _helix_of(f):
+        return dict(curvature=f["kv"][:2], shear=f["kv"][2:], bending_curvature=f["bending"],
+                    centreline_radius=f["radius"])
+
+    def observe(x, q, A):
+        """`observables` and `helix` of one state, with one `rod_frame`: (u, tau, lam, element
+        moments, per-owner moments, resultants, helix dict)."""
         z = full_vector(x, q, A)
         sc = jax.lax.stop_gradient(q.scales)
         u = sc.ell * z[:3 * nn].reshape(nn, 3)
@@ -396,22 +405,20 @@ def _make_functions(energies, ndof, nn, prescribe_tau, nnz, nstrips, present, re
             rg = jax.vmap(resultants[g], in_axes=(0, 0, 0, None, None, None, 0 if sb is not None else None, None))(
                 x3[A["cells"][ids]], dNdX[ids], dA[ids], tau, lam, q.material, sb, kv)
             r = r.at[ids].set(rg)
+        f = rod_frame(z, q, A)
         if helical:
-            f = rod_frame(z, q, A)
             tau, lam = f["tau"], f["lam"]
             m = (r[:, 3:] - jnp.cross(f["centroid"], r[:, :3])) @ f["tangent"]   # torque about the centroid line
         else:
             m = r[:, 5]
         owner = jax.ops.segment_sum(m, A["owner"], num_segments=nstrips + 1)
-        return u, tau, lam, m, owner, jnp.sum(r, axis=0)
+        return u, tau, lam, m, owner, jnp.sum(r, axis=0), _helix_of(f)
 
     def helix(x, q, A):
         """The rod of a state (`rod_frame`): dict(curvature (k_x, k_y) rad/m and shear (v_x, v_y) in
         the pins' section frame (gauge-dependent; zeros for the twist kinematics), bending_curvature
         rad/m and centreline_radius m (gauge-free))."""
-        f = rod_frame(full_vector(x, q, A), q, A)
-        return dict(curvature=f["kv"][:2], shear=f["kv"][2:], bending_curvature=f["bending"],
-                    centreline_radius=f["radius"])
+        return _helix_of(rod_frame(full_vector(x, q, A), q, A))
 
     def element_tau_derivative(x, q, A):
         """dE_e/dtau of every element (N m): an independent route to the element moment.
@@ -449,5 +456,6 @@ def _make_functions(energies, ndof, nn, prescribe_tau, nnz, nstrips, present, re
                 linearised_residual=jax.jit(linearised_residual),
                 observables=jax.jit(observables),
                 helix=jax.jit(helix),
+                observe=jax.jit(observe),
                 element_tau_derivative=jax.jit(element_tau_derivative),
                 full_vector=jax.jit(full_vector))
