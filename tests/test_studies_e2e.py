@@ -20,14 +20,19 @@ def _csv(path):
         return list(csv.DictReader(fh))
 
 
+def _length_study(out, *settings):
+    """The length study's two cases L = 0.5 and 1 mm, refinement 1, a 292 K snapshot, into out."""
+    args = ["study", "length", "--set", "mesh.refinement=1", "--set", "study.values=[0.5, 1.0]",
+            "--set", "study.snapshots_K=[292.0]", "--out", str(out)]
+    for s in settings:
+        args += ["--set", s]
+    assert main(args) == 0
+    return out
+
+
 @pytest.fixture(scope="module")
 def length_run(tmp_path_factory):
-    out = tmp_path_factory.mktemp("studies")
-    rc = main(["study", "length", "--set", "mesh.refinement=1", "--set", "load.T_end_K=292",
-               "--set", "solver.step_K=2.0", "--set", "study.values=[0.5, 1.0]",
-               "--set", "study.snapshots_K=[292.0]", "--out", str(out)])
-    assert rc == 0
-    return out
+    return _length_study(tmp_path_factory.mktemp("studies"), "load.T_end_K=292", "solver.step_K=2.0")
 
 
 def test_study_writes_its_files(length_run):
@@ -110,12 +115,7 @@ def test_a_failed_case_is_kept_and_the_study_goes_on(tmp_path, monkeypatch):
 
 @pytest.fixture(scope="module")
 def reduced_length_run(tmp_path_factory):
-    out = tmp_path_factory.mktemp("studies_reduced")
-    rc = main(["study", "length", "--set", "model.kind=reduced", "--set", "mesh.refinement=1",
-               "--set", "load.T_end_K=314", "--set", "study.values=[0.5, 1.0]",
-               "--set", "study.snapshots_K=[292.0]", "--out", str(out)])
-    assert rc == 0
-    return out
+    return _length_study(tmp_path_factory.mktemp("studies_reduced"), "model.kind=reduced", "load.T_end_K=314")
 
 
 def test_a_reduced_study_matches_simulate_and_writes_swept_snapshots(reduced_length_run, tmp_path):

@@ -102,6 +102,17 @@ def _finish(cfg, out, result, history):
     return 0
 
 
+def reduced_result(cfg, res, runtime_s, **extra) -> dict:
+    """result.json of a finished reduced ramp (`scene.simulate_reduced`'s record), plus extra keys."""
+    return summarise(cfg, res["history"], model_kind="reduced", dofs=res["dofs"], elements=res["elements"],
+                     runtime_s=runtime_s, newton_iterations=res["newton_iterations"], converged=True,
+                     message=res["message"], snaps=res["snaps"],
+                     extra=dict(warnings=res["warnings"], newton_work=res["newton_work"],
+                                reduced_kinematics=cfg.model.reduced_kinematics,
+                                clamped_end_correction_a=res["clamped_end_correction"],
+                                clamped_end_correction_provenance=res["clamped_end_correction_provenance"], **extra))
+
+
 class _ReducedFieldWriter:
     """on_fields callback of `scene.simulate_reduced`: the swept uniform state as an XDMF time series
     (fields.xdmf) and its last state as final.vtu; nothing is left behind on a failure."""
@@ -109,9 +120,10 @@ class _ReducedFieldWriter:
     def __init__(self, out):
         self.out, self.series, self.last = out, None, None
 
-    def __call__(self, T, X, x, cells, phase):
+    def __call__(self, T, fields):
         from twistopt.mesh.export import XdmfSeriesWriter, actuator_fields
 
+        X, x, cells, phase = fields()
         if self.series is None:
             self.series = XdmfSeriesWriter(self.out / "fields.xdmf", X, cells)
             self.ctx = self.series.__enter__()
@@ -154,13 +166,7 @@ def _run_reduced(cfg, out, choice) -> int:
                                                     model_choice=choice.reason, ph=cfg.load.ph,
                                                     config=cfg.to_dict(), runtime_s=time.perf_counter() - t0))
         raise
-    result = summarise(cfg, res["history"], model_kind="reduced", dofs=res["dofs"], elements=res["elements"],
-                       runtime_s=time.perf_counter() - t0, newton_iterations=res["newton_iterations"],
-                       converged=True, message=res["message"], snaps=res["snaps"],
-                       extra=dict(model_choice=choice.reason, warnings=res["warnings"],
-                                  newton_work=res["newton_work"], reduced_kinematics=cfg.model.reduced_kinematics,
-                                  clamped_end_correction_a=res["clamped_end_correction"],
-                                  clamped_end_correction_provenance=res["clamped_end_correction_provenance"]))
+    result = reduced_result(cfg, res, time.perf_counter() - t0, model_choice=choice.reason)
     return _finish(cfg, out, result, res["history"])
 
 

@@ -64,8 +64,8 @@ def simulate_reduced(spec, T_start: float, T_end: float, *, step: float = 1.0, m
                      max_step: float = 2.0, output_step: float = 1.0, linear: str = "auto",
                      on_fields=None) -> dict:
     """The reduced model through the ramp; history rows use the 3-D observable names.
-    on_fields(T, X, x, cells, phase): called at every output temperature with the uniform state swept
-    over the rod (`reduced_fields.state_fields`); None computes no fields."""
+    on_fields(T, fields): called at every output temperature; fields() -> (X, x, cells, phase) sweeps
+    that state over the rod (`reduced_fields.state_fields`) when the callback asks for it."""
     from twistopt.models import reduced
     from twistopt.models.full3d import section_topology
 
@@ -85,7 +85,7 @@ def simulate_reduced(spec, T_start: float, T_end: float, *, step: float = 1.0, m
         from twistopt.models.reduced_fields import state_fields
 
         def on_state(T, x, q):
-            on_fields(T, *state_fields(am, x, q, spec.length))
+            on_fields(T, lambda: state_fields(am, x, q, spec.length))
     res = reduced.solve_ramp(am, design, material, spec.ph, temps, step=step, min_step=min_step,
                              max_step=max_step, on_state=on_state)
     history = []

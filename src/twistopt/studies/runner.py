@@ -138,52 +138,46 @@ def _model_kind(cfg) -> str:
     return choose_model(cfg).kind
 
 
-def _snapshot_writer(case_dir: Path, spec, snapshots):
-    """on_step callback writing hencky_<T>K.vtu the first time T reaches each snapshot."""
-    from twistopt.mesh.actuator import node_coordinates
-    from twistopt.mesh.export import actuator_fields, write_vtu
-    from twistopt.models.full3d import actuator_topology
-
-    top = actuator_topology(spec)
-    X = np.asarray(node_coordinates(top, spec.design))
-    cells, phase = np.asarray(top.cells), np.asarray(top.phase)
-    pending = sorted(snapshots)
-    written = []
-
-    def on_step(T, u, o):
-        while pending and float(T) >= pending[0] - 1e-9:
-            target = pending.pop(0)
-            pd, cd = actuator_fields(X, X + np.asarray(u), cells, phase)
-            path = case_dir / f"hencky_{target:g}K.vtu"
-            write_vtu(path, X, cells, pd, cd)
-            written.append(dict(snapshot_K=target, T_K=float(T), file=path.name))
-
-    return on_step, written
-
-
-def _reduced_snapshot_writer(case_dir: Path, snapshots):
-    """on_fields callback of `scene.simulate_reduced` writing hencky_<T>K.vtu (the uniform state swept
-    over the rod) the first time T reaches each snapshot."""
+def _snapshot_files(case_dir: Path, snapshots):
+    """(write(T, fields), written): write(T, fields) writes hencky_<T>K.vtu the first time T reaches
+    each snapshot, calling fields() -> (X, x, cells, phase) only then; written lists the files."""
     from twistopt.mesh.export import actuator_fields, write_vtu
 
     pending = sorted(snapshots)
     written = []
 
-    def on_fields(T, X, x, cells, phase):
+    def write(T, fields):
         while pending and float(T) >= pending[0] - 1e-9:
             target = pending.pop(0)
+            X, x, cells, phase = fields()
             pd, cd = actuator_fields(X, x, cells, phase)
             path = case_dir / f"hencky_{target:g}K.vtu"
             write_vtu(path, X, cells, pd, cd)
             written.append(dict(snapshot_K=target, T_K=float(T), file=path.name))
 
-    return (on_fields if pending else None), written
+    return write, written
+
+
+def _snapshot_writer(case_dir: Path, spec, snapshots):
+    """on_step callback of the 3-D ramp writing the snapshots (`_snapshot_files`)."""
+    from twistopt.mesh.actuator import node_coordinates
+    from twistopt.models.full3d import actuator_topology
+
+    top = actuator_topology(spec)
+    X = np.asarray(node_coordinates(top, spec.design))
+    cells, phase = np.asarray(top.cells), np.asarray(top.phase)
+    write, written = _snapshot_files(case_dir, snapshots)
+
+    def on_step(T, u, o):
+        write(T, lambda: (X, X + np.asarray(u), cells, phase))
+
+    return on_step, written
 
 
 def run_reduced_case(case: Case, case_dir: Path, snapshots=()) -> dict:
     """One reduced-model ramp; writes history.csv, result.json and the snapshots of the uniform
     state swept over the rod (`reduced_fields`: no ends); returns the summary."""
-    from twistopt.commands.simulate import summarise, write_history
+    from twistopt.commands.simulate import reduced_result, summarise, write_history
     from twistopt.io.files import write_json_atomic
     from twistopt.models.full3d import spec_from_config
     from twistopt.models.scene import choose_model, simulate_reduced
@@ -193,9 +187,9 @@ def run_reduced_case(case: Case, case_dir: Path, snapshots=()) -> dict:
     spec.design
     case_dir.mkdir(parents=True, exist_ok=True)
     s = cfg.solver
-    on_fields, written = _reduced_snapshot_writer(case_dir, snapshots)
-    extra = dict(case=case.label, value=case.value, snapshots=written, model_choice=choose_model(cfg).reason,
-                 reduced_kinematics=cfg.model.reduced_kinematics)
+    write, written = _snapshot_files(case_dir, snapshots)   # the uniform state swept over the rod
+    on_fields = write if snapshots else None
+    extra = dict(case=case.label, value=case.value, snapshots=written, model_choice=choose_model(cfg).reason)
     t0 = time.perf_counter()
     try:
         res = simulate_reduced(spec, cfg.load.T_start_K, cfg.load.T_end_K, step=s.step_K, min_step=s.min_step_K,
@@ -203,14 +197,11 @@ def run_reduced_case(case: Case, case_dir: Path, snapshots=()) -> dict:
     except RuntimeError as fail:   # SolveFailure included: the study goes on, the message is kept
         result = summarise(cfg, [], model_kind="reduced", dofs=None, elements=None,
                            runtime_s=time.perf_counter() - t0, newton_iterations=None, converged=False,
-                           message="FAILED: " + str(fail).splitlines()[0], extra=extra)
+                           message="FAILED: " + str(fail).splitlines()[0],
+                           extra=dict(extra, reduced_kinematics=cfg.model.reduced_kinematics))
         write_json_atomic(case_dir / "result.json", result)
         return result
-    extra.update(warnings=res["warnings"], clamped_end_correction_a=res["clamped_end_correction"],
-                 clamped_end_correction_provenance=res["clamped_end_correction_provenance"])
-    result = summarise(cfg, res["history"], model_kind="reduced", dofs=res["dofs"], elements=res["elements"],
-                       runtime_s=time.perf_counter() - t0, newton_iterations=res["newton_iterations"],
-                       converged=True, message=res["message"], snaps=res["snaps"], extra=extra)
+    result = reduced_result(cfg, res, time.perf_counter() - t0, **extra)
     write_history(case_dir / "history.csv", res["history"])
     write_json_atomic(case_dir / "result.json", result)
     return result
