@@ -104,9 +104,13 @@ def batches(sizes, vmap_max):
                    failed_host=sum(not h.converged.all() for h in hs), failed_jit=int((~jl.converged.all(1)).sum()),
                    max_diff=max(float(np.max(np.abs(h.theta - t[:h.theta.size]))) for h, t in zip(hs, jl.theta)))
         if k <= vmap_max:
-            B.ramp_batch(am, D[:1], temperatures=T_GRID, ramp=f, method="vmap")    # compile the batched program
+            # the batched program is compiled for each batch size: the first call of this size
+            # compiles (until 2026-12-21 it was compiled on D[:1], so the "warm" time of a larger
+            # batch included its compilation)
+            _, row["vmap_first_s"] = timed(lambda: B.ramp_batch(am, D, temperatures=T_GRID, ramp=f, method="vmap"))
             jv, t_vmap = timed(lambda: B.ramp_batch(am, D, temperatures=T_GRID, ramp=f, method="vmap"))
             row["vmap"] = k / t_vmap
+            row["vmap_diff"] = float(np.max(np.abs(jv.theta - jl.theta)))
         rows.append(row)
         print(f"  batch {k}: host {row['host']:.3f}, loop {row['loop']:.3f}, vmap "
               f"{'-' if row['vmap'] is None else format(row['vmap'], '.3f')} designs/s; failed host/jit "
@@ -158,12 +162,15 @@ def main(argv=None):
         print(lines[-1], flush=True)
     rows = batches(a.batches, a.vmap_max)
     lines += ["", "Batches of random square designs (edge 0.8-1.2 x 200 um, b/c 0.6-1.4), warm, designs/s:", "",
-              "| designs | host loop | compiled, loop | compiled, vmap | failed host/jit | max abs(dtheta) rad |",
-              "|---|---|---|---|---|---|"]
+              "| designs | host loop | compiled, loop | compiled, vmap | vmap first call s (compiles) | failed host/jit "
+              "| max abs(dtheta) host-loop rad | max abs(dtheta) vmap-loop rad |",
+              "|---|---|---|---|---|---|---|---|"]
     for r in rows:
+        vm = r["vmap"] is not None
         lines.append(f"| {r['k']} | {r['host']:.3f} | {r['loop']:.3f} | "
-                     f"{'-' if r['vmap'] is None else format(r['vmap'], '.3f')} | {r['failed_host']}/{r['failed_jit']} | "
-                     f"{r['max_diff']:.1e} |")
+                     f"{format(r['vmap'], '.3f') if vm else '-'} | {format(r['vmap_first_s'], '.1f') if vm else '-'} | "
+                     f"{r['failed_host']}/{r['failed_jit']} | {r['max_diff']:.1e} | "
+                     f"{format(r['vmap_diff'], '.1e') if vm else '-'} |")
     if a.full3d:
         f3 = full3d()
         sq = next((s for s in singles if s["n"] == 4), None)

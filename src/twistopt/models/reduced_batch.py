@@ -82,12 +82,19 @@ class BatchRamp(NamedTuple):
     asymmetry: Any = None
 
 
-def _run_if(pred, fn, default):
-    """fn() where pred, else default -- as a while loop of at most one trip, not lax.cond:
-    under vmap a cond becomes a select that evaluates both branches for every design, while
-    this loop runs only if some design of the batch needs fn (the rare, costly branches:
-    indefinite tangents, saddle eigenvectors)."""
-    return jax.lax.while_loop(lambda c: c[0], lambda c: (jnp.zeros_like(c[0]), fn()), (pred, default))[1]
+def _run_if(pred, fn, default, *operands):
+    """fn(*operands) where pred, else default -- as a while loop of at most one trip, not
+    lax.cond: under vmap a cond becomes a select that evaluates both branches for every design,
+    while this loop runs only if some design of the batch needs fn (the rare, costly branches:
+    indefinite tangents, saddle eigenvectors).  The operands pass an optimization barrier with
+    the loop's predicate: without it XLA's loop-invariant code motion hoists fn out of the
+    vmapped loop (whose predicate is no longer a constant after one trip), and the eigh and the
+    LU ran at every Newton iteration of a batch (a batch of one design took 6x the plain ramp)."""
+    def body(c):
+        _, ops = jax.lax.optimization_barrier((c[0], operands))
+        return jnp.zeros_like(c[0]), fn(*ops)
+
+    return jax.lax.while_loop(lambda c: c[0], body, (pred, default))[1]
 
 
 def _dense_tangent(data, rows, cols, n):
@@ -178,7 +185,7 @@ def build_ramp(am: R.ActuatorReduced, temperatures, *, rtol: float = RTOL, momen
         L = jnp.linalg.cholesky(K)
         spd = jnp.all(jnp.isfinite(L))
 
-        def indefinite():
+        def indefinite(K, r, pure):
             dx = -jnp.linalg.solve(K, r)
             ok = ~pure & jnp.all(jnp.isfinite(dx)) & (jnp.dot(dx, r) < 0.0)
             d = jnp.max(jnp.abs(jnp.diag(K)))
@@ -196,7 +203,7 @@ def build_ramp(am: R.ActuatorReduced, temperatures, *, rtol: float = RTOL, momen
             return jnp.where(ok, dx, jnp.where(jnp.isfinite(dx_s), dx_s, 0.0))
 
         dx_spd = -jax.scipy.linalg.cho_solve((L, True), r)
-        dx = _run_if(~spd, indefinite, jnp.where(spd, dx_spd, 0.0))
+        dx = _run_if(~spd, indefinite, jnp.where(spd, dx_spd, 0.0), K, r, pure)
         return dx, spd, L
 
     def minimise(x0, q, budget, active):
@@ -218,7 +225,7 @@ def build_ramp(am: R.ActuatorReduced, temperatures, *, rtol: float = RTOL, momen
             at_limit = it >= s["limit"]
             # E(x) is the last line search's accepted value; recomputed only after a seed or a
             # step taken because it halved ||r|| (whose energy was not evaluated)
-            E0 = _run_if(~s["E_ok"], lambda: energy(x, q), s["E"])
+            E0 = _run_if(~s["E_ok"], lambda x: energy(x, q), s["E"], x)
             slope = jnp.dot(r, dx)
 
             def ls_cond(c):
@@ -234,12 +241,12 @@ def build_ramp(am: R.ActuatorReduced, temperatures, *, rtol: float = RTOL, momen
             # a full step that fails Armijo but halves ||r|| is taken (`solve.newton`: the energy
             # change near the solution sinks below the energy's round-off)
             halves = _run_if(~armijo1 & jnp.isfinite(E1),
-                             lambda: jnp.linalg.norm(fns["residual"](x + dx, q, A)) <= 0.5 * rn,
-                             jnp.asarray(False))
+                             lambda y: jnp.linalg.norm(fns["residual"](y, q, A)) <= 0.5 * rn,
+                             jnp.asarray(False), x + dx)
             a, k, Ea = jax.lax.while_loop(ls_cond, ls_body, (1.0, 0, jnp.where(halves, -jnp.inf, E1)))
             moved = (jnp.isfinite(Ea) & (k < 30)) | halves
             stepping = ~done & ~seed_now & ~at_limit & moved
-            x_new = _run_if(seed_now, lambda: seed(x, q, K), x + jnp.where(stepping, a, 0.0) * dx)
+            x_new = _run_if(seed_now, lambda x, K: seed(x, q, K), x + jnp.where(stepping, a, 0.0) * dx, x, K)
             # leaving a saddle is a new minimisation with its own budget and history
             # (solve_ramp's leave_unstable_state: 400 iterations, pure minimisation)
             return dict(x=x_new, it=it + (stepping | seed_now).astype(jnp.int32), rn=rn,
