@@ -119,3 +119,33 @@ def test_reduced_simulate_writes_fields(tmp_path):
     with meshio.xdmf.TimeSeriesReader(str(tmp_path / "fields.xdmf")) as reader:
         reader.read_points_cells()
         assert reader.num_steps == len(result["temperature_K"])
+
+
+def test_full3d_simulate_writes_fields(tmp_path):
+    """The 3-D simulate's fields come from the same writer: the series has one step per recorded
+    state, its last step is final.vtu, and final.vtu's free end is turned by the reported twist."""
+    from twistopt.cli import main
+
+    code = main(["simulate", "--set", "load.T_end_K=296", "--set", "output.fields=true", "--set", "output.plot=false",
+                 "--out", str(tmp_path)])
+    assert code == 0
+    result = json.loads((tmp_path / "result.json").read_text())
+    final = meshio.read(tmp_path / "final.vtu")
+    with meshio.xdmf.TimeSeriesReader(str(tmp_path / "fields.xdmf")) as reader:
+        points, _ = reader.read_points_cells()
+        assert reader.num_steps == len(result["temperature_K"])
+        t, point_data, _ = reader.read_data(reader.num_steps - 1)
+    assert t == pytest.approx(result["temperature_K"][-1])
+    assert np.array_equal(final.point_data["displacement"], point_data["displacement"])
+    X, u = final.points, final.point_data["displacement"]
+    L = X[:, 2].max()
+    assert np.all(u[np.isclose(X[:, 2], 0.0)] == 0.0)                 # the clamped end
+    # the free end's rotation about the section centre (area-free least squares on its nodes;
+    # the reported twist fits the face by area, so compare loosely, and its sign exactly)
+    top = np.isclose(X[:, 2], L)
+    p, q = X[top, :2] - X[top, :2].mean(0), (X + u)[top, :2] - (X + u)[top, :2].mean(0)
+    angle = np.arctan2(np.sum(p[:, 0] * q[:, 1] - p[:, 1] * q[:, 0]), np.sum(p * q))
+    twist = result["twist_rad"][-1]
+    assert abs(twist) > 1e-3 and np.sign(angle) == np.sign(twist)
+    assert angle == pytest.approx(twist, rel=0.1)
+    assert np.all(final.cell_data["J"][0] > 0)

@@ -64,26 +64,6 @@ def write_history(path, history):
     write_csv_atomic(path, CSV_NAMES, rows)
 
 
-def _field_writer(out, spec):
-    """An on_step callback writing the XDMF time series (temperature as time)."""
-    from twistopt.mesh.actuator import node_coordinates
-    from twistopt.mesh.export import XdmfSeriesWriter, actuator_fields
-    from twistopt.models.full3d import actuator_topology
-
-    topology = actuator_topology(spec)
-    X = np.asarray(node_coordinates(topology, spec.design))
-    cells = np.asarray(topology.cells)
-    phase = np.asarray(topology.phase)
-    writer = XdmfSeriesWriter(out / "fields.xdmf", X, cells)
-    ctx = writer.__enter__()
-
-    def on_step(T, u, o):
-        pd, cd = actuator_fields(X, X + np.asarray(u), cells, phase)
-        ctx.write(float(T), pd, cd)
-
-    return writer, on_step
-
-
 def _finish(cfg, out, result, history):
     write_history(out / "history.csv", history)
     if cfg.output.plot:
@@ -113,9 +93,12 @@ def reduced_result(cfg, res, runtime_s, **extra) -> dict:
                                 clamped_end_correction_provenance=res["clamped_end_correction_provenance"], **extra))
 
 
-class _ReducedFieldWriter:
-    """on_fields callback of `scene.simulate_reduced`: the swept uniform state as an XDMF time series
-    (fields.xdmf) and its last state as final.vtu; nothing is left behind on a failure."""
+class _FieldWriter:
+    """The ramp's fields for ParaView, either model: each state as a step of an XDMF time series
+    (fields.xdmf, temperature as time) and the last one as final.vtu.  A state comes as a thunk
+    returning (X, x, cells, phase) -- reference and current node positions -- so that the reduced
+    model sweeps its section over the rod only here.  close() finishes both files, abort() leaves
+    the series closed and writes no final.vtu."""
 
     def __init__(self, out):
         self.out, self.series, self.last = out, None, None
@@ -131,12 +114,19 @@ class _ReducedFieldWriter:
         self.ctx.write(float(T), pd, cd)
         self.last = (X, cells, pd, cd)
 
+    def on_step_3d(self, spec):
+        """full3d.simulate's on_step(T, u, obs) writing the states of the 3-D mesh of spec."""
+        from twistopt.models.full3d import mesh_states
+
+        state = mesh_states(spec)
+        return lambda T, u, o: self(T, lambda: state(u))
+
     def close(self):
         from twistopt.mesh.export import write_vtu
 
         if self.series is not None:
             self.series.__exit__(None, None, None)
-            write_vtu(self.out / "final.vtu", self.last[0], self.last[1], self.last[2], self.last[3])
+            write_vtu(self.out / "final.vtu", *self.last)
 
     def abort(self, err):
         if self.series is not None:
@@ -153,7 +143,7 @@ def _run_reduced(cfg, out, choice) -> int:
     spec = spec_from_config(cfg)
     spec.design
     s = cfg.solver
-    fields = _ReducedFieldWriter(out) if cfg.output.fields else None
+    fields = _FieldWriter(out) if cfg.output.fields else None
     try:
         res = simulate_reduced(spec, cfg.load.T_start_K, cfg.load.T_end_K, step=s.step_K, min_step=s.min_step_K,
                                max_step=s.max_step_K, linear=s.linear, on_fields=fields)
@@ -188,9 +178,8 @@ def run(args) -> int:
     spec.design  # validates the geometry before any work
     s = cfg.solver
     t0 = time.perf_counter()
-    on_step, writer = None, None
-    if cfg.output.fields:
-        writer, on_step = _field_writer(out, spec)
+    writer = _FieldWriter(out) if cfg.output.fields else None
+    on_step = writer.on_step_3d(spec) if writer is not None else None
     tracker = None
     if gradient:   # keep the state of the maximum twist for the adjoint (models.full3d_gradient)
         from twistopt.models.full3d_gradient import StateTracker
@@ -202,7 +191,7 @@ def run(args) -> int:
                        min_step=s.min_step_K, max_step=s.max_step_K, rtol=s.rtol, max_newton=s.max_newton)
     except SolveFailure as fail:
         if writer is not None:
-            writer.__exit__(RuntimeError, fail, None)
+            writer.abort(fail)
         reached = fail.path or []        # the path walked up to the failure
         if reached:
             write_history(out / "history.csv", reached)
@@ -214,7 +203,7 @@ def run(args) -> int:
                                                     runtime_s=time.perf_counter() - t0))
         raise
     if writer is not None:
-        writer.__exit__(None, None, None)
+        writer.close()
     model = res["model"]
     result = summarise(cfg, res["history"], model_kind="full3d", dofs=model.dofs, elements=model.elements,
                        runtime_s=time.perf_counter() - t0, newton_iterations=res["newton_iterations"],
@@ -228,11 +217,4 @@ def run(args) -> int:
         from twistopt.models.full3d_gradient import max_twist_gradient_report
 
         result["gradient"] = max_twist_gradient_report(model, tracker)
-    if cfg.output.fields:
-        from twistopt.mesh.export import actuator_fields, write_vtu
-
-        X = np.asarray(model.X)
-        cells = np.asarray(model.topology.cells)
-        pd, cd = actuator_fields(X, X + res["u"], cells, np.asarray(model.topology.phase))
-        write_vtu(out / "final.vtu", X, cells, pd, cd)
     return _finish(cfg, out, result, res["history"])

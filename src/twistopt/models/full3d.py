@@ -113,6 +113,17 @@ def actuator_topology(spec: ActuatorSpec, resolution=None) -> ActuatorTopology:
     return build_topology(spec.polygon, res, chirality=spec.chirality, **flags)
 
 
+def mesh_states(spec: ActuatorSpec):
+    """state(u) -> (X, x, cells, phase) of the 3-D mesh of `spec` (reference and current node
+    positions for the field writers; the mesh is built once, here)."""
+    from twistopt.mesh.actuator import node_coordinates
+
+    topology = actuator_topology(spec)
+    X = np.asarray(node_coordinates(topology, spec.design))
+    cells, phase = np.asarray(topology.cells), np.asarray(topology.phase)
+    return lambda u: (X, X + np.asarray(u), cells, phase)
+
+
 def section_topology(spec: ActuatorSpec) -> SectionTopology:
     """The reduced model's cross-section mesh of `spec`: the 3-D mesh's section (same refinement, grading)."""
     flags = _topology_flags(spec)
@@ -370,6 +381,7 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
             state["stop_x"] = np.array(x)
             raise _Stop
 
+    fresh = x0 is None          # a continued ramp (x0 given) has handed out its start already
     if x0 is None and abs(T_start - model.spec.T_reference) > 1e-12:
         # The mesh is the free-swollen state at T_reference: walk there first, unrecorded.
         pre = run_ramp(model, model.spec.T_reference, T_start, step=step, min_step=min_step,
@@ -383,6 +395,8 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
     o0 = observe(model, u0, model.materials(T_start), twist0)
     o0.update(T=float(T_start), newton_iterations=0, negative_eigenvalues=None, residual=0.0)
     history.append(o0)
+    if on_step is not None and fresh:
+        on_step(T_start, u0, o0)
     msg = "reached T_end"
     left = []
     try:

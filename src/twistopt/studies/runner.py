@@ -160,18 +160,11 @@ def _snapshot_files(case_dir: Path, snapshots):
 
 def _snapshot_writer(case_dir: Path, spec, snapshots):
     """on_step callback of the 3-D ramp writing the snapshots (`_snapshot_files`)."""
-    from twistopt.mesh.actuator import node_coordinates
-    from twistopt.models.full3d import actuator_topology
+    from twistopt.models.full3d import mesh_states
 
-    top = actuator_topology(spec)
-    X = np.asarray(node_coordinates(top, spec.design))
-    cells, phase = np.asarray(top.cells), np.asarray(top.phase)
+    state = mesh_states(spec)
     write, written = _snapshot_files(case_dir, snapshots)
-
-    def on_step(T, u, o):
-        write(T, lambda: (X, X + np.asarray(u), cells, phase))
-
-    return on_step, written
+    return (lambda T, u, o: write(T, lambda: state(u))), written
 
 
 def run_reduced_case(case: Case, case_dir: Path, snapshots=()) -> dict:
