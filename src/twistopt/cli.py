@@ -45,7 +45,7 @@ def build_parser() -> argparse.ArgumentParser:
     swell.add_argument("--out", default=None, metavar="DIR", help="also write swell.json and the config here")
     swell.set_defaults(handler="twistopt.commands.swell:run")
 
-    sim = sub.add_parser("simulate", help="the actuator through the temperature ramp (3-D FE)")
+    sim = sub.add_parser("simulate", help="the actuator through the temperature ramp (3-D FE, or the reduced model: model.kind)")
     _add_config_args(sim)
     sim.add_argument("--out", required=True, metavar="DIR", help="result folder")
     sim.add_argument("--gradient", action="store_true",
