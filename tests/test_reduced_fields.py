@@ -149,3 +149,58 @@ def test_full3d_simulate_writes_fields(tmp_path):
     assert abs(twist) > 1e-3 and np.sign(angle) == np.sign(twist)
     assert angle == pytest.approx(twist, rel=0.1)
     assert np.all(final.cell_data["J"][0] > 0)
+
+
+def test_reduced_ramp_from_another_start_walks_there_first(tmp_path):
+    """A reduced ramp that starts away from the stress-free reference is walked there first,
+    unrecorded (as the 3-D model does): its states are the full ramp's at the same temperatures;
+    a cooling ramp's series runs in increasing time T_start - T and leaves ordinary files only."""
+    import os
+
+    from twistopt.cli import main
+
+    def run(name, *sets):
+        out = tmp_path / name
+        args = ["simulate", "--out", str(out)]
+        for s in ("model.kind=reduced", "output.plot=false", *sets):
+            args += ["--set", s]
+        assert main(args) == 0
+        return out, json.loads((out / "result.json").read_text())
+
+    _, full = run("full", "load.T_end_K=300")
+    _, late = run("late", "load.T_start_K=296", "load.T_end_K=300")
+    assert late["temperature_K"] == full["temperature_K"][6:]
+    assert np.allclose(late["axial_stretch"], full["axial_stretch"][6:], rtol=1e-12, atol=0)
+    assert late["message"].startswith("walked from the reference 290 K to T_start = 296 K")
+    out, cool = run("cool", "load.T_start_K=300", "load.T_end_K=297", "output.fields=true")
+    assert cool["temperature_K"] == [300.0, 299.0, 298.0, 297.0]
+    # the same equilibria reached from the other side: equal to the Newton tolerance
+    assert np.allclose(cool["axial_stretch"], full["axial_stretch"][10:6:-1], rtol=1e-10, atol=0)
+    with meshio.xdmf.TimeSeriesReader(str(out / "fields.xdmf")) as reader:
+        reader.read_points_cells()
+        times = [reader.read_data(k)[0] for k in range(reader.num_steps)]
+    assert times == pytest.approx([0.0, 1.0, 2.0, 3.0])
+    mask = os.umask(0)
+    os.umask(mask)
+    assert sorted(p.name for p in out.iterdir()) == ["fields.xdmf", "final.vtu", "history.csv", "result.json"]
+    assert all((p.stat().st_mode & 0o777) == (0o666 & ~mask) for p in out.iterdir())
+
+
+def test_a_failing_field_writer_leaves_no_partial_series(tmp_path, monkeypatch):
+    from twistopt.cli import main
+    from twistopt.mesh import export
+
+    calls = []
+
+    def failing(*args, **kw):
+        calls.append(1)
+        if len(calls) == 3:
+            raise ValueError("disk full (test)")
+        return real(*args, **kw)
+
+    real = export.actuator_fields
+    monkeypatch.setattr(export, "actuator_fields", failing)
+    code = main(["simulate", "--set", "model.kind=reduced", "--set", "load.T_end_K=295", "--set", "output.fields=true",
+                 "--set", "output.plot=false", "--out", str(tmp_path)])
+    assert code != 0 and len(calls) == 3
+    assert not [p.name for p in tmp_path.iterdir() if p.name.startswith(".") or p.suffix in (".xdmf", ".vtu")]

@@ -98,10 +98,12 @@ class _FieldWriter:
     (fields.xdmf, temperature as time) and the last one as final.vtu.  A state comes as a thunk
     returning (X, x, cells, phase) -- reference and current node positions -- so that the reduced
     model sweeps its section over the rod only here.  close() finishes both files, abort() leaves
-    the series closed and writes no final.vtu."""
+    the series closed and writes no final.vtu.  The series' time is T [K] on a heating ramp and
+    the temperature drop T_start - T [K] on a cooling one (ParaView wants increasing times)."""
 
-    def __init__(self, out):
+    def __init__(self, out, T_start, T_end):
         self.out, self.series, self.last = out, None, None
+        self.time = (lambda T: T) if T_end > T_start else (lambda T: T_start - T)
 
     def __call__(self, T, fields):
         from twistopt.mesh.export import XdmfSeriesWriter, actuator_fields
@@ -111,7 +113,7 @@ class _FieldWriter:
             self.series = XdmfSeriesWriter(self.out / "fields.xdmf", X, cells)
             self.ctx = self.series.__enter__()
         pd, cd = actuator_fields(X, x, cells, phase)
-        self.ctx.write(float(T), pd, cd)
+        self.ctx.write(self.time(float(T)), pd, cd)
         self.last = (X, cells, pd, cd)
 
     def on_step_3d(self, spec):
@@ -143,19 +145,22 @@ def _run_reduced(cfg, out, choice) -> int:
     spec = spec_from_config(cfg)
     spec.design
     s = cfg.solver
-    fields = _FieldWriter(out) if cfg.output.fields else None
+    fields = _FieldWriter(out, cfg.load.T_start_K, cfg.load.T_end_K) if cfg.output.fields else None
     try:
         res = simulate_reduced(spec, cfg.load.T_start_K, cfg.load.T_end_K, step=s.step_K, min_step=s.min_step_K,
                                max_step=s.max_step_K, linear=s.linear, on_fields=fields)
-        if fields is not None:
-            fields.close()
-    except RuntimeError as fail:  # SolveFailure included: keep the diagnosis, then exit 1
-        if fields is not None:
+    except BaseException as fail:
+        if fields is not None:    # no half-written series, whatever stopped the ramp
             fields.abort(fail)
+        if not isinstance(fail, RuntimeError):
+            raise
+        # SolveFailure included: keep the diagnosis, then exit 1
         write_json_atomic(out / "result.json", dict(converged=False, message=str(fail), model="reduced",
                                                     model_choice=choice.reason, ph=cfg.load.ph,
                                                     config=cfg.to_dict(), runtime_s=time.perf_counter() - t0))
         raise
+    if fields is not None:
+        fields.close()
     result = reduced_result(cfg, res, time.perf_counter() - t0, model_choice=choice.reason)
     return _finish(cfg, out, result, res["history"])
 
@@ -178,7 +183,7 @@ def run(args) -> int:
     spec.design  # validates the geometry before any work
     s = cfg.solver
     t0 = time.perf_counter()
-    writer = _FieldWriter(out) if cfg.output.fields else None
+    writer = _FieldWriter(out, cfg.load.T_start_K, cfg.load.T_end_K) if cfg.output.fields else None
     on_step = writer.on_step_3d(spec) if writer is not None else None
     tracker = None
     if gradient:   # keep the state of the maximum twist for the adjoint (models.full3d_gradient)
@@ -189,9 +194,11 @@ def run(args) -> int:
         res = simulate(spec, cfg.load.T_start_K, cfg.load.T_end_K, block_at=cfg.load.block_at_rad,
                        linear=s.linear, progress=progress, on_step=on_step, step=s.step_K,
                        min_step=s.min_step_K, max_step=s.max_step_K, rtol=s.rtol, max_newton=s.max_newton)
-    except SolveFailure as fail:
-        if writer is not None:
+    except BaseException as fail:
+        if writer is not None:    # no half-written series, whatever stopped the ramp
             writer.abort(fail)
+        if not isinstance(fail, SolveFailure):
+            raise
         reached = fail.path or []        # the path walked up to the failure
         if reached:
             write_history(out / "history.csv", reached)

@@ -39,13 +39,19 @@ def _umask() -> int:
     return mask
 
 
+def ordinary_mode(path: str | Path) -> None:
+    """Give a temporary file (mkstemp makes 0600) the mode of an ordinary file under the umask,
+    before it is renamed into place as a result."""
+    os.chmod(path, 0o666 & ~_umask())
+
+
 def write_bytes_atomic(path: str | Path, data: bytes) -> Path:
     path = Path(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
-        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; results are ordinary files
+        ordinary_mode(tmp)
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):

@@ -21,6 +21,8 @@ import jax.numpy as jnp
 import meshio
 import numpy as np
 
+from twistopt.io.files import ordinary_mode
+
 __all__ = ["hencky_strain", "hencky_principal", "cell_deformation_gradient", "actuator_fields",
            "write_vtu", "XdmfSeriesWriter", "write_xdmf_series"]
 
@@ -127,6 +129,7 @@ def _replace_atomic(render, path: Path, suffix: str) -> Path:
     os.close(fd)
     try:
         render(tmp)
+        ordinary_mode(tmp)
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):
@@ -188,6 +191,7 @@ class XdmfSeriesWriter:
         try:
             if exc_type is None:
                 self._writer.__exit__(None, None, None)      # renders the XML into the temp file
+                ordinary_mode(self._tmp)
                 os.replace(self._tmp, self.path)
         finally:
             if self._tmp and os.path.exists(self._tmp):

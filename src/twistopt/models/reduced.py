@@ -252,17 +252,22 @@ class SectionResultants(NamedTuple):
 #: A state's bending moment over the ramp's largest summed strip |torque| above which its message says
 #: the reduced model is not exact there (states with some rotational symmetry: ~1e-13 .. 1e-10).
 BENDING_WARNING = 1e-6
+#: An untwisted ramp's reference moment in N k T a^3 (its torques are round-off).  The symmetric
+#: untwisted states of a converged Newton carry bending moments up to ~1e-11 N k T a^3 (the square's
+#: level-1 section at 300 K: 7e-12, the solver tolerance, not a bent rod), a section that loses every
+#: symmetry untwisted ~1e-2 (the level-2 triangle): 1e-3 x BENDING_WARNING lies between them.
+UNTWISTED_MOMENT_FLOOR = 1e-3
 
 
 def bending_note(T, bending, strip_moments, moment_scale: float = 0.0) -> Optional[str]:
     """A ramp's note where its states (temperatures T [nT], `ReducedResult.bending` [nT] N m, strip
     moments [nT, nstrips] N m) carry a bending reaction above BENDING_WARNING of the reference moment:
-    the ramp's largest summed strip |torque|, or 1e-6 moment_scale (N k T a^3) where that is larger
-    (an untwisted ramp's torques are round-off); None where none does."""
+    the ramp's largest summed strip |torque|, or UNTWISTED_MOMENT_FLOOR moment_scale (N k T a^3)
+    where that is larger (an untwisted ramp's torques are round-off); None where none does."""
     # against the ramp's largest summed torque, not each state's own: that can be ~0 (untwisted, or
     # the helical model's round-off bending over an untwisted state's round-off torque gave 1.7e99)
     torque = np.max(np.sum(np.abs(np.asarray(strip_moments, dtype=np.float64).reshape(len(T), -1)), axis=1))
-    reference = max(float(torque), 1e-6 * float(moment_scale))
+    reference = max(float(torque), UNTWISTED_MOMENT_FLOOR * float(moment_scale))
     if not reference > 0.0:
         return None
     ratio = np.asarray(bending, dtype=np.float64) / reference
@@ -271,7 +276,7 @@ def bending_note(T, bending, strip_moments, moment_scale: float = 0.0) -> Option
     worst = int(np.argmax(ratio))
     return (f"from T = {T[int(np.argmax(ratio > BENDING_WARNING))]:g} K the states carry a bending moment that the "
             f"reduced kinematics (no curvature) holds as a reaction, up to {ratio[worst]:.2g} of the ramp's largest "
-            f"summed strip torque{'' if reference == torque else ' (here 1e-6 N k T a^3: the ramp stays untwisted)'} "
+            f"summed strip torque{'' if reference == torque else f' (here {UNTWISTED_MOMENT_FLOOR:g} N k T a^3: the ramp stays untwisted)'} "
             f"(T = {T[worst]:g} K): a free rod bends there, so the reduced model is not exact "
             f"(benchmarks/reduced_bending.py)")
 

@@ -70,9 +70,6 @@ def simulate_reduced(spec, T_start: float, T_end: float, *, step: float = 1.0, m
     from twistopt.models.full3d import section_topology
 
     t0 = time.perf_counter()
-    if abs(T_start - spec.T_reference) > 1e-12:
-        raise ValueError(f"load.T_start_K = {T_start!r} must equal load.T_reference_K = {spec.T_reference!r} "
-                         "for the reduced model")
     topo = section_topology(spec)
     settings = reduced.settings_from_spec(spec)
     design = spec.design
@@ -80,14 +77,31 @@ def simulate_reduced(spec, T_start: float, T_end: float, *, step: float = 1.0, m
     material = reduced.MaterialVector(spec.elastomer_shear_ratio, spec.params.Nv, spec.params.f, spec.params.pKa)
     count = max(2, int(round(abs(T_end - T_start) / output_step)) + 1)
     temps = np.linspace(T_start, T_end, count)
-    on_state = None
+    # The section is stress free at T_reference: a ramp that starts elsewhere is first walked
+    # there from T_reference, unrecorded, as the 3-D model does (a cooling ramp from above
+    # the transition is thus a heat-then-cool cycle: the path, not just T, sets the state).
+    walk_in = 0
+    if abs(T_start - spec.T_reference) > 1e-12:
+        walk = np.linspace(spec.T_reference, T_start,
+                           max(2, int(round(abs(T_start - spec.T_reference) / output_step)) + 1))
+        walk_in, temps = walk.size - 1, np.concatenate([walk[:-1], temps])
+    on_state, outputs = None, iter(range(temps.size))
     if on_fields is not None:
         from twistopt.models.reduced_fields import state_fields
 
         def on_state(T, x, q):
-            on_fields(T, lambda: state_fields(am, x, q, spec.length))
+            if next(outputs) >= walk_in:
+                on_fields(T, lambda: state_fields(am, x, q, spec.length))
     res = reduced.solve_ramp(am, design, material, spec.ph, temps, step=step, min_step=min_step,
                              max_step=max_step, on_state=on_state)
+    rec = slice(walk_in, None)
+    res = res._replace(**{f: getattr(res, f)[rec] for f in (
+        "T", "tau", "lambda_z", "strip_moment", "core_moment", "theta", "newton_iterations",
+        "negative_eigenvalues", "converged", "residual", "asymmetry", "bending", "centreline_radius",
+        "bending_curvature")})
+    message = res.message if not walk_in else (
+        f"walked from the reference {spec.T_reference:g} K to T_start = {T_start:g} K first (unrecorded); "
+        + res.message)
     history = []
     for i in range(len(res.T)):
         strips = np.atleast_1d(res.strip_moment[i])
@@ -111,7 +125,7 @@ def simulate_reduced(spec, T_start: float, T_end: float, *, step: float = 1.0, m
                  reduced_accuracy_note(spec.polygon, float(res.T[-1]))):
         if note:
             warnings.append(note)
-    return dict(history=history, message=res.message, newton_iterations=int(np.sum(res.newton_iterations)),
+    return dict(history=history, message=message, newton_iterations=int(np.sum(res.newton_iterations)),
                 newton_work=dict(res.work), warnings=warnings,
                 snaps=res.snaps,
                 dofs=int(am.model.nfree), elements=int(topo.ncells), runtime_s=time.perf_counter() - t0,
