@@ -193,11 +193,11 @@ def build_full3d(spec: ActuatorSpec, *, linear: str = "auto", resolution=None,
     system = build_system(groups, DofPartition(mask), X)
     solver = analyse(system.ff.indptr, system.ff.indices, linear)
     lam0 = float(reference_stretch(spec.T_reference, spec.ph, spec.params, spec.mixing))
-    fns = _section_force_functions(topology, groups)
+    fns = _section_force_functions(topology, groups, spec.length)
     return Full3D(spec, topology, X, system, solver, lam0, fns, blocked)
 
 
-def _section_force_functions(topology: ActuatorTopology, groups):
+def _section_force_functions(topology: ActuatorTopology, groups, length: float):
     """Compiled nodal forces of the layer just below z = L/2, split by body.
 
     The z-moment a body carries across the mid-length section is sum over its section
@@ -214,18 +214,51 @@ def _section_force_functions(topology: ActuatorTopology, groups):
     bodies = [cells[below & (strip == k)] for k in range(n)] + [cells[below & (strip < 0)]]
     mid = np.asarray(topology.mid_section)
 
+    def body_moment(group, mat, conn, u, X, mid_nodes):
+        f = jax.grad(lambda uu: group_energy(group, uu, X, mat, conn))(u)[mid_nodes]
+        x = (X + u)[mid_nodes]
+        return jnp.sum(x[:, 0] * f[:, 1] - x[:, 1] * f[:, 0])
+
     def moments(u, X, mats, conns, mid_nodes):
-        out = []
-        for k, conn in enumerate(conns):
-            grp = rubber if k < n else gel
-            mat = mats[1] if k < n else mats[0]
-            f = jax.grad(lambda uu: group_energy(grp, uu, X, mat, conn))(u)[mid_nodes]
-            x = (X + u)[mid_nodes]
-            out.append(jnp.sum(x[:, 0] * f[:, 1] - x[:, 1] * f[:, 0]))
-        return jnp.stack(out)
+        strips = conns[:n]
+        if len({c.shape for c in strips}) == 1:   # one traced body for all strips (compiles n x faster)
+            m = jax.vmap(lambda c: body_moment(rubber, mats[1], c, u, X, mid_nodes))(jnp.stack(strips))
+        else:
+            m = jnp.stack([body_moment(rubber, mats[1], c, u, X, mid_nodes) for c in strips])
+        return jnp.concatenate([m, body_moment(gel, mats[0], conns[n], u, X, mid_nodes)[None]])
 
     return dict(moments=jax.jit(moments),
-                conns=tuple(jnp.asarray(b) for b in bodies), mid=jnp.asarray(mid))
+                conns=tuple(jnp.asarray(b) for b in bodies), mid=jnp.asarray(mid),
+                geometry=_geometry_function(topology, length))
+
+
+def _geometry_function(topology: ActuatorTopology, length: float):
+    """The compiled kinematic observables of a state: geometry(u, X) -> (wrapped end rotation,
+    mid-length twist rate, axial stretch x L, end-face centroid deflection, core volume ratio,
+    largest |Hencky strain|, smallest eigenvalue of C over the cells, gel J min, gel J max).
+    One program: evaluated op by op they compiled ~60 small programs on a ramp's first step
+    (5 s of a 24 s level-2 ramp)."""
+    fe = np.asarray(topology.free_end)
+    quads = topology.section.quads
+    nsec = int(topology.section.weights.shape[0])
+    cells = np.asarray(topology.cells)
+    gel_mask = np.asarray(topology.phase) == GEL
+    z = float(length) * np.asarray(topology.z_fraction)     # the node layers' z (node_coordinates)
+
+    def geometry(u, X):
+        x = X + u
+        area = obs.section_node_areas(X[fe], quads)          # the face's fit, not the nodes'
+        end = obs.end_rotation(X[fe], x[fe], area)
+        rate = obs.twist_rate(obs.layer_rotations(X, x, nsec, area), z)
+        w = area / jnp.sum(area)
+        deflection = jnp.hypot(*jnp.sum(w[:, None] * u[fe, :2], axis=0))    # of the face's centroid
+        F = cell_deformation_gradient(X, x, cells)
+        Jc = det3(F)
+        lam = jnp.linalg.eigvalsh(jnp.swapaxes(F, -1, -2) @ F)
+        return (end, rate, jnp.mean(u[fe, 2]), deflection, obs.volume_ratio(X, x, cells, gel_mask),
+                jnp.max(jnp.abs(0.5 * jnp.log(lam))), jnp.min(lam), jnp.min(Jc[gel_mask]), jnp.max(Jc[gel_mask]))
+
+    return jax.jit(geometry)
 
 
 class StepObservables(NamedTuple):
@@ -246,35 +279,26 @@ class StepObservables(NamedTuple):
 def observe(model: Full3D, u, mats, previous_twist: float) -> dict:
     """Observables of one displacement state u [nnodes, 3] (SI)."""
     top, X = model.topology, model.X
-    x = X + u
-    fe = np.asarray(top.free_end)
-    area = obs.section_node_areas(X[fe], top.section.quads)          # the face's fit, not the nodes'
-    theta = float(obs.unwrap(previous_twist, obs.end_rotation(X[fe], x[fe], area)))
-    nsec = int(top.section.weights.shape[0])
-    z = np.asarray(X[: (int(top.nz) + 1) * nsec: nsec, 2])
-    layer_angles = obs.layer_rotations(X, x, nsec, area)
-    rate = float(obs.twist_rate(layer_angles, z))
-    m = np.asarray(model._fns["moments"](u, X, model.mats(mats), model._fns["conns"], model._fns["mid"]))
     n = int(top.n)
-    cells = np.asarray(top.cells)
-    gel_mask = np.asarray(top.phase) == GEL
-    axial = float(1.0 + jnp.mean(u[fe, 2]) / model.spec.length)
-    w = area / jnp.sum(area)
-    deflection = float(jnp.hypot(*jnp.sum(w[:, None] * u[fe, :2], axis=0)))   # of the face's centroid
-    F = cell_deformation_gradient(X, x, cells)
-    Jc = det3(F)
+    end, rate, uz, deflection, volume, hencky, c_min, j_min, j_max = (
+        float(v) for v in model._fns["geometry"](jnp.asarray(u), X))
+    if not c_min > 0.0:
+        raise ValueError("max_hencky: singular deformation gradient (F^T F has an eigenvalue <= 0)")
+    theta = float(obs.unwrap(previous_twist, end))
+    m = np.asarray(model._fns["moments"](u, X, model.mats(mats), model._fns["conns"], model._fns["mid"]))
     reaction = 0.0
     if model.blocked:
+        fe = np.asarray(top.free_end)
         r = model.system.full_residual(u, X, model.mats(mats))[fe]
-        reaction = float(jnp.sum(x[fe, 0] * r[:, 1] - x[fe, 1] * r[:, 0]))
-    return dict(reaction_moment=reaction,twist=theta, twist_rate=rate, strip_moment=float(np.mean(m[:n])),
+        x = X[fe] + u[fe]
+        reaction = float(jnp.sum(x[:, 0] * r[:, 1] - x[:, 1] * r[:, 0]))
+    return dict(reaction_moment=reaction, twist=theta, twist_rate=rate, strip_moment=float(np.mean(m[:n])),
                 strip_moments=m[:n], core_moment=float(m[n]), section_moment=float(np.sum(m)),
-                axial_stretch=axial, end_deflection=deflection,
-                core_volume_ratio=float(obs.volume_ratio(X, x, cells, gel_mask)),
-                max_hencky=float(obs.max_hencky(F)),
+                axial_stretch=1.0 + uz / model.spec.length, end_deflection=deflection,
+                core_volume_ratio=volume, max_hencky=hencky,
                 # Spread of the gel's volume ratio: a swollen/collapsed coexistence (NUMERICS.md 2)
                 # shows as gel_J_max / gel_J_min >> 1 in one section.
-                gel_J_min=float(jnp.min(Jc[gel_mask])), gel_J_max=float(jnp.max(Jc[gel_mask])))
+                gel_J_min=j_min, gel_J_max=j_max)
 
 
 class RampResult(NamedTuple):
