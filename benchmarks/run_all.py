@@ -61,7 +61,7 @@ def suite(quick: bool, error_models=None):
                          "5" if quick else "15"], "3-D assembly: closed-form material tangents vs jax.hessian", None),
         ("reduced_speed", ["benchmarks/reduced_speed.py", "--md", "OUT/reduced_speed.md",
                            *(["--polygons", "4", "--batches", "1", "8", "--vmap-max", "1"] if quick else
-                             ["--polygons", "4", "3", "6", "--batches", "1", "8", "64", "--vmap-max", "8", "--full3d"])],
+                             ["--polygons", "4", "3", "6", "--batches", "1", "8", "64", "--vmap-max", "64", "--full3d"])],
          "Reduced model: host ramp vs compiled ramp, batches", "reduced_speed.md"),
     ]
 
