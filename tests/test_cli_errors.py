@@ -102,3 +102,15 @@ def test_full3d_failure_keeps_the_path_it_walked(tmp_path, capsys, monkeypatch):
     rows = list(csv.DictReader(open(tmp_path / "history.csv")))
     assert [float(r["temperature_K"]) for r in rows] == [291.0, 292.5]
     assert [float(r["twist_rad"]) for r in rows] == [0.01, 0.03]
+
+
+def test_version_names_twistopt_and_jax(capsys):
+    import jax
+
+    import twistopt
+    from twistopt.cli import main
+
+    with pytest.raises(SystemExit) as exit_:
+        main(["--version"])
+    assert exit_.value.code == 0
+    assert capsys.readouterr().out.strip().startswith(f"twistopt {twistopt.__version__} (jax {jax.__version__},")

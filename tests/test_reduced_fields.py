@@ -6,10 +6,12 @@ mesh; the helix radius of the centroid line fitted to the swept points, against 
 model's `centreline_radius`."""
 import json
 
+import jax
 import meshio
 import numpy as np
 import pytest
 
+import twistopt
 from twistopt.mesh import actuator
 from twistopt.models import observables as obs
 from twistopt.models import reduced as R
@@ -130,6 +132,7 @@ def test_full3d_simulate_writes_fields(tmp_path):
                  "--out", str(tmp_path)])
     assert code == 0
     result = json.loads((tmp_path / "result.json").read_text())
+    assert result["software"]["jax"] == jax.__version__ and result["software"]["twistopt"] == twistopt.__version__
     final = meshio.read(tmp_path / "final.vtu")
     with meshio.xdmf.TimeSeriesReader(str(tmp_path / "fields.xdmf")) as reader:
         points, _ = reader.read_points_cells()

@@ -22,6 +22,18 @@ class _Parser(argparse.ArgumentParser):
         raise UsageError(f"{self.prog}: {message}")
 
 
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    from twistopt import __version__
+
+    try:
+        jax = version("jax")
+    except PackageNotFoundError:
+        jax = "not installed"
+    return f"twistopt {__version__} (jax {jax}, python {sys.version.split()[0]})"
+
+
 def _add_config_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("config", nargs="?", default=None,
                    help="TOML config (default: configs/default.toml)")
@@ -31,6 +43,7 @@ def _add_config_args(p: argparse.ArgumentParser) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="twistopt", description="Hydrogel twisting-actuator analysis and design.")
+    parser.add_argument("--version", action="version", version=_version())
     sub = parser.add_subparsers(dest="command", parser_class=_Parser)
 
     swell = sub.add_parser("swell", help="free swelling of the gel against temperature")

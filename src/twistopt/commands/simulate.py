@@ -53,10 +53,26 @@ def summarise(cfg, history, *, model_kind, dofs, elements, runtime_s, newton_ite
         snaps=list(snaps), blocked_at=blocked_at,
         moment_sign_convention="z-moment about the rod axis transmitted across z = L/2 from the upper "
                                "onto the lower half; twist is the rotation of the free end about +z",
-        config=cfg.to_dict())
+        config=cfg.to_dict(), software=software())
     if extra:
         result.update(extra)
     return result
+
+
+def software() -> dict:
+    """The versions a result was computed with (provenance for result.json)."""
+    import platform
+    from importlib.metadata import PackageNotFoundError, version
+
+    import twistopt
+
+    out = dict(twistopt=twistopt.__version__, python=platform.python_version())
+    for name in ("jax", "jaxlib", "numpy", "scipy", "pypardiso"):
+        try:
+            out[name] = version(name)
+        except PackageNotFoundError:
+            out[name] = None
+    return out
 
 
 def write_history(path, history):
