@@ -171,3 +171,20 @@ def test_pre_transition_twist_is_a_free_end_effect():
     assert abs(rate["2.0"]) < 0.2 * abs(rate["1.0"])
     # a uniform twist at the middle rate would give under 15 % of the end twist at L = 10 a
     assert abs(rate["2.0"]) * 2e-3 < 0.15 * abs(twist["2.0"])
+
+
+def test_a_twist_only_ramp_skips_the_moments_and_walks_the_same_path(paper_square):
+    """moments=False (a twist-only scene) changes no observable but the moments; a ramp that starts
+    away from the reference walks there first (without moments) and continues the same path."""
+    model, res = paper_square
+    quiet = run_ramp(model, 290.0, 300.0, step=2.5, max_step=5.0, moments=False)
+    assert [h["T"] for h in quiet.history] == [h["T"] for h in res.history]
+    for a, b in zip(quiet.history, res.history):
+        assert a["strip_moment"] is None and a["core_moment"] is None and a["strip_moments"].size == 0
+        for key in ("twist", "twist_rate", "axial_stretch", "core_volume_ratio", "max_hencky", "gel_J_min"):
+            assert a[key] == b[key]
+    late = run_ramp(model, 295.0, 300.0, step=2.5, max_step=5.0)
+    full = {h["T"]: h for h in res.history}
+    assert late.history[0]["T"] == 295.0 and late.history[-1]["T"] == 300.0
+    assert late.history[-1]["twist"] == pytest.approx(full[300.0]["twist"], rel=1e-6)
+    assert late.history[-1]["strip_moment"] == pytest.approx(full[300.0]["strip_moment"], rel=1e-6)

@@ -276,8 +276,9 @@ class StepObservables(NamedTuple):
     reaction_moment: float     # end reaction moment when blocked, else 0 [N m]
 
 
-def observe(model: Full3D, u, mats, previous_twist: float) -> dict:
-    """Observables of one displacement state u [nnodes, 3] (SI)."""
+def observe(model: Full3D, u, mats, previous_twist: float, moments: bool = True) -> dict:
+    """Observables of one displacement state u [nnodes, 3] (SI).  moments=False: a twist-only
+    scene -- the section moments are not computed (None; strip_moments empty)."""
     top, X = model.topology, model.X
     n = int(top.n)
     end, rate, uz, deflection, volume, hencky, c_min, j_min, j_max = (
@@ -285,15 +286,19 @@ def observe(model: Full3D, u, mats, previous_twist: float) -> dict:
     if not c_min > 0.0:
         raise ValueError("max_hencky: singular deformation gradient (F^T F has an eigenvalue <= 0)")
     theta = float(obs.unwrap(previous_twist, end))
-    m = np.asarray(model._fns["moments"](u, X, model.mats(mats), model._fns["conns"], model._fns["mid"]))
+    if moments:
+        m = np.asarray(model._fns["moments"](u, X, model.mats(mats), model._fns["conns"], model._fns["mid"]))
+        strip, strips, core, section = float(np.mean(m[:n])), m[:n], float(m[n]), float(np.sum(m))
+    else:
+        strip, strips, core, section = None, np.zeros(0), None, None
     reaction = 0.0
     if model.blocked:
         fe = np.asarray(top.free_end)
         r = model.system.full_residual(u, X, model.mats(mats))[fe]
         x = X[fe] + u[fe]
         reaction = float(jnp.sum(x[:, 0] * r[:, 1] - x[:, 1] * r[:, 0]))
-    return dict(reaction_moment=reaction, twist=theta, twist_rate=rate, strip_moment=float(np.mean(m[:n])),
-                strip_moments=m[:n], core_moment=float(m[n]), section_moment=float(np.sum(m)),
+    return dict(reaction_moment=reaction, twist=theta, twist_rate=rate, strip_moment=strip,
+                strip_moments=strips, core_moment=core, section_moment=section,
                 axial_stretch=1.0 + uz / model.spec.length, end_deflection=deflection,
                 core_volume_ratio=volume, max_hencky=hencky,
                 # Spread of the gel's volume ratio: a swollen/collapsed coexistence (NUMERICS.md 2)
@@ -328,7 +333,7 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
              stop_when: Optional[Callable[[dict], bool]] = None, snap_step: float = 0.25,
              snap_iterations: int = 1000, x0=None, twist0: float = 0.0, u_p=None,
              leave_saddles: bool = True, work: Optional[dict] = None,
-             curvature_iterations: int = 3000) -> RampResult:
+             curvature_iterations: int = 3000, moments: bool = True) -> RampResult:
     """Quasi-static temperature ramp T_start -> T_end from the reference state.
 
     work: the Newton work record (`stepping.count_newton`) to add to (None: a new one); the
@@ -341,6 +346,8 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
     followed as without the option (and no later saddle is seeded).
 
     stop_when(obs) -> True ends the ramp after that step (scene-aware early stop).
+    moments=False: a twist-only scene, no section moments (`observe`); the walk from the
+    reference to a T_start elsewhere never computes them (it is not recorded).
     snap_iterations: Newton budget of one snap's energy minimisation (the square at L/a = 10,
     refinement 1, needs 730 at 308.19 K; 300 failed there).
     curvature_iterations: budget of the last snap attempt and of the last attempt to leave a
@@ -387,7 +394,7 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
         if state["seed"] and res.negative_eigenvalues and not state.get("snapping"):
             raise _Unstable(T, x, res)
         u = system.displacement(jnp.asarray(x), u_p)
-        o = observe(model, u, model.materials(T), state["twist"])
+        o = observe(model, u, model.materials(T), state["twist"], moments)
         o.update(T=float(T), newton_iterations=int(res.iterations),
                  negative_eigenvalues=res.negative_eigenvalues,
                  residual=float(res.residual_history[-1]) if res.residual_history else 0.0)
@@ -397,8 +404,8 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
         state["twist"] = o["twist"]
         history.append(o)
         if progress is not None:
-            progress(f"T = {o['T']:8.3f} K  twist = {o['twist']:+.5f} rad  strip moment = "
-                     f"{o['strip_moment']:+.4e} N m  Newton {o['newton_iterations']}")
+            moment = "" if o["strip_moment"] is None else f"  strip moment = {o['strip_moment']:+.4e} N m"
+            progress(f"T = {o['T']:8.3f} K  twist = {o['twist']:+.5f} rad{moment}  Newton {o['newton_iterations']}")
         if on_step is not None:
             on_step(T, u, o)
         if stop_when is not None and stop_when(o):
@@ -411,12 +418,12 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
         pre = run_ramp(model, model.spec.T_reference, T_start, step=step, min_step=min_step,
                        max_step=max_step, rtol=rtol, max_newton=max_newton, snap_step=snap_step,
                        snap_iterations=snap_iterations, leave_saddles=leave_saddles, work=work,
-                       curvature_iterations=curvature_iterations)
+                       curvature_iterations=curvature_iterations, moments=False)
         x0, twist0 = pre.x_free, pre.history[-1]["twist"]
     x = np.zeros(part.n_free) if x0 is None else np.asarray(x0, dtype=np.float64)
     state["twist"] = twist0
     u0 = system.displacement(jnp.asarray(x), u_p)
-    o0 = observe(model, u0, model.materials(T_start), twist0)
+    o0 = observe(model, u0, model.materials(T_start), twist0, moments)
     o0.update(T=float(T_start), newton_iterations=0, negative_eigenvalues=None, residual=0.0)
     history.append(o0)
     if on_step is not None and fresh:

@@ -29,7 +29,7 @@ def max_twist(cfg, shear_ratio: float, progress: Optional[Callable] = None) -> d
     t0 = time.perf_counter()
     res = simulate(spec, cfg.load.T_start_K, cfg.load.T_end_K, linear=s.linear, progress=progress,
                    step=s.step_K, min_step=s.min_step_K, max_step=s.max_step_K, rtol=s.rtol,
-                   max_newton=s.max_newton)
+                   max_newton=s.max_newton, moments=False)     # a twist-only scene
     tw = np.array([h["twist"] for h in res["history"]])
     k = int(np.argmax(np.abs(tw)))
     return dict(shear_ratio=float(shear_ratio), log_shear_ratio=math.log(shear_ratio),
