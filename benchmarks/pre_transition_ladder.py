@@ -40,7 +40,10 @@ def grading_of(level, grading, per_level):
     return per_level * level if per_level else grading
 
 
-def run(level, T_end, grading=1.0, nz=None, power=1.0):
+def run(level, T_end, grading=1.0, nz=None, power=1.0, one_step=False):
+    """One ladder run; one_step: the whole ramp as one temperature step (step = max_step =
+    T_end - 290 K; the stepper still cuts it if Newton fails): before the limit point the path
+    is smooth and its end state unique, so the step control changes the cost, not the state."""
     from error_vs_time import _spec        # the same pinned problem (mu_e/NkT = 1) as the whole-ramp ladder
     from twistopt.config import Solver
     from twistopt.mesh.actuator import mesh_resolution
@@ -53,12 +56,14 @@ def run(level, T_end, grading=1.0, nz=None, power=1.0):
         res = res._replace(nz=nz)
     t0 = time.perf_counter()
     model = build_full3d(spec, resolution=res)
-    r = run_ramp(model, 290.0, T_end, step=s.step_K, max_step=s.max_step_K, min_step=s.min_step_K, rtol=s.rtol,
+    step, max_step = (T_end - 290.0, T_end - 290.0) if one_step else (s.step_K, s.max_step_K)
+    r = run_ramp(model, 290.0, T_end, step=step, max_step=max_step, min_step=s.min_step_K, rtol=s.rtol,
                  max_newton=s.max_newton)
     T = [h["T"] for h in r.history]
     tw = [h["twist"] for h in r.history]
     sm = [h["strip_moment"] for h in r.history]
-    return dict(level=level, grading=grading, grading_power=power, nz=res.nz, dofs=model.dofs, elements=model.elements,
+    return dict(level=level, grading=grading, grading_power=power, nz=res.nz, one_step=one_step, steps=len(T) - 1,
+                dofs=model.dofs, elements=model.elements,
                 seconds=time.perf_counter() - t0, newton=r.newton_iterations, snaps=len(r.snaps), T=T, twist=tw,
                 strip_moment=sm, load_average=os.getloadavg()[0])
 
@@ -73,6 +78,8 @@ def main(argv=None):
     g.add_argument("--grading-per-level", type=float, default=None, help="grading K l on level l")
     g.add_argument("--grading-power", type=float, default=1.0, help="mesh.grading_power on every level")
     ap.add_argument("--nz", type=int, default=None, help="axial layers on every level (default: 10 l)")
+    ap.add_argument("--one-step", action="store_true",
+                    help="the ramp as one temperature step (default: the solver settings of `twistopt simulate`)")
     ap.add_argument("--out", default="benchmarks/out/pre_transition")
     ap.add_argument("--md", default=None, help="also write the tables as markdown to this file")
     a = ap.parse_args(argv)
@@ -81,16 +88,17 @@ def main(argv=None):
     family = (f"grading {a.grading_per_level:g} l" if a.grading_per_level else
               f"grading power {a.grading_power:g}" if a.grading_power != 1.0 else
               "uniform" if a.grading == 1.0 else f"grading {a.grading:g}") + \
-        (f", nz = {a.nz}" if a.nz is not None else ", nz = 10 l")
+        (f", nz = {a.nz}" if a.nz is not None else ", nz = 10 l") + (", one step" if a.one_step else "")
     rows, md = [], []
     for lv in a.levels:
         gr = grading_of(lv, a.grading, a.grading_per_level)
         pw = f"_p{a.grading_power:g}" if a.grading_power != 1.0 else ""
-        f = out / f"l{lv}_g{gr:g}{pw}_nz{a.nz if a.nz is not None else 10 * lv}_T{a.T_end:g}.json"
+        f = out / (f"l{lv}_g{gr:g}{pw}_nz{a.nz if a.nz is not None else 10 * lv}_T{a.T_end:g}"
+                   f"{'_onestep' if a.one_step else ''}.json")
         if f.exists():
             rows.append(json.loads(f.read_text()))
         else:
-            rows.append(run(lv, a.T_end, gr, a.nz, a.grading_power))
+            rows.append(run(lv, a.T_end, gr, a.nz, a.grading_power, a.one_step))
             tmp = f.with_suffix(".tmp")
             tmp.write_text(json.dumps(rows[-1]))
             tmp.replace(f)
@@ -105,9 +113,10 @@ def main(argv=None):
            f"{' --at ' + ' '.join(f'{t:g}' for t in a.at)}"
            f"{f' --grading-per-level {a.grading_per_level:g}' if a.grading_per_level else ''}"
            f"{f' --grading {a.grading:g}' if a.grading != 1.0 else ''}"
-           f"{f' --grading-power {a.grading_power:g}' if a.grading_power != 1.0 else ''}{f' --nz {a.nz}' if a.nz else ''}`; "
+           f"{f' --grading-power {a.grading_power:g}' if a.grading_power != 1.0 else ''}{f' --nz {a.nz}' if a.nz else ''}"
+           f"{' --one-step' if a.one_step else ''}`; "
            f"mesh family: {family}): the paper's square, mu_e/NkT = 1, 290 -> {a.T_end:g} K, solver settings of "
-           f"`twistopt simulate`; wall time includes compilation; 1-min load average at the end of each run in the "
+           f"`twistopt simulate`{' but one temperature step' if a.one_step else ''}; wall time includes compilation; 1-min load average at the end of each run in the "
            f"last column.", "",
            "| level | grading | power | nz | DOFs | elements | time [s] | Newton | " + " | ".join(cols) + " | load |",
            "|" + "---|" * (9 + len(cols))]

@@ -40,14 +40,15 @@ def suite(quick: bool, error_models=None):
                            *([] if quick else ["--levels", "1", "2", "3", "--steps", "0.5", "1", "2", "--step-level",
                                                "1", "--reuse"])], "Run time against error", "error_vs_time.md"),
         # the pre-transition twist at 300.5 K: single meshes and three-level extrapolations, uniform
-        # against mesh.grading = 3 and mesh.grading_power = 2 (full: uniform l = 1..4, graded l = 2..4,
-        # power l = 2..4; quick: l = 1..3 each)
+        # against mesh.grading = 3 and mesh.grading_power = 2, and uniform meshes with the ramp as one
+        # temperature step (full: uniform l = 1..4, graded, power and one-step l = 2..4; quick: l = 1..3 each)
         ("time_to_accuracy", ["benchmarks/time_to_accuracy.py", "--run", "OUT", "--T", "300.5", "--md",
                               "OUT/time_to_accuracy.md",
                               *(["--levels-uniform", "1", "2", "3", "--levels-graded", "1", "2", "3",
-                                 "--levels-power", "1", "2", "3"]
+                                 "--levels-power", "1", "2", "3", "--levels-onestep", "1", "2", "3"]
                                 if quick else [])],
-         "Run time against error before the transition: uniform, graded and power-graded meshes", "time_to_accuracy.md"),
+         "Run time against error before the transition: uniform, graded and power-graded meshes, one-step ramps",
+         "time_to_accuracy.md"),
         ("scaling", ["benchmarks/scaling.py", *q, "--out", "OUT"], "Scaling against DOFs", "scaling.md"),
         ("peer_skfem", ["benchmarks/peer_skfem.py", *q, "--json", "OUT/peer_skfem.json"],
          "Peer comparison: scikit-fem (hand-written tangent, spsolve) vs twistopt", None),

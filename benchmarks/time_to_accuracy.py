@@ -3,12 +3,14 @@
     python benchmarks/time_to_accuracy.py --family NAME=DIR [--family NAME=DIR ...] --T T
         [--reference NAME] [--md FILE]
     python benchmarks/time_to_accuracy.py --run OUT [--levels-uniform 1 2 3 4] [--levels-graded 2 3 4]
-        [--grading 3] [--levels-power 2 3 4] [--power 2] [--T 300.5] [--md FILE]
+        [--grading 3] [--levels-power 2 3 4] [--power 2] [--levels-onestep 2 3 4] [--T 300.5] [--md FILE]
 
---run OUT first runs (or reuses) the three ladders `pre_transition_ladder.py` would, ending at T:
-uniform meshes in OUT/uniform, `mesh.grading` = G in OUT/graded and `mesh.grading_power` = P in
-OUT/power, and takes the power-graded family as the reference (its meshes are one family, so
-its extrapolation is the one Richardson's assumptions fit best).
+--run OUT first runs (or reuses) the four ladders `pre_transition_ladder.py` would, ending at T:
+uniform meshes in OUT/uniform, `mesh.grading` = G in OUT/graded, `mesh.grading_power` = P in
+OUT/power, and the uniform meshes again with the ramp as one temperature step (`--one-step`:
+the step control; before the limit point the end state is unique) in OUT/onestep; it takes the
+power-graded family as the reference (its meshes are one family, so its extrapolation is the
+one Richardson's assumptions fit best).
 
 Each DIR holds one mesh family's `pre_transition_ladder.py` runs (its LEVEL json files) that
 ended at T_end = T, so the twist compared is the converged state at T itself, not an
@@ -48,6 +50,8 @@ def main(argv=None):
     ap.add_argument("--grading", type=float, default=3.0)
     ap.add_argument("--levels-power", type=int, nargs="+", default=[2, 3, 4])
     ap.add_argument("--power", type=float, default=2.0, help="mesh.grading_power of the power family")
+    ap.add_argument("--levels-onestep", type=int, nargs="+", default=[2, 3, 4],
+                    help="uniform meshes with the ramp as one temperature step (a step-control family)")
     ap.add_argument("--md", default=None)
     a = ap.parse_args(argv)
     if a.run:
@@ -58,8 +62,10 @@ def main(argv=None):
                      "--out", str(out / "graded")])
         ladder.main(["--levels", *map(str, a.levels_power), "--T-end", f"{a.T:g}", "--grading-power",
                      f"{a.power:g}", "--out", str(out / "power")])
+        ladder.main(["--levels", *map(str, a.levels_onestep), "--T-end", f"{a.T:g}", "--one-step",
+                     "--out", str(out / "onestep")])
         a.family += [f"uniform={out / 'uniform'}", f"graded {a.grading:g}={out / 'graded'}",
-                     f"power {a.power:g}={out / 'power'}"]
+                     f"power {a.power:g}={out / 'power'}", f"uniform, one step={out / 'onestep'}"]
         a.reference = a.reference or f"power {a.power:g}"
     if not a.family:
         raise SystemExit("give --family NAME=DIR (one or more) or --run OUT")
