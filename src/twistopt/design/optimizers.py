@@ -1,9 +1,12 @@
 """Box-constrained minimisers behind one thin, checkpointable interface.
 
 Design: the objective is a HOST function ``value_and_grad(x [k]) -> (float, [k])``
-(it runs sparse solvers, so it cannot be traced); it is lifted into JAX with
-``jax.pure_callback`` so that jaxopt's L-BFGS-B (zoom line search inside
-``lax`` control flow) can call it from a jitted ``update``.  An optimiser is a
+(it runs sparse solvers and its own jitted JAX programs, so it cannot be traced).
+jaxopt's L-BFGS-B runs with ``jit=False``: its iteration and zoom line search are
+Python loops that call the objective eagerly.  (It was lifted into a jitted
+``update`` with ``jax.pure_callback``: the objective's own JAX programs then ran
+from inside an XLA program's callback, and a CI run deadlocked there -- every
+thread waiting, the callback's nested execution never scheduled.)  An optimiser is a
 pair of pure steps on a PyTree state, driven one iteration at a time by the
 caller, so the caller can print progress, write history and checkpoint after
 every iteration:
@@ -29,20 +32,15 @@ import numpy as np
 METHODS = ("lbfgsb", "adam")
 
 
-def _lift(value_and_grad: Callable, k: int, counter: dict) -> Callable:
-    """A JAX-callable (value, grad) from a host function, via pure_callback."""
-    shapes = (jax.ShapeDtypeStruct((), jnp.float64), jax.ShapeDtypeStruct((k,), jnp.float64))
-
-    def host(x):
+def _checked(value_and_grad: Callable, k: int, counter: dict) -> Callable:
+    """The host (value, grad) as JAX arrays, counted, with non-finite results refused."""
+    def fun(x):
         counter["evaluations"] = counter.get("evaluations", 0) + 1
         v, g = value_and_grad(np.asarray(x, dtype=np.float64))
         g = np.asarray(g, dtype=np.float64).reshape(k)
         if not (np.isfinite(v) and np.all(np.isfinite(g))):
             raise FloatingPointError(f"objective returned a non-finite value/gradient at x = {np.asarray(x)}")
-        return np.float64(v), g
-
-    def fun(x):
-        return jax.pure_callback(host, shapes, x)
+        return jnp.float64(v), jnp.asarray(g)
 
     return fun
 
@@ -90,16 +88,19 @@ class LbfgsbOptimizer(_Base):
         super().__init__(value_and_grad, lower, upper, tol)
         import jaxopt
 
-        self._fun = _lift(value_and_grad, self.k, self.counter)
+        self._fun = _checked(value_and_grad, self.k, self.counter)
         self._solver = jaxopt.LBFGSB(fun=self._fun, value_and_grad=True, tol=self.tol, maxiter=10 ** 6,
-                                     history_size=history_size, maxls=maxls, jit=True)
+                                     history_size=history_size, maxls=maxls, jit=False)
+        # the state's structure without an objective call (`load`): the same solver on a traceable stand-in
+        self._template = jaxopt.LBFGSB(fun=lambda z: (jnp.sum(0.0 * z), 0.0 * z), value_and_grad=True, tol=self.tol,
+                                       maxiter=10 ** 6, history_size=history_size, maxls=maxls, jit=False)
         self._bounds = (jnp.asarray(self.lower), jnp.asarray(self.upper))
-        self._update = jax.jit(self._solver.update)
+        self._update = self._solver.update
 
     def init(self, x0, evaluate: bool = True):
         x = jnp.clip(jnp.asarray(x0, jnp.float64), *self._bounds)
         if not evaluate:   # structure only (for `load`): no objective call
-            return x, jax.eval_shape(lambda z: self._solver.init_state(z, self._bounds), x)
+            return x, jax.eval_shape(lambda z: self._template.init_state(z, self._bounds), x)
         return x, self._solver.init_state(x, self._bounds)
 
     def step(self, x, state):
