@@ -36,7 +36,10 @@ def _checked(value_and_grad: Callable, k: int, counter: dict) -> Callable:
     """The host (value, grad) as JAX arrays, counted, with non-finite results refused."""
     def fun(x):
         counter["evaluations"] = counter.get("evaluations", 0) + 1
-        v, g = value_and_grad(np.asarray(x, dtype=np.float64))
+        # jaxopt's branches run under jax.disable_jit() when jit=False: the objective's own programs
+        # must stay compiled (eager, a reduced solve took minutes)
+        with jax.disable_jit(False):
+            v, g = value_and_grad(np.asarray(x, dtype=np.float64))
         g = np.asarray(g, dtype=np.float64).reshape(k)
         if not (np.isfinite(v) and np.all(np.isfinite(g))):
             raise FloatingPointError(f"objective returned a non-finite value/gradient at x = {np.asarray(x)}")
