@@ -254,9 +254,9 @@ def _geometry_function(topology: ActuatorTopology, length: float):
         deflection = jnp.hypot(*jnp.sum(w[:, None] * u[fe, :2], axis=0))    # of the face's centroid
         F = cell_deformation_gradient(X, x, cells)
         Jc = det3(F)
-        lam = jnp.linalg.eigvalsh(jnp.swapaxes(F, -1, -2) @ F)
+        hencky, c_min = obs.hencky_extremes(F)
         return (end, rate, jnp.mean(u[fe, 2]), deflection, obs.volume_ratio(X, x, cells, gel_mask),
-                jnp.max(jnp.abs(0.5 * jnp.log(lam))), jnp.min(lam), jnp.min(Jc[gel_mask]), jnp.max(Jc[gel_mask]))
+                hencky, c_min, jnp.min(Jc[gel_mask]), jnp.max(Jc[gel_mask]))
 
     return jax.jit(geometry)
 

@@ -185,13 +185,20 @@ def section_volume_ratio(X_sec, p, quads, tau, lambda_z, cell_mask=None) -> jax.
     return cur / ref
 
 
-def max_hencky(F) -> jax.Array:
-    """Largest absolute principal logarithmic strain over a batch F [..., 3, 3]."""
+def hencky_extremes(F) -> tuple[jax.Array, jax.Array]:
+    """(largest absolute principal logarithmic strain, smallest eigenvalue of C = F^T F) over a
+    batch F [..., 3, 3]; jit-able (the caller checks the eigenvalue: <= 0 is a singular F)."""
     F = jnp.asarray(F, dtype=jnp.float64)
     lam = jnp.linalg.eigvalsh(jnp.swapaxes(F, -1, -2) @ F)
-    if not isinstance(lam, jax.core.Tracer) and not bool(jnp.all(lam > 0)):
+    return jnp.max(jnp.abs(0.5 * jnp.log(lam))), jnp.min(lam)
+
+
+def max_hencky(F) -> jax.Array:
+    """Largest absolute principal logarithmic strain over a batch F [..., 3, 3]."""
+    hencky, c_min = hencky_extremes(F)
+    if not isinstance(c_min, jax.core.Tracer) and not bool(c_min > 0):
         raise ValueError("max_hencky: singular deformation gradient (F^T F has an eigenvalue <= 0)")
-    return jnp.max(jnp.abs(0.5 * jnp.log(lam)))
+    return hencky
 
 
 # ----------------------------------------------------------------------------- contact check
