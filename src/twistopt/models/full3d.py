@@ -193,12 +193,14 @@ def build_full3d(spec: ActuatorSpec, *, linear: str = "auto", resolution=None,
     system = build_system(groups, DofPartition(mask), X)
     solver = analyse(system.ff.indptr, system.ff.indices, linear)
     lam0 = float(reference_stretch(spec.T_reference, spec.ph, spec.params, spec.mixing))
-    fns = _section_force_functions(topology, groups, spec.length)
+    fns = _observable_functions(topology, groups, spec.length)
     return Full3D(spec, topology, X, system, solver, lam0, fns, blocked)
 
 
-def _section_force_functions(topology: ActuatorTopology, groups, length: float):
-    """Compiled nodal forces of the layer just below z = L/2, split by body.
+def _observable_functions(topology: ActuatorTopology, groups, length: float):
+    """The compiled observables of a state: `moments` (the mid-length section moment of each
+    strip and of the core, from the nodal forces of the layer just below z = L/2, split by
+    body) and `geometry` (`_geometry_function`).
 
     The z-moment a body carries across the mid-length section is sum over its section
     nodes of (x f_y - y f_x), where f is the nodal internal force of that body's cells
@@ -212,6 +214,9 @@ def _section_force_functions(topology: ActuatorTopology, groups, length: float):
     gel, rubber = groups
     n = int(topology.n)
     bodies = [cells[below & (strip == k)] for k in range(n)] + [cells[below & (strip < 0)]]
+    if len({b.shape for b in bodies[:n]}) != 1:   # the pinwheel repeats one strip block n times
+        raise ValueError(f"the {n} strips' mid-length layers differ in cell count: "
+                         f"{[b.shape[0] for b in bodies[:n]]}")
     mid = np.asarray(topology.mid_section)
 
     def body_moment(group, mat, conn, u, X, mid_nodes):
@@ -220,11 +225,8 @@ def _section_force_functions(topology: ActuatorTopology, groups, length: float):
         return jnp.sum(x[:, 0] * f[:, 1] - x[:, 1] * f[:, 0])
 
     def moments(u, X, mats, conns, mid_nodes):
-        strips = conns[:n]
-        if len({c.shape for c in strips}) == 1:   # one traced body for all strips (compiles n x faster)
-            m = jax.vmap(lambda c: body_moment(rubber, mats[1], c, u, X, mid_nodes))(jnp.stack(strips))
-        else:
-            m = jnp.stack([body_moment(rubber, mats[1], c, u, X, mid_nodes) for c in strips])
+        # one traced body vmapped over the strips (traced one by one, it compiled n times)
+        m = jax.vmap(lambda c: body_moment(rubber, mats[1], c, u, X, mid_nodes))(jnp.stack(conns[:n]))
         return jnp.concatenate([m, body_moment(gel, mats[0], conns[n], u, X, mid_nodes)[None]])
 
     return dict(moments=jax.jit(moments),
