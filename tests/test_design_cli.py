@@ -109,3 +109,34 @@ def test_sweep_by_ramp_heats_every_design_and_matches_the_host_ramp(tmp_path):
         assert r["message"] == ("" if broken is None else f"the state broke the section's 4-fold symmetry at "
                                                           f"T = {broken[0]:.6g} K (asymmetry {broken[1]:.2g})")
     assert json.loads((out / "sweep.json").read_text())["path"] == "ramp"
+
+
+def test_sweep_over_size_and_length_runs_one_ramp_per_dimensionless_scene(tmp_path):
+    """a and L swept at zero offset are one dimensionless scene: one compiled ramp, rescaled,
+    must equal each design's own host ramp (an independent program, run at that a and L)."""
+    import csv
+
+    import numpy as np
+    from twistopt.config import load_config
+    from twistopt.mesh import actuator
+    from twistopt.models import reduced as R
+
+    out = tmp_path / "sweep"
+    assert main(["sweep", "--out", str(out), "--set", "sweep.edge_um=[100.0, 200.0]",
+                 "--set", "sweep.length_mm=[0.5, 1.0]"]) == 0
+    assert json.loads((out / "sweep.json").read_text())["solves"] == 1
+    rows = list(csv.DictReader(open(out / "sweep.csv")))
+    assert len(rows) == 4 and all(r["converged"] == "True" for r in rows)
+    cfg = load_config()
+    am = R.make_reduced_model(actuator.build_section_topology(4, 1))
+    g = cfg.geometry
+    for r in rows:
+        a, L = float(r["edge_um"]) * 1e-6, float(r["length_mm"]) * 1e-3
+        d = actuator.make_design(a, g.strip_aspect, g.strip_fraction, 0.0, L)
+        ref = R.solve_ramp(am, d, R.MaterialVector(mu_ratio=cfg.material.elastomer_shear_ratio), cfg.load.ph,
+                           np.arange(290.0, 320.0 + 1e-9, 1.0))
+        assert abs(float(ref.theta[-1])) > 1.0                   # the scene twists: a check that can fail
+        assert float(r["twist_rad"]) == pytest.approx(float(ref.theta[-1]), rel=1e-8)
+        assert float(r["twist_rate_rad_per_m"]) == pytest.approx(float(ref.tau[-1]), rel=1e-8)
+        assert float(r["strip_moment_Nm"]) == pytest.approx(float(ref.strip_moment[-1][0]), rel=1e-7)
+        assert float(r["max_twist_rad"]) == pytest.approx(float(ref.theta[np.argmax(np.abs(ref.theta))]), rel=1e-8)

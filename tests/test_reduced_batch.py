@@ -146,3 +146,15 @@ def test_bad_grids_and_batches_are_refused(square):
         B.ramp_batch(am, np.zeros((2, 4)), temperatures=T_GRID, ramp=f)
     with pytest.raises(ValueError, match="method must be"):
         B.ramp_batch(am, np.zeros((1, 5)), temperatures=T_GRID, ramp=f, method="pmap")
+
+
+def test_rescaling_refuses_designs_of_another_dimensionless_scene(square):
+    am, _ = square
+    base = np.asarray(R.as_design_vector(SQUARE))
+    same = base * np.array([2.0, 1.0, 1.0, 1.0, 3.0])                 # a and L scaled, ratios kept
+    assert B.scene_key(am, same) == B.scene_key(am, SQUARE)
+    for other in (base * np.array([1.0, 0.8, 1.0, 1.0, 1.0]),          # b/c
+                  base + np.array([0.0, 0.0, 0.0, 10e-6, 0.0])):        # offset at the same a
+        assert B.scene_key(am, other) != B.scene_key(am, SQUARE)
+        with pytest.raises(ValueError, match="not one dimensionless scene"):
+            B.rescaled(None, am, SQUARE, other)

@@ -5,7 +5,8 @@ strip_aspect, strip_fraction, length_mm; their product is evaluated at load.T_en
 sweep.path = "ramp" (default): every design is heated from load.T_reference_K to
 load.T_end_K (outputs every 1 K) by the compiled reduced ramp (`models.reduced_batch`, one
 program per polygon count, reused for all its designs), which also gives the ramp's max
-|twist|.  sweep.path = "continuation": the twisted branch at load.T_end_K
+|twist|; designs that are one dimensionless scene (same n, b/c, c/a, offset/a: the length
+and, at a fixed offset, the size) share one ramp, rescaled (`reduced_batch.rescaled`).  sweep.path = "continuation": the twisted branch at load.T_end_K
 (`design.objectives.twisted_state` for the first point of each n, then Newton or design
 continuation from the previous point) -- cheaper, but past a fold it can land on another
 branch than heating the design does (measured: b/c = 0.6 of the default square, 6.52 rad
@@ -66,13 +67,20 @@ def run(args) -> int:
     T0 = cfg.load.T_reference_K
     temps = np.linspace(T0, T, max(2, int(round(abs(T - T0))) + 1))
 
+    scenes = {}      # (n, scene_key) -> (design, ramp): one ramp per dimensionless scene
+
     def heated(n, am, d):
         """(twist, twist rate, strip moment, max twist) of heating d from T0 (compiled ramp,
-        one program per n), or (None, why)."""
+        one program per n; designs of one dimensionless scene share one ramp, rescaled), or
+        (None, why)."""
         from twistopt.models import reduced_batch as B
-        if n not in ramps:
-            ramps[n] = B.make_ramp(am, temps)
-        res = B.ramp_one(am, d, material, pH, temps, ramps[n])
+        key = (n,) + B.scene_key(am, d)
+        if key not in scenes:
+            if n not in ramps:
+                ramps[n] = B.make_ramp(am, temps)
+            scenes[key] = (d, B.ramp_one(am, d, material, pH, temps, ramps[n]))
+        d0, res0 = scenes[key]
+        res = B.rescaled(res0, am, d0, d)
         if not res.converged.all():
             return None, B.failure_message(res)
         k = int(np.argmax(np.abs(res.theta)))
@@ -122,12 +130,15 @@ def run(args) -> int:
         rows.append(row)
         progress("  ".join(f"{k} = {v}" for k, v in zip(COLUMNS, row)))
         write_csv_atomic(out / "sweep.csv", COLUMNS, rows)          # rewritten as it goes
+    solves = len(scenes) if cfg.sweep.path == "ramp" else len(rows)
     write_json_atomic(out / "sweep.json", dict(model="reduced", path=cfg.sweep.path, T_K=T, ph=pH, swept=swept,
-                                               columns=COLUMNS,
+                                               columns=COLUMNS, solves=solves,
                                                rows=rows, config=cfg.to_dict()))
     if cfg.output.plot:
         plot_sweep(out / "sweep.png", swept, rows)
-    print(f"{len(rows)} designs (reduced model, T = {T:g} K) -> {out / 'sweep.csv'}")
+    shared = (f", {solves} ramp{'s' * (solves > 1)} (designs of one b/c, c/a, offset/a share one)"
+              if solves < len(rows) else "")
+    print(f"{len(rows)} designs (reduced model, T = {T:g} K{shared}) -> {out / 'sweep.csv'}")
     if failed:
         raise FloatingPointError(f"sweep: {len(failed)} of {len(rows)} designs failed (converged = false in "
                                  f"sweep.csv, with the solver's message)")

@@ -428,6 +428,30 @@ def ramp_one(am: R.ActuatorReduced, design, material=R.MaterialVector(), pH=2.0,
     return BatchRamp(*(v[0] for v in out))
 
 
+def scene_key(am: R.ActuatorReduced, design) -> tuple:
+    """The dimensionless scene of a design (GEOMETRY.md, scale invariance): (b/c, c/a,
+    offset/a, l/a) with l the gel's gradient length.  Designs with one key and one topology,
+    material and pH have the same dimensionless states on every ramp; L does not enter the
+    section at all (theta = tau (L - l_c a))."""
+    d = np.asarray(R.as_design_vector(design), dtype=float)
+    a = d[0]
+    return float(d[1]), float(d[2]), float(d[3] / a), float(am.settings.gradient_length / a)
+
+
+def rescaled(res: BatchRamp, am: R.ActuatorReduced, design_from, design_to) -> BatchRamp:
+    """The ramp of design_to from the ramp `res` of design_from, one dimensionless scene
+    (`scene_key` equal; raises ValueError otherwise): the states x are the same, tau scales as
+    1/a, the moments as a^3, theta = tau (L - l_c a)."""
+    if scene_key(am, design_from) != scene_key(am, design_to):
+        raise ValueError(f"rescaled: designs {scene_key(am, design_from)} and {scene_key(am, design_to)} "
+                         "(b/c, c/a, offset/a, l/a) are not one dimensionless scene")
+    a0, a1 = (float(np.asarray(R.as_design_vector(d))[0]) for d in (design_from, design_to))
+    tau = np.asarray(res.tau) * (a0 / a1)
+    m3 = (a1 / a0) ** 3
+    return res._replace(tau=tau, theta=np.asarray(R.twist_angle(am, tau, design_to)),
+                        strip_moment=np.asarray(res.strip_moment) * m3, core_moment=np.asarray(res.core_moment) * m3)
+
+
 def failure_message(res: BatchRamp) -> str:
     """One line per failed ramp of a batch: the first output temperature not reached and the
     last residual; empty if every ramp converged."""
