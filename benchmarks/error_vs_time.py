@@ -205,7 +205,7 @@ def table(rows, analysis, model):
             c = (f"{r['elements']} | {r['assembly_s']:.3f} | {r['assembly_elements_per_s']:.3g} | {r['factor_s']:.3f}"
                  if "assembly_s" in r else "- | - | - | -")
             lines.append(f"| {r['level']} | {r['max_step_K']:g} | {r['dofs']} | {c} | {r['newton']} | "
-                         f"{len(r.get('snaps', []))} | {r.get('T_reached', float('nan')):.2f} |")
+                         f"{len(r['snaps']) if 'snaps' in r else '-'} | {r.get('T_reached', float('nan')):.2f} |")
         lines.append("")
     for k in keys:
         a = analysis.get(k)
