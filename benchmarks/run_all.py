@@ -52,6 +52,8 @@ def suite(quick: bool, error_models=None):
         ("scaling", ["benchmarks/scaling.py", *q, "--out", "OUT"], "Scaling against DOFs", "scaling.md"),
         ("peer_skfem", ["benchmarks/peer_skfem.py", *q, "--json", "OUT/peer_skfem.json"],
          "Peer comparison: scikit-fem (hand-written tangent, spsolve) vs twistopt", None),
+        ("newton_work", ["benchmarks/newton_work.py", *(["--T-end", "309"] if quick else ["--trust-exact", "3"])],
+         "Where a 3-D ramp's Newton iterations go", None),
         ("stress", ["-m", "twistopt", "stress", *q, "--out", "OUT"], "Numerical stress test", None),
         ("peer_race", ["benchmarks/peer_race.py", "--sizes", *(["8"] if quick else ["8", "16", "24", "32"])],
          "Peer race (twisted cube, others' script)", None),
