@@ -116,8 +116,9 @@ def main(argv=None):
         g = groups.setdefault(key, [0, 0])
         g[0] += 1
         g[1] += e["iterations"]
+    extra = sum(e["trust_exact"]["seconds"] for e in log if "trust_exact" in e)
     print(f"level {a.level} ({model.dofs} DOFs), 290 -> {a.T_end:g} K, snap policy {a.snap_policy}, predictor "
-          f"{a.predictor}: {seconds:.1f} s, {r.newton_iterations} Newton iterations recorded on the path, "
+          f"{a.predictor}: {seconds - extra:.1f} s (+ {extra:.1f} s of trust-exact comparisons), {r.newton_iterations} Newton iterations recorded on the path, "
           f"{total} in all; {r.message}; twist at the end {r.history[-1]['twist']:+.6f} rad")
     print("\n| minimisations | count | Newton iterations | share |\n|---|---|---|---|")
     for key, (count, its) in groups.items():
