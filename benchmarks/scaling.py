@@ -51,7 +51,7 @@ def peak_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
-def _time_system(system, X, u_p, mats, x, repeat):
+def _time_system(system, X, u_p, mats, x, repeat, scipy=True):
     import jax
     import jax.numpy as jnp
 
@@ -72,8 +72,9 @@ def _time_system(system, X, u_p, mats, x, repeat):
         out["solve"] = best(lambda: fac.solve(r), repeat)
         out["negative_eigenvalues"] = fac.negative_eigenvalues
         ps.release()
-    ss = analyse(system.ff.indptr, system.ff.indices, "scipy")
-    out["scipy"] = best(lambda: ss.factor(data), max(1, repeat // 2))
+    if scipy or "pardiso" not in out:      # SuperLU alone took minutes on a 30k-DOF tangent
+        ss = analyse(system.ff.indptr, system.ff.indices, "scipy")
+        out["scipy"] = best(lambda: ss.factor(data), max(1, repeat // 2))
     if "pardiso" not in out:
         fac = ss.factor(data)
         out["solve"] = best(lambda: fac.solve(r), repeat)
