@@ -162,6 +162,16 @@ def analyse(rows, observables, ladder_step=None):
             out[key] = dict(value=0.0, degenerate=True,
                             note="identically zero on every level (untwisted branch): no error to measure")
             continue
+        if min(q) < 0.0 < max(q):
+            # a sign change is not asymptotic convergence: past the transition the 3-D levels can end on
+            # opposite branches (refinement 1 at +4.6 rad, 2 and 3 at -3.2 rad), and Richardson through
+            # them returns a number with no meaning
+            lv = levels[-3:]
+            out[key] = dict(branches=True, note=(
+                f"the three finest levels do not share a sign ({', '.join(f'level {l}: {v:+.4e}' for l, v in zip(lv, q))}"
+                f"): another branch, not extrapolated; the two finest differ by {abs(q[2] - q[1]) / abs(q[2]):.1e} "
+                f"relative"))
+            continue
         rich = richardson(q, [1.0 / l for l in levels[-3:]])
         errs = [abs(r[key] - rich["value"]) / abs(rich["value"]) if r.get(key) is not None else math.inf
                 for r in rows]
@@ -211,7 +221,7 @@ def table(rows, analysis, model):
         a = analysis.get(k)
         if a is None:
             continue
-        if a.get("degenerate") or a.get("missing"):
+        if a.get("degenerate") or a.get("missing") or a.get("branches"):
             lines.append(f"- {k}: {a['note']}")
             continue
         rate = f"{a['rate']:.2f}" + (" (ASSUMED: the data bracket no rate)" if a["rate_assumed"] else " (observed)")

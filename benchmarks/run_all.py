@@ -185,7 +185,7 @@ def summary(folders) -> list:
     if evt:
         for model, m in evt["models"].items():
             for k, a in m["analysis"].items():
-                if a.get("degenerate") or a.get("missing"):
+                if a.get("degenerate") or a.get("missing") or a.get("branches"):
                     out.append(f"- {model} {k}: {a['note']}")
                 else:
                     out.append(f"- {model} {k}: Richardson value {a['value']:.4e} +- {a['error_bar']:.1e}, rate "
