@@ -188,3 +188,19 @@ def test_a_twist_only_ramp_skips_the_moments_and_walks_the_same_path(paper_squar
     assert late.history[0]["T"] == 295.0 and late.history[-1]["T"] == 300.0
     assert late.history[-1]["twist"] == pytest.approx(full[300.0]["twist"], rel=1e-6)
     assert late.history[-1]["strip_moment"] == pytest.approx(full[300.0]["strip_moment"], rel=1e-6)
+
+
+def test_a_refinement_1_path_past_the_transition_carries_the_coarse_mesh_note():
+    from twistopt.config import load_config
+    from twistopt.mesh.actuator import mesh_resolution
+    from twistopt.models.full3d import COARSE_MESH_BRANCH_K, coarse_mesh_note, spec_from_config
+
+    coarse = spec_from_config(load_config(None, ["mesh.refinement=1"]))
+    fine = spec_from_config(load_config(None, ["mesh.refinement=2"]))
+    before = [dict(T=290.0), dict(T=COARSE_MESH_BRANCH_K)]
+    past = before + [dict(T=COARSE_MESH_BRANCH_K + 0.5)]
+    assert coarse_mesh_note(coarse, before) is None
+    assert coarse_mesh_note(fine, past) is None
+    assert coarse_mesh_note(coarse, past, resolution=mesh_resolution(2)) is None
+    note = coarse_mesh_note(coarse, past)
+    assert "mesh.refinement = 1" in note and "307" in note and "refinement = 2" in note

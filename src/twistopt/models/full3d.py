@@ -577,9 +577,31 @@ def simulate(spec: ActuatorSpec, T_start: float, T_end: float, *, block_at: Opti
         final_u = second.u
     else:
         final_u = first.u
+    warnings = path_warnings(history)
+    note = coarse_mesh_note(spec, history, resolution)
+    if note:
+        warnings.append(note)
     return dict(model=model, history=history, snaps=snaps, newton_iterations=its, newton_work=work, message=message,
-                blocked_at=blocked_at, u=final_u, runtime_s=time.perf_counter() - t0,
-                warnings=path_warnings(history))
+                blocked_at=blocked_at, u=final_u, runtime_s=time.perf_counter() - t0, warnings=warnings)
+
+
+#: Above this temperature the 3-D twist at refinement 1 left the finer meshes' branch (the square of
+#: error_vs_time: refinement 1 +4.625 rad at 320 K, refinements 2 and 3 -3.204 / -3.232 rad, both
+#: leaving +0.2 rad after 306.5 K; docs/measurements.md, 2026-12-21).
+COARSE_MESH_BRANCH_K = 306.5
+
+
+def coarse_mesh_note(spec: ActuatorSpec, history: list, resolution=None) -> Optional[str]:
+    """A warning when a refinement-1 path went past COARSE_MESH_BRANCH_K (None otherwise, and for
+    an explicit resolution): on the one design measured there, that mesh ends on another branch."""
+    if resolution is not None or spec.refinement != 1 or not history:
+        return None
+    T = max(float(h["T"]) for h in history)
+    if T <= COARSE_MESH_BRANCH_K:
+        return None
+    return (f"mesh.refinement = 1 past {COARSE_MESH_BRANCH_K:g} K (this path reached {T:.4g} K): on the paper's "
+            "square (mu_e/NkT = 1) refinement 1 ends at +4.63 rad, refinements 2 and 3 on the other branch at "
+            "-3.20 / -3.23 rad; check the twist past the transition with mesh.refinement = 2 (docs/measurements.md)")
 
 
 #: Strip moments that spread by more than this fraction of the largest one: the state broke the
