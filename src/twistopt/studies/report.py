@@ -396,6 +396,11 @@ def _mesh_section(studies, calibrated=None) -> list:
             "slowly from below (an independent model was still 6-12 % low at 10k-33k DOFs); a refinement-1 mesh is far "
             "coarser, so absolute twists are low and the calibrated mu_e/NkT compensates part of that error for the "
             "square only.",
+            "- Past the transition refinement 1 is not even on the finer meshes' branch for the calibration's square: "
+            "with mu_e/NkT = 1, refinements 2 and 3 (9,660 and 30,330 DOFs) end at -3.20 / -3.23 rad at 320 K, 0.9 % "
+            "apart, and refinement 1 at +4.63 rad (`benchmarks/error_vs_time.py`, docs/measurements.md, 2026-12-21). "
+            "The calibration therefore fits the coarse mesh's branch, and the study twists past ~307 K are that "
+            "mesh's, not converged values.",
             "- Past about 307 K the gel's mixing energy is non-convex where the strips or the clamp hold it swollen "
             "(NUMERICS.md 2; the pillar reference loses ellipticity there too): paths past the snap may depend on the "
             "mesh and are not verified.", ""]
