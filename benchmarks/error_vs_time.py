@@ -111,7 +111,8 @@ def run_full3d(level, max_step, quick, warm):
         u_p = jnp.zeros(model.system.partition.n_prescribed)
         c = _time_system(model.system, model.X, u_p, model.mats(model.materials(T_end)), r.x_free, 3, scipy=False)
         out.update(elements=model.elements, assembly_s=c["assembly"],
-                   assembly_elements_per_s=model.elements / c["assembly"], factor_s=c.get("pardiso", c["scipy"]),
+                   assembly_elements_per_s=model.elements / c["assembly"],
+                   factor_s=c["pardiso"] if "pardiso" in c else c["scipy"],
                    negative_eigenvalues_end=c.get("negative_eigenvalues"))
     return out
 

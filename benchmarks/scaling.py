@@ -78,7 +78,7 @@ def _time_system(system, X, u_p, mats, x, repeat, scipy=True):
     if "pardiso" not in out:
         fac = ss.factor(data)
         out["solve"] = best(lambda: fac.solve(r), repeat)
-    fast = out.get("pardiso", out["scipy"])
+    fast = out["pardiso"] if "pardiso" in out else out["scipy"]   # scipy=False leaves no "scipy"
     out["newton"] = t_asm + fast + out["solve"] + t_en
     out["split_pct"] = {k: 100.0 * v / out["newton"] for k, v in
                         (("assembly", t_asm), ("factor", fast), ("solve", out["solve"]), ("energy", t_en))}
