@@ -6,7 +6,8 @@ sweep.path = "ramp" (default): every design is heated from load.T_reference_K to
 load.T_end_K (outputs every 1 K) by the compiled reduced ramp (`models.reduced_batch`, one
 program per polygon count, reused for all its designs), which also gives the ramp's max
 |twist|; designs that are one dimensionless scene (same n, b/c, c/a, offset/a: the length
-and, at a fixed offset, the size) share one ramp, rescaled (`reduced_batch.rescaled`).  sweep.path = "continuation": the twisted branch at load.T_end_K
+and, at a fixed offset, the size) share one ramp, rescaled (`reduced_batch.rescaled`).
+sweep.path = "continuation": the twisted branch at load.T_end_K
 (`design.objectives.twisted_state` for the first point of each n, then Newton or design
 continuation from the previous point) -- cheaper, but past a fold it can land on another
 branch than heating the design does (measured: b/c = 0.6 of the default square, 6.52 rad

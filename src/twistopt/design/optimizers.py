@@ -91,12 +91,14 @@ class LbfgsbOptimizer(_Base):
         super().__init__(value_and_grad, lower, upper, tol)
         import jaxopt
 
+        def lbfgsb(fun):
+            return jaxopt.LBFGSB(fun=fun, value_and_grad=True, tol=self.tol, maxiter=10 ** 6,
+                                 history_size=history_size, maxls=maxls, jit=False)
+
         self._fun = _checked(value_and_grad, self.k, self.counter)
-        self._solver = jaxopt.LBFGSB(fun=self._fun, value_and_grad=True, tol=self.tol, maxiter=10 ** 6,
-                                     history_size=history_size, maxls=maxls, jit=False)
+        self._solver = lbfgsb(self._fun)
         # the state's structure without an objective call (`load`): the same solver on a traceable stand-in
-        self._template = jaxopt.LBFGSB(fun=lambda z: (jnp.sum(0.0 * z), 0.0 * z), value_and_grad=True, tol=self.tol,
-                                       maxiter=10 ** 6, history_size=history_size, maxls=maxls, jit=False)
+        self._template = lbfgsb(lambda z: (jnp.sum(0.0 * z), 0.0 * z))
         self._bounds = (jnp.asarray(self.lower), jnp.asarray(self.upper))
         self._update = self._solver.update
 
