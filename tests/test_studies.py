@@ -97,6 +97,18 @@ def test_calibration_finds_the_root_of_a_known_curve():
     assert calls == [] and again["elastomer_shear_ratio"] == pytest.approx(res["elastomer_shear_ratio"])
 
 
+def test_calibration_first_step_softens_an_elastomer_that_twists_too_little():
+    """The measured twist falls as mu_e/NkT rises, so a too-small twist first tries a softer elastomer."""
+    def falling(cfg, ratio, progress=None):
+        return dict(_fake_twist()(cfg, 1.0 / ratio), shear_ratio=ratio, log_shear_ratio=math.log(ratio))
+    cfg = load_config()
+    for target, softer in ((5.9, True), (2.1, False)):
+        res = calibration.calibrate(cfg, target=target, rtol=1e-6, max_evaluations=2, evaluate=falling)
+        first, second = (e["shear_ratio"] for e in res["evaluations"])
+        assert (second < first) == softer
+        assert abs(res["evaluations"][1]["residual_rad"]) < abs(res["evaluations"][0]["residual_rad"])
+
+
 def test_calibration_on_a_non_monotone_curve_never_repeats_a_ratio():
     """The graded level-1 mesh's twist against mu_e/NkT (`twistopt calibrate --set mesh.grading=3`):
     3.59 rad at 0.9658, 2.58 at 1.240, 5.85 at 0.7089, 3.38 at 0.8142, so the root lies in

@@ -70,9 +70,11 @@ def calibrate(cfg, *, target: float = PAPER_MAX_TWIST_RAD, x0: Optional[float] =
         return rec["residual_rad"]
 
     pts = [(x0, g(x0))]
-    # the first step goes the way that should reduce |g| if twist rises with mu_e (the slope
-    # measured by the second evaluation corrects it if not)
-    pts.append((x0 + (dx if pts[0][1] < 0 else -dx), None))
+    # the first step goes the way that reduces |g| if the twist falls as mu_e rises, as measured
+    # in the paper's range (calibration.json's sensitivity -8.2 rad per log ratio; the graded
+    # table of docs/measurements.md): too little twist -> a softer elastomer.  The second
+    # evaluation's slope corrects it if not.
+    pts.append((x0 + (-dx if pts[0][1] < 0 else dx), None))
     pts[-1] = (pts[-1][0], g(pts[-1][0]))
     while abs(evals[-1]["residual_rad"]) > rtol * target and len(evals) < max_evaluations:
         # Brackets are neighbours in x with a sign change.  The twist need not be monotone in
