@@ -61,7 +61,7 @@ def one(n, aspect, level, T, ph, mu):
         row["error"] = f"twist ramp stopped at {rt.T[-1]} K: {rt.message}"
         return row
     q, qh = R.section_load(am, d, mat, T, ph), R.section_load(ah, d, mat, T, ph)
-    # the ramp's largest summed strip torque, at least 1e-6 N k T a^3 (as `reduced.bending_note`):
+    # the ramp's largest summed strip torque, at least 1e-6 N k T a^3 (as `reduced_diagnostics.bending_note`):
     # an untwisted state has ~0 torque
     strips = max(float(np.max(np.sum(np.abs(rt.strip_moment), axis=1))),
                  1e-6 * float(q.scales.sigma) * EDGE ** 3)

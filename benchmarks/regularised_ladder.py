@@ -9,7 +9,7 @@ design (a = 200 um, b/c = 1, c/a = 0.5, pH 2) from 290 to 320 K every 1 K with
 `reduced.solve_ramp` and prints the twist rate tau at 300, 306, 315, 318 and 320 K, the
 swollen share of the gel area at 320 K (Gauss points with J > 0.3; collapsed gel has
 J ~ 0.1), the first temperature whose state has broken the section's n-fold symmetry
-(`reduced.section_asymmetry` > 1e-6; "-": kept to 320 K), the snaps, the Newton iterations
+(`reduced_diagnostics.section_asymmetry` > 1e-6; "-": kept to 320 K), the snaps, the Newton iterations
 and the wall time (compilation included).
 Per l it prints the spread of tau(320 K) over the two finest levels.
 """
@@ -26,6 +26,7 @@ import numpy as np
 import twistopt  # noqa: F401
 from twistopt.mesh import actuator
 from twistopt.models import reduced as R
+from twistopt.models import reduced_diagnostics as RD
 
 REPORT_T = (300.0, 306.0, 315.0, 318.0, 320.0)
 
@@ -46,7 +47,7 @@ def run(polygon, level, length_um, penalty, mu):
         J, dA = R.gel_jacobians(am, res.x, q)
         J, dA = np.asarray(J), np.asarray(dA)
         swollen = float(np.sum(dA * (J > 0.3)) / np.sum(dA))
-    broken = R.symmetry_break(res.T, res.asymmetry)
+    broken = RD.symmetry_break(res.T, res.asymmetry)
     return dict(level=level, dofs=am.model.nfree, wall=wall, its=int(np.sum(res.newton_iterations)),
                 snaps=len(res.snaps), tau=tau, swollen=swollen, ok=bool(res.converged.all()),
                 message=res.message, broken="-" if broken is None else f"{broken[0]:g}")

@@ -7,7 +7,7 @@ For each section level it heats the paper's square (a = 200 um, b/c 1, c/a 0.5, 
 mu_e/NkT = 1) from 290 K every 1 K with the local gel and with the regularised gel (l um), then
 minimises the LOCAL energy at T from the regularised end state (Newton in pure-minimisation mode).
 It prints, for both local states, the twist rate, the energy (E / (NkT a^2), per unit length),
-`reduced.section_asymmetry` (0: 4-fold symmetric) and the count of negative tangent eigenvalues
+`reduced_diagnostics.section_asymmetry` (0: 4-fold symmetric) and the count of negative tangent eigenvalues
 (0: a stable equilibrium).  A lower-energy stable state than the ramp's own shows that the ramp
 sits on a metastable branch.
 """
@@ -21,6 +21,7 @@ import jax.numpy as jnp
 import twistopt  # noqa: F401
 from twistopt.mesh import actuator
 from twistopt.models import reduced as R
+from twistopt.models import reduced_diagnostics as RD
 from twistopt.solve.newton import newton
 
 
@@ -31,7 +32,7 @@ def states(level, length_um, T_end):
     topo = actuator.build_section_topology(4, level)
     loc = R.make_reduced_model(topo, sample_design=d)
     reg = R.make_reduced_model(topo, R.Settings(gradient_length=length_um * 1e-6), sample_design=d)
-    rot, X = R.symmetry_frame(loc, d)
+    rot, X = RD.symmetry_frame(loc, d)
     ql, qr = R.section_load(loc, d, mv, T[-1], 2.0), R.section_load(reg, d, mv, T[-1], 2.0)
     own = R.solve_ramp(loc, d, mv, 2.0, T)
     regularised = R.solve_ramp(reg, d, mv, 2.0, T)
@@ -46,7 +47,7 @@ def states(level, length_um, T_end):
         s = R.observe(loc, x, ql)
         rows.append(dict(level=level, dofs=m.nfree, name=name, tau=float(s.tau),
                          E=float(m.fns["energy"](jnp.asarray(x), ql, m.args)),
-                         asym=R.section_asymmetry(loc, s.u, rot, X), neg=R.negative_eigenvalues(loc, x, ql), ok=ok))
+                         asym=RD.section_asymmetry(loc, s.u, rot, X), neg=R.negative_eigenvalues(loc, x, ql), ok=ok))
     return rows, float(R.observe(reg, regularised.x, qr).tau)
 
 

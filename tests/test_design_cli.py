@@ -71,6 +71,7 @@ def test_sweep_writes_a_row_per_design(tmp_path):
     from twistopt.config import load_config
     from twistopt.mesh import actuator
     from twistopt.models import reduced as R
+    from twistopt.models import reduced_diagnostics as RD
 
     cfg = load_config()
     am = R.make_reduced_model(actuator.build_section_topology(4, 1))
@@ -80,7 +81,7 @@ def test_sweep_writes_a_row_per_design(tmp_path):
                        np.arange(290.0, 320.0 + 1e-9, 1.0))
     assert tw[1] == pytest.approx(float(ref.theta[-1]), rel=1e-8)
     # a state that broke the section's symmetry says so in its row (and only then)
-    assert ("4-fold symmetry" in rows[1]["message"]) == (ref.asymmetry[-1] > R.ASYMMETRY_WARNING)
+    assert ("4-fold symmetry" in rows[1]["message"]) == (ref.asymmetry[-1] > RD.ASYMMETRY_WARNING)
     assert json.loads((out / "sweep.json").read_text())["model"] == "reduced"
 
 
@@ -91,6 +92,7 @@ def test_sweep_by_ramp_heats_every_design_and_matches_the_host_ramp(tmp_path):
     from twistopt.config import load_config
     from twistopt.mesh import actuator
     from twistopt.models import reduced as R
+    from twistopt.models import reduced_diagnostics as RD
 
     out = tmp_path / "sweep"
     assert main(["sweep", "--out", str(out), "--set", "sweep.strip_aspect=[0.8, 1.0]", "--set", "sweep.path=ramp"]) == 0
@@ -105,7 +107,7 @@ def test_sweep_by_ramp_heats_every_design_and_matches_the_host_ramp(tmp_path):
                            np.arange(290.0, 320.0 + 1e-9, 1.0))
         assert float(r["twist_rad"]) == pytest.approx(float(ref.theta[-1]), rel=1e-8)
         assert float(r["max_twist_rad"]) == pytest.approx(float(ref.theta[np.argmax(np.abs(ref.theta))]), rel=1e-8)
-        broken = R.symmetry_break(ref.T, ref.asymmetry)        # the compiled ramp measures it as the host does
+        broken = RD.symmetry_break(ref.T, ref.asymmetry)        # the compiled ramp measures it as the host does
         assert r["message"] == ("" if broken is None else f"the state broke the section's 4-fold symmetry at "
                                                           f"T = {broken[0]:.6g} K (asymmetry {broken[1]:.2g})")
     assert json.loads((out / "sweep.json").read_text())["path"] == "ramp"

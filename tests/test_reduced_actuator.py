@@ -8,6 +8,8 @@ import pytest
 import twistopt  # noqa: F401
 from twistopt.mesh import actuator
 from twistopt.models import reduced as R
+from twistopt.models import reduced_diagnostics as RD
+from twistopt.models import reduced_gradient as RG
 
 T, PH, A0 = 300.0, 2.0, 200e-6
 
@@ -74,7 +76,7 @@ def test_implicit_gradients_match_finite_differences(square):
 
     def out(d, m, key):
         # tau fixed at 0.3 / a0 (a constant): the moment then depends on the design
-        x = R.equilibrium_prescribed(am, d, m, T, PH, warm.x, 0.3 / A0, rtol=1e-12)
+        x = RG.equilibrium_prescribed(am, d, m, T, PH, warm.x, 0.3 / A0, rtol=1e-12)
         s = R.observe(am, x, R.section_load(am, d, m, T, PH, 0.3 / A0))
         return s.strip_moment[0] if key == "m" else s.lambda_z
 
@@ -154,23 +156,23 @@ def test_symmetry_frame_and_asymmetry_measure(n, offset):
     am = R.make_reduced_model(actuator.build_section_topology(n, 2, has_offset=offset > 0, has_free_face=True),
                               sample_design=d)
     X = np.asarray(actuator.section_coordinates(am.topology, d))
-    j, X_frame = R.symmetry_frame(am, d)
+    j, X_frame = RD.symmetry_frame(am, d)
     assert np.array_equal(X_frame, X)
     c, s = np.cos(2 * np.pi / n), np.sin(2 * np.pi / n)
     assert np.unique(j).size == j.size
     assert np.allclose(X[j], X @ np.array([[c, -s], [s, c]]).T, atol=1e-12 * A0)
     r2 = np.sum(X ** 2, axis=1)
     u = np.c_[0.1 * X[:, 0] - 0.3 * X[:, 1], 0.1 * X[:, 1] + 0.3 * X[:, 0], 1e3 * r2]
-    assert R.section_asymmetry(am, u, j, X) < 1e-12
+    assert RD.section_asymmetry(am, u, j, X) < 1e-12
     t = np.max(np.abs(u))
     # the same state moved rigidly (0.7 rad about the axis and a translation): still symmetric
     x = np.c_[X, np.zeros(len(X))] + u
     cr, sr = np.cos(0.7), np.sin(0.7)
     moved = np.c_[cr * x[:, 0] - sr * x[:, 1] + t, sr * x[:, 0] + cr * x[:, 1] - 0.5 * t, x[:, 2] + 0.3 * t]
-    assert R.section_asymmetry(am, moved - np.c_[X, np.zeros(len(X))], j, X) < 1e-12
+    assert RD.section_asymmetry(am, moved - np.c_[X, np.zeros(len(X))], j, X) < 1e-12
     # a stretch along x alone: d = u(RX) - R u(X) is a pure strain, no rigid motion removes it
     stretch = np.c_[t * X[:, 0] / A0, np.zeros(len(X)), np.zeros(len(X))]
-    assert R.section_asymmetry(am, u + stretch, j, X) > 0.1
+    assert RD.section_asymmetry(am, u + stretch, j, X) > 0.1
 
 
 def test_reduced_simulate_writes_the_newton_work(tmp_path):

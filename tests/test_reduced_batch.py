@@ -6,6 +6,7 @@ import jax.numpy as jnp
 
 from twistopt.mesh import actuator
 from twistopt.models import reduced as R
+from twistopt.models import reduced_diagnostics as RD
 from twistopt.models import reduced_batch as B
 
 # Through the square's twisting bifurcation (~308.1 K), its collapse snap (~308.6 K) and the
@@ -76,7 +77,7 @@ def test_compiled_ramp_follows_the_host_ramp(square):
     # the compiled ramp's states measure the section's symmetry as the host's: kept to 308 K,
     # broken from 309 K on (the measure is invariant under the quarter-turn images)
     np.testing.assert_allclose(jit.asymmetry, host.asymmetry, rtol=0, atol=1e-6)
-    assert R.symmetry_break(jit.T, jit.asymmetry)[0] == R.symmetry_break(host.T, host.asymmetry)[0] == 309.0
+    assert RD.symmetry_break(jit.T, jit.asymmetry)[0] == RD.symmetry_break(host.T, host.asymmetry)[0] == 309.0
     # the state is a usable warm start for the implicit gradients: Newton converges at once
     q = R.section_load(am, SQUARE, R.MaterialVector(), T_GRID[-1], 2.0)
     assert R.solve_at(am, q, jit.x[-1]).iterations <= 1

@@ -13,6 +13,7 @@ import pytest
 import twistopt  # noqa: F401
 from twistopt.mesh import actuator
 from twistopt.models import reduced as R, reduced_section as rs
+from twistopt.models import reduced_diagnostics as RD
 from reference_helix import helical_energy
 
 A0, PH = 200e-6, 2.0
@@ -196,8 +197,8 @@ def test_bad_input():
 
 def test_wobble_note_names_the_first_and_the_widest_state():
     T = np.array([310.0, 315.0, 320.0])
-    assert R.wobble_note(T, np.array([0.0, 0.1, 0.2])) is None
-    note = R.wobble_note(T, np.array([0.0, 0.3, 1.2]))
+    assert RD.wobble_note(T, np.array([0.0, 0.1, 0.2])) is None
+    note = RD.wobble_note(T, np.array([0.0, 0.3, 1.2]))
     assert "from T = 315 K" in note and "up to 1.2 a (T = 320 K)" in note
 
 

@@ -11,6 +11,7 @@ from twistopt import swelling
 from twistopt.materials.gel import GelParams, GelState
 from twistopt.mesh import actuator
 from twistopt.models import reduced as R
+from twistopt.models import reduced_gradient as RG
 from twistopt.models import reduced_assembly as ra
 from twistopt.models import reduced_section as rs
 from twistopt.solve.newton import newton
@@ -110,7 +111,7 @@ def test_implicit_gradients_match_finite_differences():
     assert warm.converged, warm.message
 
     def out(d, m):
-        x = R.equilibrium_prescribed(am, d, m, T, 2.0, warm.x, tau, rtol=1e-12)
+        x = RG.equilibrium_prescribed(am, d, m, T, 2.0, warm.x, tau, rtol=1e-12)
         return R.observe(am, x, R.section_load(am, d, m, T, 2.0, tau)).strip_moment[0]
 
     gd, gm = jax.grad(out, argnums=(0, 1))(d0, m0)

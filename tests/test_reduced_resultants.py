@@ -11,6 +11,7 @@ import pytest
 import twistopt  # noqa: F401
 from twistopt.mesh import actuator
 from twistopt.models import reduced as R
+from twistopt.models import reduced_diagnostics as RD
 from reference_helix import helical_energy
 
 A0, PH = 200e-6, 2.0
@@ -90,13 +91,13 @@ def test_ramp_records_the_bending_moment_of_every_state(square):
 def test_bending_note_names_the_first_and_the_worst_state():
     T = np.array([310.0, 315.0, 318.0, 320.0])
     strips = np.array([[1.0, 1.0], [1.0, 1.0], [1.0, 1.0], [1.0, 1.0]]) * 1e-7
-    assert R.bending_note(T, np.array([0.0, 1e-20, 1e-20, 1e-20]), strips) is None     # round-off: no note
-    note = R.bending_note(T, np.array([0.0, 1e-20, 2e-8, 8e-8]), strips)
+    assert RD.bending_note(T, np.array([0.0, 1e-20, 1e-20, 1e-20]), strips) is None     # round-off: no note
+    note = RD.bending_note(T, np.array([0.0, 1e-20, 2e-8, 8e-8]), strips)
     assert "from T = 318 K" in note and "up to 0.4 of" in note and "(T = 320 K)" in note
-    assert R.bending_note(T, np.zeros(4), np.zeros((4, 2))) is None                    # untwisted: no scale, no note
+    assert RD.bending_note(T, np.zeros(4), np.zeros((4, 2))) is None                    # untwisted: no scale, no note
     # an untwisted ramp (round-off torques) is measured against 1e-3 N k T a^3 instead: the solver
     # tolerance's bending (7e-12 N k T a^3 on the square's untwisted section) is no note
-    assert R.bending_note(T, np.array([0.0, 0.0, 1e-30, 1e-30]), np.full((4, 2), 1e-60), 1e-6) is None
-    assert R.bending_note(T, np.array([0.0, 0.0, 1e-18, 7e-18]), np.full((4, 2), 1e-60), 1e-6) is None
-    note = R.bending_note(T, np.array([0.0, 0.0, 1e-9, 4e-9]), np.full((4, 2), 1e-60), 1e-6)
+    assert RD.bending_note(T, np.array([0.0, 0.0, 1e-30, 1e-30]), np.full((4, 2), 1e-60), 1e-6) is None
+    assert RD.bending_note(T, np.array([0.0, 0.0, 1e-18, 7e-18]), np.full((4, 2), 1e-60), 1e-6) is None
+    note = RD.bending_note(T, np.array([0.0, 0.0, 1e-9, 4e-9]), np.full((4, 2), 1e-60), 1e-6)
     assert "up to 4 of" in note and "ramp stays untwisted" in note and "from T = 318 K" in note

@@ -43,7 +43,7 @@ MOMENT_BALANCE_RTOL = 1e-5
 #: the path meets an instability.
 SYMMETRY_RTOL = 1e-5
 #: A reduced state whose strip moments differ must measure at least this asymmetry
-#: (`reduced.section_asymmetry`: symmetric states measure 1e-16 .. 1e-10).
+#: (`reduced_diagnostics.section_asymmetry`: symmetric states measure 1e-16 .. 1e-10).
 ASYMMETRY_FLOOR = 1e-8
 #: Mirror twist must be -twist to this relative accuracy.
 MIRROR_RTOL = 1e-6

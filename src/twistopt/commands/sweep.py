@@ -60,6 +60,7 @@ def run(args) -> int:
     from twistopt.commands.optimise import reduced_inputs
     from twistopt.design.objectives import branch_state, design_section
     from twistopt.models import reduced as R
+    from twistopt.models import reduced_diagnostics as RD
 
     material, rs = reduced_inputs(cfg)
     g, T, pH = cfg.geometry, cfg.load.T_end_K, cfg.load.ph
@@ -85,8 +86,8 @@ def run(args) -> int:
         if not res.converged.all():
             return None, B.failure_message(res)
         k = int(np.argmax(np.abs(res.theta)))
-        broken = R.symmetry_break(res.T, res.asymmetry)
-        note = "" if broken is None else R.symmetry_break_note(n, *broken)
+        broken = RD.symmetry_break(res.T, res.asymmetry)
+        note = "" if broken is None else RD.symmetry_break_note(n, *broken)
         return (float(res.theta[-1]), float(res.tau[-1]), float(res.strip_moment[-1][0]), float(res.theta[k])), note
 
     def continued(n, am, d):
@@ -109,8 +110,8 @@ def run(args) -> int:
                 return None, str(err).splitlines()[0]
         warm[n] = (np.asarray(x), d)
         st = R.observe(am, x, q)
-        asym = R.section_asymmetry(am, st.u, *R.symmetry_frame(am, d))
-        note = "" if asym <= R.ASYMMETRY_WARNING else R.symmetry_break_note(n, T, asym)
+        asym = RD.section_asymmetry(am, st.u, *RD.symmetry_frame(am, d))
+        note = "" if asym <= RD.ASYMMETRY_WARNING else RD.symmetry_break_note(n, T, asym)
         return (float(R.twist_angle(am, st.tau, d)), float(st.tau), float(st.strip_moment[0]), ""), note
 
     evaluate = heated if cfg.sweep.path == "ramp" else continued

@@ -1,7 +1,7 @@
 """Implicit gradients of the reduced model's ramp observables (final/max twist, twist rate,
 strip moment) with respect to the design d [5] and the material m [4].
 
-Design: `models.reduced.equilibrium` is a custom-VJP map (d, m) -> x* at one T (host
+Design: `models.reduced_gradient.equilibrium` is a custom-VJP map (d, m) -> x* at one T (host
 Newton forward from a warm start, one adjoint solve backward with the factor of K(x*),
 never through the Newton iterations).  One `jax.vjp` of (d, m) -> (theta, tau, M_strip)
 at the final state gives all three gradients; its backward pass reuses the cached factor.
@@ -20,6 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from twistopt.models import reduced as R
+from twistopt.models import reduced_gradient as RG
 from twistopt.models.full3d_gradient import OBSERVABLES, Sensitivity
 
 
@@ -34,7 +35,7 @@ def state_sensitivities(am, d, m, T: float, pH: float, warm_start, names=OBSERVA
     t0 = time.perf_counter()
 
     def f(dd, mm):
-        o = R.reduced_outputs(am, dd, mm, T, pH, warm_start)
+        o = RG.reduced_outputs(am, dd, mm, T, pH, warm_start)
         out = dict(twist=o["theta"], twist_rate=o["tau"], strip_moment=o["strip_moment"])
         return jnp.stack([out[k] for k in names]), o["x"]
 

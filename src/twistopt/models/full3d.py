@@ -645,7 +645,7 @@ def path_warnings(history: list) -> list:
                    "collapsed gel coexist; check the J field and refine (NUMERICS.md 2)")
     broken = symmetry_break(history)
     if broken:
-        from twistopt.models.reduced import symmetry_break_note
+        from twistopt.models.reduced_diagnostics import symmetry_break_note
 
         T, spread, n = broken
         out.append(symmetry_break_note(n, T, moment_spread=spread) + ": which state past the transition a ramp "

@@ -1,4 +1,4 @@
-"""The exact reduced (cross-section) model of a long actuator, with implicit design gradients.
+"""The exact reduced (cross-section) model of a long actuator: section load, equilibria, ramps.
 
 Design (GEOMETRY.md "Reduced model for long actuators"):
 - `make_reduced_model(topology)` builds, once per section topology (static), the
@@ -11,11 +11,9 @@ Design (GEOMETRY.md "Reduced model for long actuators"):
 - `solve_ramp` follows the equilibrium in T with `twistopt.solve.stepping.load_path`
   (Newton with energy line search; adaptive steps) and records tau, lambda_z, strip and
   core moments, theta = tau (L - l_c a) at the requested temperatures.
-- `equilibrium` is a `jax.custom_vjp` map (design, material) -> x* built with
-  `twistopt.solve.implicit.equilibrium_map`: forward = host Newton from a warm start,
-  backward = one adjoint solve with the factor of K(x*) (computed once after convergence),
-  never through the Newton iterations.  `reduced_outputs`/`reduced_twist` are plain JAX
-  functions of x*, so jax.grad gives d(twist)/d(design, material).
+- Implicit design gradients of its equilibria: `models.reduced_gradient`; what a ramp says
+  about where its states leave the model's exactness (symmetry, bending, winding):
+  `models.reduced_diagnostics`.
 - Not jit-able end to end (the linear solver is on the host); batches are a Python loop
   over designs reusing the symbolic factorisation (`evaluate_designs`).  The same ramp as
   one compiled JAX program (dense Cholesky; loop or vmap over designs) is
@@ -35,7 +33,9 @@ from twistopt.materials.gel import BOLTZMANN, GelParams, GelState
 from twistopt.mesh import actuator
 from twistopt.models import reduced_assembly as ra
 from twistopt.models import reduced_section as rs
-from twistopt.solve import continuation, implicit, stepping
+from twistopt.models.reduced_diagnostics import (bending_note, section_asymmetry, symmetry_break,
+                                                symmetry_break_note, symmetry_frame, wobble_note)
+from twistopt.solve import continuation, stepping
 from twistopt.solve.linear import lowest_eigenpair, symmetric_matrix
 from twistopt.solve.newton import newton
 from twistopt.tensor import det3
@@ -67,9 +67,6 @@ RAMP_STEP_ITERATIONS = 12
 #: 1/5 and 1/25 of it), with this Newton budget (as the 3-D model, `solve.continuation`).
 SNAP_STEP_K = 0.25
 SNAP_ITERATIONS = 400
-#: `section_asymmetry` above which a ramp's message says the state broke the n-fold symmetry
-#: (symmetric states measure 1e-16 .. 1e-10; the square's broken ones 0.5-0.9).
-ASYMMETRY_WARNING = 1e-6
 #: The reduced model's kinematics (`Settings.kinematics`).
 KINEMATICS = ("twist", "helical")
 
@@ -249,55 +246,6 @@ class SectionResultants(NamedTuple):
         return float(np.hypot(*self.moment[:2]))
 
 
-#: A state's bending moment over the ramp's largest summed strip |torque| above which its message says
-#: the reduced model is not exact there (states with some rotational symmetry: ~1e-13 .. 1e-10).
-BENDING_WARNING = 1e-6
-#: An untwisted ramp's reference moment in N k T a^3 (its torques are round-off).  The symmetric
-#: untwisted states of a converged Newton carry bending moments up to ~1e-11 N k T a^3 (the square's
-#: level-1 section at 300 K: 7e-12, the solver tolerance, not a bent rod), a section that loses every
-#: symmetry untwisted ~1e-2 (the level-2 triangle): 1e-3 x BENDING_WARNING lies between them.
-UNTWISTED_MOMENT_FLOOR = 1e-3
-
-
-def bending_note(T, bending, strip_moments, moment_scale: float = 0.0) -> Optional[str]:
-    """A ramp's note where its states (temperatures T [nT], `ReducedResult.bending` [nT] N m, strip
-    moments [nT, nstrips] N m) carry a bending reaction above BENDING_WARNING of the reference moment:
-    the ramp's largest summed strip |torque|, or UNTWISTED_MOMENT_FLOOR moment_scale (N k T a^3)
-    where that is larger (an untwisted ramp's torques are round-off); None where none does."""
-    # against the ramp's largest summed torque, not each state's own: that can be ~0 (untwisted, or
-    # the helical model's round-off bending over an untwisted state's round-off torque gave 1.7e99)
-    torque = np.max(np.sum(np.abs(np.asarray(strip_moments, dtype=np.float64).reshape(len(T), -1)), axis=1))
-    reference = max(float(torque), UNTWISTED_MOMENT_FLOOR * float(moment_scale))
-    if not reference > 0.0:
-        return None
-    ratio = np.asarray(bending, dtype=np.float64) / reference
-    if not np.any(ratio > BENDING_WARNING):
-        return None
-    worst = int(np.argmax(ratio))
-    return (f"from T = {T[int(np.argmax(ratio > BENDING_WARNING))]:g} K the states carry a bending moment that the "
-            f"reduced kinematics (no curvature) holds as a reaction, up to {ratio[worst]:.2g} of the ramp's largest "
-            f"summed strip torque{'' if reference == torque else f' (here {UNTWISTED_MOMENT_FLOOR:g} N k T a^3: the ramp stays untwisted)'} "
-            f"(T = {T[worst]:g} K): a free rod bends there, so the reduced model is not exact "
-            f"(benchmarks/reduced_bending.py)")
-
-
-#: Centreline radius / a above which a ramp's message says the rod winds about its axis (the twist
-#: kinematics' asymmetric states reach 0.12, the helical triangle 1.2 on level 1 and 25 on level 2).
-WOBBLE_WARNING = 0.25
-
-
-def wobble_note(T, radius_over_a) -> Optional[str]:
-    """A ramp's note where the section's centroid winds about the rod's axis at more than
-    WOBBLE_WARNING a (`ReducedResult.centreline_radius` / a, [nT]); None where it never does."""
-    rho = np.asarray(radius_over_a, dtype=np.float64)
-    if not np.any(rho > WOBBLE_WARNING):
-        return None
-    worst = int(np.argmax(rho))
-    return (f"from T = {T[int(np.argmax(rho > WOBBLE_WARNING))]:g} K the section's centroid winds about the rod's "
-            f"axis at up to {rho[worst]:.3g} a (T = {T[worst]:g} K): the rod is bent as well as twisted "
-            f"(compare bending_curvature with tau), and theta = tau L is not the rotation of its end")
-
-
 def section_resultants(am: ActuatorReduced, x, q: ra.Load) -> SectionResultants:
     """Resultants of the section tractions of a (dimensionless, free) state x for Load q.
 
@@ -455,72 +403,6 @@ class ReducedResult(NamedTuple):
     bending: Any = None
     centreline_radius: Any = None
     bending_curvature: Any = None
-
-
-def _rotation(n: int) -> np.ndarray:
-    """In-plane rotation by 2 pi / n [2, 2]."""
-    c, s = np.cos(2 * np.pi / n), np.sin(2 * np.pi / n)
-    return np.array([[c, -s], [s, c]])
-
-
-def symmetry_frame(am: ActuatorReduced, design):
-    """(rot [nn], X [nn, 2]) of a design, the arguments `section_asymmetry` needs besides the
-    state: rot[i] is the node at R X_i for the rotation R by 2 pi / n about the section centre
-    (the pinwheel section is n-fold symmetric for every chirality), X the section's nodes
-    (numpy, once per design)."""
-    from scipy.spatial import cKDTree
-
-    X = np.asarray(actuator.section_coordinates(am.topology, as_design(design)), dtype=np.float64)
-    dist, j = cKDTree(X).query(X @ _rotation(am.topology.n).T)
-    bad = np.flatnonzero(dist > 1e-8 * np.ptp(X, axis=0).max())
-    if bad.size:
-        raise ValueError(f"symmetry_frame: node {int(bad[0])} has no image under the {am.topology.n}-fold rotation")
-    return j, X
-
-
-def _rigid_fit_residual(P, Q) -> np.ndarray:
-    """Q - g(P) [nn, 3] for the least-squares rigid motion g of the section (rotation about the
-    axis by any angle, translation) that carries the points P [nn, 3] onto Q [nn, 3]."""
-    Pc, Qc = P - P.mean(axis=0), Q - Q.mean(axis=0)
-    th = np.arctan2(np.sum(Pc[:, 0] * Qc[:, 1] - Pc[:, 1] * Qc[:, 0]), np.sum(Pc[:, 0] * Qc[:, 0] + Pc[:, 1] * Qc[:, 1]))
-    c, s = np.cos(th), np.sin(th)
-    return Qc - np.c_[c * Pc[:, 0] - s * Pc[:, 1], s * Pc[:, 0] + c * Pc[:, 1], Pc[:, 2]]
-
-
-def section_asymmetry(am: ActuatorReduced, u, rot: np.ndarray, X) -> float:
-    """How far a state is from the section's n-fold symmetry: with the deformed section
-    x = X + u [nn, 3] (rot, X [nn, 2] the nodes: `symmetry_frame`) and its view from the rotated
-    frame x'(X) = R^-1 x(R X), max_i |x_i - g(x'_i)| / max_i |x_i - h(X_i)| (Euclidean distances
-    of the nodes) with g, h the best-fit rigid
-    motions (rotation about the axis, translation).  0 for a symmetric state, O(1) where the
-    state has broken the symmetry.  Rigid motions are removed, at any angle, so the measure
-    sees the deformation only: every image of a state under the section's rotations (they
-    differ by a rigid motion where the pinned DOFs are not symmetric) measures the same."""
-    u = np.asarray(u, dtype=np.float64)
-    X3 = np.c_[np.asarray(X, dtype=np.float64), np.zeros(len(u))]
-    x = X3 + u
-    Ri = _rotation(am.topology.n).T                     # R^-1
-    x_view = np.c_[x[rot][:, :2] @ Ri.T, x[rot][:, 2:]]
-    scale = np.max(np.linalg.norm(_rigid_fit_residual(X3, x), axis=1))     # node distances: rotation invariant
-    if scale == 0:
-        return 0.0
-    return float(np.max(np.linalg.norm(_rigid_fit_residual(x_view, x), axis=1)) / scale)
-
-
-def symmetry_break(T, asymmetry):
-    """(T [K], asymmetry) of the first state of a ramp (temperatures T [nT], `section_asymmetry`
-    [nT], e.g. a ReducedResult's) that broke the n-fold symmetry (> ASYMMETRY_WARNING), else None."""
-    broken = np.flatnonzero(np.asarray(asymmetry) > ASYMMETRY_WARNING)
-    return (float(T[broken[0]]), float(asymmetry[broken[0]])) if broken.size else None
-
-
-def symmetry_break_note(n: int, T: float, asymmetry: Optional[float] = None, *,
-                        moment_spread: Optional[float] = None) -> str:
-    """The one sentence every report uses for a state that left the section's n-fold symmetry,
-    measured by `section_asymmetry` (reduced) or by the strip moments' spread over the largest (3-D)."""
-    measure = (f"asymmetry {asymmetry:.2g}" if moment_spread is None
-               else f"strip moments spread {100 * moment_spread:.3g} % of the largest")
-    return f"the state broke the section's {n}-fold symmetry at T = {T:.6g} K ({measure})"
 
 
 def solve_ramp(am: ActuatorReduced, design, material=MaterialVector(), pH=2.0, temperatures=None,
@@ -755,55 +637,6 @@ def leave_unstable_state(am: ActuatorReduced, x, q, opts, work: Optional[dict] =
     return res.x, res.iterations, negative_eigenvalues(am, res.x, q)
 
 
-# ------------------------------------------------------------------ implicit differentiation
-
-def equilibrium(am: ActuatorReduced, design_vector, material_vector, T, pH, warm_start,
-                **newton_options):
-    """See `equilibrium_prescribed`; free tau (the model must not prescribe it)."""
-    if am.model.prescribe_tau:
-        raise ValueError("equilibrium: this model prescribes tau; use equilibrium_prescribed")
-    return equilibrium_prescribed(am, design_vector, material_vector, T, pH, warm_start, 0.0,
-                                  **newton_options)
-
-
-def equilibrium_prescribed(am: ActuatorReduced, design_vector, material_vector, T, pH, warm_start,
-                           tau, **newton_options):
-    """x*(design [5], material [4]) at (T [K], pH): dimensionless free state, differentiable.
-
-    warm_start: a converged state on the wanted branch (e.g. `solve_ramp(...).x` or the
-    state at a nearby design); Newton starts there, so the branch is the warm start's.
-    Gradients: one adjoint solve with the factor of K(x*) (jax.grad / jax.vjp, not jit).
-    """
-    m, A = am.model, am.model.args
-    cache = {}
-
-    def load_of(params):
-        d, mv = params
-        return section_load(am, d, mv, T, pH, tau)
-
-    def solve(params):
-        q = load_of(params)
-        res = solve_at(am, q, warm_start, **newton_options)
-        _, data = m.fns["residual_and_tangent"](jnp.asarray(res.x), q, A)
-        cache["factor"] = m.solver.factor(np.asarray(data))     # factor of K(x*), once
-        return res.x
-
-    def residual(x, params):
-        return m.fns["residual"](x, load_of(params), A)
-
-    def tangent_factor(x, params):
-        f = cache.get("factor")
-        try:                       # PARDISO factors are invalidated by a later factor()
-            f.solve(np.zeros(m.nfree))
-            return f
-        except Exception:
-            _, data = m.fns["residual_and_tangent"](x, load_of(params), A)
-            return m.solver.factor(np.asarray(data))
-
-    x_of = implicit.equilibrium_map(solve, residual, tangent_factor)
-    return x_of((as_design_vector(design_vector), as_material_vector(material_vector)))
-
-
 def as_design_vector(d):
     if isinstance(d, actuator.ActuatorDesign):
         return jnp.stack([jnp.asarray(v, jnp.float64) for v in d])
@@ -814,24 +647,6 @@ def as_material_vector(m):
     if isinstance(m, MaterialVector):
         return jnp.stack([jnp.asarray(v, jnp.float64) for v in m])
     return jnp.asarray(m, dtype=jnp.float64)
-
-
-def reduced_outputs(am: ActuatorReduced, design_vector, material_vector, T, pH, warm_start,
-                    **newton_options) -> dict:
-    """Differentiable outputs at equilibrium: tau [rad/m], theta [rad], lambda_z,
-    strip_moment (of strip 0) [N m], core_moment [N m]; plus x (the state)."""
-    d, mv = as_design_vector(design_vector), as_material_vector(material_vector)
-    x = equilibrium(am, d, mv, T, pH, warm_start, **newton_options)
-    s = observe(am, x, section_load(am, d, mv, T, pH))
-    return dict(tau=s.tau, theta=twist_angle(am, s.tau, d), lambda_z=s.lambda_z,
-                strip_moment=s.strip_moment[0], core_moment=s.core_moment, x=x)
-
-
-def reduced_twist(am: ActuatorReduced, design_vector, material_vector, T, pH, warm_start,
-                  **newton_options):
-    """theta = tau (L - l_c a) [rad] at equilibrium; jax.grad-able w.r.t. design and material."""
-    return reduced_outputs(am, design_vector, material_vector, T, pH, warm_start,
-                           **newton_options)["theta"]
 
 
 def evaluate_designs(am: ActuatorReduced, designs: Sequence, material=MaterialVector(), pH=2.0,

@@ -28,7 +28,7 @@ Method: the algorithm of `solve_ramp` (`solve.continuation.ramp`), written with 
 - a ramp that cannot go on (all snap attempts failed) is marked failed from there: later
   outputs have converged = False and repeat the last converged output (never NaN);
   `failure_message` says where and with what residual.
-Not differentiated through (while loops): gradients come from `reduced.reduced_outputs`
+Not differentiated through (while loops): gradients come from `reduced_gradient.reduced_outputs`
 warm-started at the returned states `x`.
 """
 from __future__ import annotations
@@ -41,6 +41,7 @@ import jax.numpy as jnp
 from threadpoolctl import threadpool_limits
 
 from twistopt.models import reduced as R
+from twistopt.models import reduced_diagnostics as RD
 from twistopt.solve.continuation import SNAP_LADDER
 
 RTOL = R.NEWTON_OPTIONS["rtol"]
@@ -65,7 +66,7 @@ class BatchRamp(NamedTuple):
     newton_iterations [nT] (summed over the steps to each T, failed attempts included),
     steps [nT] and snaps [nT] (accepted steps and snaps to each T), converged [nT] bool,
     residual [nT] (||r|| of the last Newton iterate to each T), x [nT, nfree] (the states,
-    warm starts for gradients), asymmetry [nT] (`reduced.section_asymmetry` of each state,
+    warm starts for gradients), asymmetry [nT] (`reduced_diagnostics.section_asymmetry` of each state,
     measured on the host after the run; None inside the compiled program)."""
     T: Any
     theta: Any
@@ -407,16 +408,16 @@ def ramp_batch(am: R.ActuatorReduced, designs, material=R.MaterialVector(), pH=2
 
 
 def state_asymmetry(am: R.ActuatorReduced, designs, xs, material, pH, T) -> np.ndarray:
-    """`reduced.section_asymmetry` [k, nT] of the states xs [k, nT, nfree] of designs [k, 5]
+    """`reduced_diagnostics.section_asymmetry` [k, nT] of the states xs [k, nT, nfree] of designs [k, 5]
     at the temperatures T [nT] (as the host ramp measures them, on the physical displacements)."""
     out = np.zeros(xs.shape[:2])
     for b, d in enumerate(np.asarray(designs)):
         design = R.as_design(d)
-        rot, X = R.symmetry_frame(am, design)
+        rot, X = RD.symmetry_frame(am, design)
         q0 = R.section_load(am, design, material, T[0], pH)
         for k, x in enumerate(xs[b]):
             u = R.observe(am, x, R.at_temperature(q0, float(T[k]))).u
-            out[b, k] = R.section_asymmetry(am, u, rot, X)
+            out[b, k] = RD.section_asymmetry(am, u, rot, X)
     return out
 
 

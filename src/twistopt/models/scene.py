@@ -67,6 +67,7 @@ def simulate_reduced(spec, T_start: float, T_end: float, *, step: float = 1.0, m
     on_fields(T, fields): called at every output temperature; fields() -> (X, x, cells, phase) sweeps
     that state over the rod (`reduced_fields.state_fields`) when the callback asks for it."""
     from twistopt.models import reduced
+    from twistopt.models import reduced_diagnostics
     from twistopt.models.full3d import section_topology
 
     t0 = time.perf_counter()
@@ -115,13 +116,13 @@ def simulate_reduced(spec, T_start: float, T_end: float, *, step: float = 1.0, m
                             bending_curvature=float(res.bending_curvature[i]),
                             newton_iterations=int(res.newton_iterations[i]),
                             negative_eigenvalues=int(res.negative_eigenvalues[i])))
-    broken = reduced.symmetry_break(res.T, res.asymmetry)
+    broken = reduced_diagnostics.symmetry_break(res.T, res.asymmetry)
     warnings = [] if broken is None else [
-        reduced.symmetry_break_note(spec.polygon, *broken) + ": which state past the collapse a ramp reaches "
+        reduced_diagnostics.symmetry_break_note(spec.polygon, *broken) + ": which state past the collapse a ramp reaches "
         "depends on the mesh here; compare section levels (docs/measurements.md)"]
     moment_scale = float(reduced.stress_scale(spec.params.Nv, spec.params.v)) * spec.edge ** 3   # N k T a^3
-    for note in (reduced.bending_note(res.T, res.bending, res.strip_moment, moment_scale),
-                 reduced.wobble_note(res.T, res.centreline_radius / spec.edge),
+    for note in (reduced_diagnostics.bending_note(res.T, res.bending, res.strip_moment, moment_scale),
+                 reduced_diagnostics.wobble_note(res.T, res.centreline_radius / spec.edge),
                  reduced_accuracy_note(spec.polygon, float(res.T[-1]))):
         if note:
             warnings.append(note)
