@@ -162,7 +162,7 @@ def test_pre_transition_twist_is_a_free_end_effect():
     middle rate falls 13x (19.3 -> 1.52 rad/m; 8 % of the end twist over L = 10 a)."""
     twist, rate = {}, {}
     for length in ("1.0", "2.0"):
-        spec = spec_from_config(load_config(overrides=[f"geometry.length_mm={length}"]))
+        spec = spec_from_config(load_config(overrides=["mesh.refinement=1", f"geometry.length_mm={length}"]))
         res = run_ramp(build_full3d(spec), 290.0, 300.0, step=2.5, max_step=5.0)
         assert res.converged
         twist[length], rate[length] = res.history[-1]["twist"], res.history[-1]["twist_rate"]

@@ -180,7 +180,7 @@ def test_reduced_simulate_writes_the_newton_work(tmp_path):
     import json
 
     from twistopt.cli import main
-    code = main(["simulate", "--set", "model.kind=reduced", "--set", "load.T_end_K=300",
+    code = main(["simulate", "--set", "model.kind=reduced", "--set", "mesh.refinement=1", "--set", "load.T_end_K=300",
                  "--set", "output.plot=false", "--out", str(tmp_path)])
     assert code == 0
     saved = json.loads((tmp_path / "result.json").read_text())

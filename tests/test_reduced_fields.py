@@ -107,7 +107,7 @@ def test_the_swept_helix_has_the_reported_centreline_radius():
 def test_reduced_simulate_writes_fields(tmp_path):
     from twistopt.cli import main
 
-    code = main(["simulate", "--set", "model.kind=reduced", "--set", "load.T_end_K=294",
+    code = main(["simulate", "--set", "model.kind=reduced", "--set", "mesh.refinement=1", "--set", "load.T_end_K=294",
                  "--set", "output.fields=true", "--set", "output.plot=false", "--out", str(tmp_path)])
     assert code == 0
     result = json.loads((tmp_path / "result.json").read_text())
@@ -128,7 +128,7 @@ def test_full3d_simulate_writes_fields(tmp_path):
     state, its last step is final.vtu, and final.vtu's free end is turned by the reported twist."""
     from twistopt.cli import main
 
-    code = main(["simulate", "--set", "load.T_end_K=296", "--set", "output.fields=true", "--set", "output.plot=false",
+    code = main(["simulate", "--set", "mesh.refinement=1", "--set", "load.T_end_K=296", "--set", "output.fields=true", "--set", "output.plot=false",
                  "--out", str(tmp_path)])
     assert code == 0
     result = json.loads((tmp_path / "result.json").read_text())
@@ -165,7 +165,7 @@ def test_reduced_ramp_from_another_start_walks_there_first(tmp_path):
     def run(name, *sets):
         out = tmp_path / name
         args = ["simulate", "--out", str(out)]
-        for s in ("model.kind=reduced", "output.plot=false", *sets):
+        for s in ("model.kind=reduced", "mesh.refinement=1", "output.plot=false", *sets):
             args += ["--set", s]
         assert main(args) == 0
         return out, json.loads((out / "result.json").read_text())
@@ -203,7 +203,7 @@ def test_a_failing_field_writer_leaves_no_partial_series(tmp_path, monkeypatch):
 
     real = export.actuator_fields
     monkeypatch.setattr(export, "actuator_fields", failing)
-    code = main(["simulate", "--set", "model.kind=reduced", "--set", "load.T_end_K=295", "--set", "output.fields=true",
+    code = main(["simulate", "--set", "model.kind=reduced", "--set", "mesh.refinement=1", "--set", "load.T_end_K=295", "--set", "output.fields=true",
                  "--set", "output.plot=false", "--out", str(tmp_path)])
     assert code != 0 and len(calls) == 3
     assert not [p.name for p in tmp_path.iterdir() if p.name.startswith(".") or p.suffix in (".xdmf", ".vtu")]

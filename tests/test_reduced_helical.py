@@ -208,7 +208,7 @@ def test_simulate_runs_the_helical_kinematics_and_reports_it(tmp_path):
 
     from twistopt.cli import main
     code = main(["simulate", "--set", "model.kind=reduced", "--set", "model.reduced_kinematics=helical",
-                 "--set", "load.T_end_K=296", "--set", "output.plot=false", "--out", str(tmp_path)])
+                 "--set", "mesh.refinement=1", "--set", "load.T_end_K=296", "--set", "output.plot=false", "--out", str(tmp_path)])
     assert code == 0
     saved = json.loads((tmp_path / "result.json").read_text())
     assert saved["reduced_kinematics"] == "helical" and saved["converged"] is True

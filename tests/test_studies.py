@@ -148,6 +148,41 @@ def test_calibration_says_when_the_target_lies_in_a_jump():
     assert short["jump"] is None
 
 
+#: `twistopt calibrate --set mesh.refinement=2` (2026-12-21): (mu_e/NkT, max twist [rad]) in the order evaluated.
+REFINEMENT2_EVALUATIONS = [
+    (0.9674, 3.3801814480611605),
+    (0.7534118775432771, 5.840829104473667),
+    (0.834306100764264, 5.301623095136384),
+    (0.8647072552122529, 5.0237376534652105),
+    (0.8758031514430464, 4.937958865933401),
+    (0.8845582992163932, 4.670069863368399),
+    (0.87909246724503, 4.734025928282018),
+    (0.8774300161282104, 4.925459786900769),
+]
+
+
+def test_calibration_inside_a_small_jump_interpolates_in_the_bracket():
+    """The measured refinement-2 curve: smooth secants -5 .. -8 rad per log ratio, then 0.19 rad (4 %
+    of the target) between 0.8774 and 0.8791.  Replayed from its records, the search names that jump
+    and puts the value inside it; the secant of the two closest evaluations (0.8774, 0.8758: one side
+    of the jump) extrapolated to 0.889, where the twist is 4.67 rad."""
+    previous = [dict(shear_ratio=r, log_shear_ratio=math.log(r), max_twist_rad=t, T_at_max_K=320.0,
+                     final_twist_rad=t, runtime_s=0.0, dofs=9660, elements=2560, snaps=[], steps=1)
+                for r, t in REFINEMENT2_EVALUATIONS]
+
+    def must_not_run(cfg, ratio, progress=None):
+        raise AssertionError(f"evaluated {ratio}: every ratio is in the records")
+
+    cfg = load_config(None, ["material.elastomer_shear_ratio=0.9674"])
+    res = calibration.calibrate(cfg, target=4.837, rtol=2e-3, max_evaluations=8, evaluate=must_not_run,
+                                previous=previous)
+    assert [e["shear_ratio"] for e in res["evaluations"]] == [r for r, _ in REFINEMENT2_EVALUATIONS]
+    assert not res["converged"]
+    assert REFINEMENT2_EVALUATIONS[7][0] < res["elastomer_shear_ratio"] < REFINEMENT2_EVALUATIONS[6][0]
+    assert res["jump"] is not None and res["jump"]["ratios"] == [REFINEMENT2_EVALUATIONS[7][0], REFINEMENT2_EVALUATIONS[6][0]]
+    assert -8.0 < res["sensitivity_rad_per_log_ratio"] < -5.0        # the smooth branch's slope
+
+
 def test_calibration_out_of_budget_reports_not_converged():
     res = calibration.calibrate(load_config(), target=4.837, rtol=1e-12, max_evaluations=3, evaluate=_fake_twist())
     assert not res["converged"] and len(res["evaluations"]) == 3
@@ -205,7 +240,8 @@ def test_default_elastomer_modulus_is_the_recorded_calibration():
     from twistopt.config import CALIBRATED_SHEAR_RATIO
 
     rec = json.loads((Path(calibration.__file__).resolve().parents[1] / "data" / "calibration.json").read_text())
-    assert rec["converged"]
+    # converged, or the target lies in a recorded jump and the value inside it
+    assert rec["converged"] or rec["jump"]["ratios"][0] < rec["elastomer_shear_ratio"] < rec["jump"]["ratios"][1]
     assert abs(rec["elastomer_shear_ratio"] - CALIBRATED_SHEAR_RATIO) < 5e-5
     assert load_config().material.elastomer_shear_ratio == CALIBRATED_SHEAR_RATIO     # configs/default.toml
     assert load_config().mesh.refinement == rec["mesh"]["refinement"]                  # calibrated on that mesh

@@ -45,11 +45,14 @@ class Geometry:
     chirality: int = _spec(1, choices=(1, -1), doc="+1 paper pinwheel, -1 mirror image")
 
 
-#: mu_e/NkT(290 K) calibrated to the paper's 4.837 rad (STUDIES.md) by
-#: `twistopt calibrate --out runs/calibrate` (2026-12-20, with the area-weighted end twist):
-#: 4.8367 rad at 0.967376 on the refinement-1 mesh (1,470 DOFs), NOT mesh converged; record in
-#: twistopt/data/calibration.json.  (2026-12-15, node-weighted twist: 0.9658.)
-CALIBRATED_SHEAR_RATIO = 0.9674
+#: mu_e/NkT(290 K) calibrated to the paper's 4.837 rad (STUDIES.md) by `twistopt calibrate
+#: --set mesh.refinement=2` (2026-12-21, 8 ramps of 9,660 DOFs): the max twist falls smoothly with the
+#: ratio (-6.7 rad per log ratio) except for a 0.19 rad jump between 0.87743 (4.925 rad) and 0.87909
+#: (4.734 rad) that holds the target; 0.8782 is interpolated inside it, so the default reproduces the
+#: paper to about 2 %.  Refinement 2 is NOT mesh converged (refinement 3 is 5.9 % above it in max twist
+#: at mu_e/NkT = 1).  Record: twistopt/data/calibration.json.  Earlier: 0.9674 on refinement 1
+#: (2026-12-20), which ends on the other branch past the transition.
+CALIBRATED_SHEAR_RATIO = 0.8782
 
 
 @dataclass(frozen=True)
@@ -96,7 +99,7 @@ class Model:
 
 @dataclass(frozen=True)
 class Mesh:
-    refinement: int = _spec(1, lo=1, hi=12, doc="3-D mesh level (the calibration's mesh is 1)")
+    refinement: int = _spec(2, lo=1, hi=12, doc="3-D mesh level (the calibration's mesh is 2)")
     # A trilinear layer turned by d_phi = tau h cuts the chord of the helix (radius x cos(d_phi/2)):
     # a strongly twisted rod needs thinner layers than its cross-section's element size.
     axial_refinement: int = _spec(1, lo=1, hi=16, doc="extra factor on the 3-D axial layer count")

@@ -6,7 +6,8 @@ Design:
   path, and for the 3-D model the element counts.  `stress_cases(quick)` lists the sweep:
   pH 0..14, T 280..340 K up and down (exact-mixing hysteresis), mu_e/NkT 0.01..1000,
   b/c 0.2..3, c/a 0.1..1, L/a 1..50, n = 3..8 and meshes from one element per strip to
-  refinement 1 (2 in full mode).
+  refinement 1 (2 in full mode); the reduced cases' section is level 1 in quick mode and the
+  config's mesh.refinement in full mode.
 - `run_case` runs one case and returns a `CaseOutcome` that is exactly one of
   "ok" (converged, every sanity check passed), "failed" (the code stopped and said why:
   a SolveFailure / ValueError / RuntimeError with a message, or a reduced ramp that
@@ -153,6 +154,9 @@ def stress_cases(quick: bool = True) -> list:
     if not quick:
         cases.append(StressCase("redh-bc3", "b/c", "reduced", ("geometry.strip_aspect=3.0",
                                                                'model.reduced_kinematics="helical"'), red_T))
+    if quick:       # quick: the reduced cases on the level-1 section (full: the config's mesh.refinement)
+        cases = [c._replace(overrides=("mesh.refinement=1",) + c.overrides) if c.model == "reduced" else c
+                 for c in cases]
     names = [c.name for c in cases]
     assert len(set(names)) == len(names), "stress case names must be unique"
     return cases

@@ -47,8 +47,6 @@ def run(args) -> int:
                          mesh_converged=False,
                          note="linear hexahedra at this refinement; NUMERICS.md 3: the twist converges slowly "
                               "from below, so the value will move on a finer mesh"),
-               value_kind="evaluated" if res["converged"] else
-                          "linear interpolation in log ratio of the two evaluations closest to the target (not evaluated)",
                runtime_s=time.perf_counter() - t0,
                evaluation_wall_time_s=sum(e["runtime_s"] for e in res["evaluations"]), config=cfg.to_dict())
     write_json_atomic(out / "calibration.json", res)

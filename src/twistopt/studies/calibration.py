@@ -98,22 +98,37 @@ def calibrate(cfg, *, target: float = PAPER_MAX_TWIST_RAD, x0: Optional[float] =
     by_distance = sorted(evals, key=lambda e: abs(e["log_shear_ratio"] - best["log_shear_ratio"]))
     e1, e2 = by_distance[0], by_distance[1]
     sens = (e1["max_twist_rad"] - e2["max_twist_rad"]) / (e1["log_shear_ratio"] - e2["log_shear_ratio"])
-    # linear interpolation of the two closest evaluations gives the value if not converged exactly
-    x_star = e1["log_shear_ratio"] - e1["residual_rad"] / sens if sens != 0 else e1["log_shear_ratio"]
     converged = abs(best["residual_rad"]) <= rtol * target
-    jump = None if converged else _jump(evals, target)
+    brackets = _sign_brackets([(e["log_shear_ratio"], e["residual_rad"]) for e in evals])
+    if brackets:
+        # not converged: interpolate inside the tightest bracket of neighbours.  The secant of the
+        # two closest evaluations can lie on one side of a jump and extrapolate across it (measured
+        # on refinement 2: it gave 0.889, where the twist is 4.67 rad, for a target between 0.8774
+        # and 0.8791)
+        (xp, gp), (xq, gq) = min(brackets, key=lambda pq: pq[1][0] - pq[0][0])
+        x_star = xp - gp * (xq - xp) / (gq - gp)
+        value_kind = "linear interpolation in log ratio inside the tightest bracket of the target (not evaluated)"
+    else:               # linear interpolation of the two closest evaluations
+        x_star = e1["log_shear_ratio"] - e1["residual_rad"] / sens if sens != 0 else e1["log_shear_ratio"]
+        value_kind = "linear interpolation in log ratio of the two evaluations closest to the target (not evaluated)"
+    value_kind = "evaluated" if converged else value_kind
+    jump = None if converged else _jump(evals, target, rtol)
     return dict(elastomer_shear_ratio=math.exp(x_star) if not converged else best["shear_ratio"],
                 best_evaluated_ratio=best["shear_ratio"], best_evaluated_twist_rad=best["max_twist_rad"],
-                converged=converged, target_max_twist_rad=target, rtol=rtol,
+                converged=converged, value_kind=value_kind, target_max_twist_rad=target, rtol=rtol,
                 sensitivity_rad_per_log_ratio=sens,
                 sensitivity_note="d(max twist)/d log(mu_e/NkT), secant of the two evaluations closest "
                                  "to the root", jump=jump, evaluations=evals)
 
 
 #: A bracket narrower than this (in log ratio) whose ends differ by more than JUMP_FRACTION of the
-#: target is a jump of the max twist (a change of branch), not a slope the search can follow.
+#: target, or (by more than 2 rtol of it) with a secant JUMP_STEEPNESS times steeper than the median
+#: of the other neighbouring evaluations', is a jump of the max twist (a change of branch or of the
+#: sequence of snaps), not a slope the search can follow.  Measured on refinement 2: smooth secants
+#: -5.3 .. -7.8 rad per log ratio, and 0.19 rad (4 % of the target) between 0.8774 and 0.8791, -101.
 JUMP_WIDTH = 1e-2
 JUMP_FRACTION = 0.1
+JUMP_STEEPNESS = 5.0
 
 
 def _sign_brackets(points):
@@ -122,16 +137,27 @@ def _sign_brackets(points):
     return [(p, q) for p, q in zip(ordered, ordered[1:]) if p[1] * q[1] < 0]
 
 
-def _jump(evals, target):
+def _secant(p, q) -> float:
+    return (q["max_twist_rad"] - p["max_twist_rad"]) / (q["log_shear_ratio"] - p["log_shear_ratio"])
+
+
+def _jump(evals, target, rtol=2e-3):
     """dict(ratios, twists, message) of the tightest sign-changing bracket if it is a jump, else None."""
     brackets = _sign_brackets([(e["log_shear_ratio"], e["residual_rad"], e) for e in evals])
     if not brackets:
         return None
     (_, _, p), (_, _, q) = min(brackets, key=lambda pq: pq[1][0] - pq[0][0])
-    if (q["log_shear_ratio"] - p["log_shear_ratio"] > JUMP_WIDTH
-            or abs(q["max_twist_rad"] - p["max_twist_rad"]) < JUMP_FRACTION * target):
+    step = abs(q["max_twist_rad"] - p["max_twist_rad"])
+    if q["log_shear_ratio"] - p["log_shear_ratio"] > JUMP_WIDTH or step <= 2 * rtol * target:
+        return None
+    ordered = sorted(evals, key=lambda e: e["log_shear_ratio"])
+    others = [abs(_secant(a, b)) for a, b in zip(ordered, ordered[1:])
+              if a is not p and b["log_shear_ratio"] > a["log_shear_ratio"]]
+    steep = len(others) >= 2 and abs(_secant(p, q)) > JUMP_STEEPNESS * float(np.median(others))
+    if step < JUMP_FRACTION * target and not steep:
         return None
     return dict(ratios=[p["shear_ratio"], q["shear_ratio"]], twists_rad=[p["max_twist_rad"], q["max_twist_rad"]],
                 message=f"the max twist jumps from {p['max_twist_rad']:.4g} to {q['max_twist_rad']:.4g} rad between "
-                        f"mu_e/NkT = {p['shear_ratio']:.6g} and {q['shear_ratio']:.6g} (a change of branch): no ratio "
-                        f"matches the target {target:g} rad on this mesh")
+                        f"mu_e/NkT = {p['shear_ratio']:.6g} and {q['shear_ratio']:.6g} (a change of branch or of the "
+                        f"snaps, secant {_secant(p, q):.3g} rad per log ratio): no ratio matches the target "
+                        f"{target:g} rad to {rtol:g} on this mesh")

@@ -323,13 +323,15 @@ def build_report(results: Path, compare: Path | None = None) -> str:
           "0.75-0.8, wetter than real gels; the ionic parameters are placeholders, so the pH trends are "
           "qualitative. Moments are in N m; at fixed shape ratios and L/a they scale as a^3 "
           "(GEOMETRY.md); the paper's own moment table is not comparable in absolute terms.", ""]
-    L += _mesh_section(studies, cal["elastomer_shear_ratio"] if cal else None)
+    L += _mesh_section(studies, cal)
+    cal_level = cal["mesh"]["refinement"] if cal else 2
+    study_levels = sorted({r["refinement"] for s in studies.values() if s for r in s["rows"]} - {None}) or [cal_level]
     L += ["## Commands", "", "```",
           "twistopt study verify-swelling --out RESULTS",
           "twistopt study verify-pillar --out RESULTS",
-          "twistopt calibrate --set mesh.refinement=1 --out RESULTS/calibration",
+          f"twistopt calibrate --set mesh.refinement={cal_level} --out RESULTS/calibration",
           "for s in cross-section size strip-aspect length environment blocked-end; do",
-          "  twistopt study $s --set mesh.refinement=1 --out RESULTS; done",
+          f"  twistopt study $s --set mesh.refinement={study_levels[0]} --out RESULTS; done",
           *(["for s in cross-section size strip-aspect length environment; do",
              "  twistopt study $s --set model.kind=reduced --set mesh.refinement=2 --out REDUCED; done",
              "twistopt study report --results RESULTS --compare REDUCED --out docs"] if other is not None else
@@ -379,11 +381,25 @@ def _verification_section(results: Path) -> list:
     return L + [""]
 
 
-def _mesh_section(studies, calibrated=None) -> list:
+def _mesh_section(studies, cal=None) -> list:
     dofs = sorted({int(r["dofs"]) for s in studies.values() if s for r in s["rows"]})
     ratios = sorted({r["shear_ratio"] for s in studies.values() if s for r in s["rows"]} - {None})
     levels = sorted({r["refinement"] for s in studies.values() if s for r in s["rows"]} - {None})
     wall = sum(r["runtime_s"] for s in studies.values() if s for r in s["rows"])
+    calibrated = cal["elastomer_shear_ratio"] if cal else None
+    cal_level = cal["mesh"]["refinement"] if cal else None
+    branch = ("- Past the transition refinement 1 is not even on the finer meshes' branch for the calibration's square: "
+              "with mu_e/NkT = 1, refinements 2 and 3 (9,660 and 30,330 DOFs) end at -3.20 / -3.23 rad at 320 K, 0.9 % "
+              "apart, and refinement 1 at +4.63 rad (`benchmarks/error_vs_time.py`, docs/measurements.md, 2026-12-21). ")
+    if cal_level == 1:
+        branch += ("The calibration therefore fits the coarse mesh's branch, and the study twists past ~307 K are that "
+                   "mesh's, not converged values.")
+    else:
+        branch += (f"The calibration ran on refinement {cal_level}"
+                   + (f"; the study runs on refinement {', '.join(map(str, levels))}" if levels and levels != [cal_level] else "")
+                   + ". Which way the rod twists past the snap depends on the mesh and on mu_e/NkT (refinement 2 is on "
+                   "the positive branch at mu_e/NkT = 0.753 .. 0.885 and on the negative one at 0.9674 and 1): the study twists "
+                   "past ~307 K are one mesh's branch, not converged values.")
     return ["## Mesh and what is not converged", "",
             f"- Study runs used {', '.join(map(str, dofs)) if dofs else 'no'} DOFs (linear hexahedra, refinement "
             f"level(s) {', '.join(map(str, levels))}); total wall time of the study cases {wall:.0f} s on 2 cores "
@@ -394,13 +410,8 @@ def _mesh_section(studies, calibrated=None) -> list:
                else "time), not the calibrated value above; rerun them once the default is updated."),
             "- None of the study numbers is mesh converged. NUMERICS.md 3: with linear hexahedra the twist converges "
             "slowly from below (an independent model was still 6-12 % low at 10k-33k DOFs); a refinement-1 mesh is far "
-            "coarser, so absolute twists are low and the calibrated mu_e/NkT compensates part of that error for the "
-            "square only.",
-            "- Past the transition refinement 1 is not even on the finer meshes' branch for the calibration's square: "
-            "with mu_e/NkT = 1, refinements 2 and 3 (9,660 and 30,330 DOFs) end at -3.20 / -3.23 rad at 320 K, 0.9 % "
-            "apart, and refinement 1 at +4.63 rad (`benchmarks/error_vs_time.py`, docs/measurements.md, 2026-12-21). "
-            "The calibration therefore fits the coarse mesh's branch, and the study twists past ~307 K are that "
-            "mesh's, not converged values.",
+            "coarser, so absolute twists are low.",
+            branch,
             "- Past about 307 K the gel's mixing energy is non-convex where the strips or the clamp hold it swollen "
             "(NUMERICS.md 2; the pillar reference loses ellipticity there too): paths past the snap may depend on the "
             "mesh and are not verified.", ""]
