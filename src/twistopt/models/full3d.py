@@ -600,8 +600,9 @@ def coarse_mesh_note(spec: ActuatorSpec, history: list, resolution=None) -> Opti
     if T <= COARSE_MESH_BRANCH_K:
         return None
     return (f"mesh.refinement = 1 past {COARSE_MESH_BRANCH_K:g} K (this path reached {T:.4g} K): on the paper's "
-            "square (mu_e/NkT = 1) refinement 1 ends at +4.63 rad, refinements 2 and 3 on the other branch at "
-            "-3.20 / -3.23 rad; check the twist past the transition with mesh.refinement = 2 (docs/measurements.md)")
+            "square refinement 1 ends at -0.60 rad (max -4.19) with the default mu_e/NkT = 0.8782, where refinement 2 "
+            "ends at +4.71 rad, and at +4.63 rad with mu_e/NkT = 1, where refinements 2 and 3 end at -3.20 / -3.23 rad; "
+            "check the twist past the transition with mesh.refinement = 2 (docs/measurements.md)")
 
 
 #: Strip moments that spread by more than this fraction of the largest one: the state broke the

@@ -348,7 +348,9 @@ def _calibration_section(cal) -> list:
           f"{cal['best_evaluated_twist_rad']:.4g} rad against the target {cal['target_max_twist_rad']} rad)",
           f"- sensitivity d(max twist)/d log(mu_e/NkT) = {cal['sensitivity_rad_per_log_ratio']:.3g} rad",
           f"- mesh: refinement {cal['mesh']['refinement']}, {cal['mesh']['dofs']} DOFs; mesh converged: "
-          f"{cal['mesh']['mesh_converged']} ({cal['mesh']['note']})", "",
+          f"{cal['mesh']['mesh_converged']} ({cal['mesh']['note']})",
+          *([f"- how the value was found: {cal['value_kind']}"] if cal.get("value_kind") else []),
+          *([f"- **{cal['jump']['message']}**"] if cal.get("jump") else []), "",
           "| mu_e/NkT | max twist [rad] | at T [K] | snaps | wall time [s] |", "|---|---|---|---|---|"]
     for e in cal["evaluations"]:
         L.append(f"| {e['shear_ratio']:.4g} | {e['max_twist_rad']:.4g} | {e['T_at_max_K']:.2f} | {len(e['snaps'])} "
@@ -407,7 +409,7 @@ def _mesh_section(studies, cal=None) -> list:
             f"- The study runs used mu_e/NkT = {', '.join(f'{x:g}' for x in ratios) or 'n/a'} (the config default at run "
             + ("time): the calibrated value above." if calibrated is not None and ratios
                and all(abs(x - calibrated) < 5e-5 for x in ratios)
-               else "time), not the calibrated value above; rerun them once the default is updated."),
+               else "time), not the calibrated value above: rerun them with the current default to compare."),
             "- None of the study numbers is mesh converged. NUMERICS.md 3: with linear hexahedra the twist converges "
             "slowly from below (an independent model was still 6-12 % low at 10k-33k DOFs); a refinement-1 mesh is far "
             "coarser, so absolute twists are low.",
