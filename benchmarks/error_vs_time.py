@@ -107,12 +107,12 @@ def run_full3d(level, max_step, quick, warm):
             return out
         # issue 3's per-level costs, timed warm at the ramp's end state (scaling.py's timer)
         import jax.numpy as jnp
-        from scaling import _time_system
+        from scaling import _time_system, factor_time
         u_p = jnp.zeros(model.system.partition.n_prescribed)
         c = _time_system(model.system, model.X, u_p, model.mats(model.materials(T_end)), r.x_free, 3, scipy=False)
         out.update(elements=model.elements, assembly_s=c["assembly"],
                    assembly_elements_per_s=model.elements / c["assembly"],
-                   factor_s=c["pardiso"] if "pardiso" in c else c["scipy"],
+                   factor_s=factor_time(c),
                    negative_eigenvalues_end=c.get("negative_eigenvalues"))
     return out
 

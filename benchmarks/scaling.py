@@ -51,6 +51,12 @@ def peak_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
+def factor_time(timings) -> float:
+    """The factorisation time the solver would use: PARDISO's where it ran, else SuperLU's
+    (`_time_system(scipy=False)` leaves no "scipy" entry)."""
+    return timings["pardiso"] if "pardiso" in timings else timings["scipy"]
+
+
 def _time_system(system, X, u_p, mats, x, repeat, scipy=True):
     import jax
     import jax.numpy as jnp
@@ -78,7 +84,7 @@ def _time_system(system, X, u_p, mats, x, repeat, scipy=True):
     if "pardiso" not in out:
         fac = ss.factor(data)
         out["solve"] = best(lambda: fac.solve(r), repeat)
-    fast = out["pardiso"] if "pardiso" in out else out["scipy"]   # scipy=False leaves no "scipy"
+    fast = factor_time(out)
     out["newton"] = t_asm + fast + out["solve"] + t_en
     out["split_pct"] = {k: 100.0 * v / out["newton"] for k, v in
                         (("assembly", t_asm), ("factor", fast), ("solve", out["solve"]), ("energy", t_en))}

@@ -82,9 +82,9 @@ def symmetry_frame(am: ActuatorReduced, design):
     (numpy, once per design)."""
     from scipy.spatial import cKDTree
 
-    if not isinstance(design, actuator.ActuatorDesign):
-        design = actuator.ActuatorDesign(*np.asarray(design, dtype=np.float64))
-    X = np.asarray(actuator.section_coordinates(am.topology, design), dtype=np.float64)
+    from twistopt.models.reduced import as_design      # here: reduced imports this module
+
+    X = np.asarray(actuator.section_coordinates(am.topology, as_design(design)), dtype=np.float64)
     dist, j = cKDTree(X).query(X @ _rotation(am.topology.n).T)
     bad = np.flatnonzero(dist > 1e-8 * np.ptp(X, axis=0).max())
     if bad.size:

@@ -99,21 +99,23 @@ def calibrate(cfg, *, target: float = PAPER_MAX_TWIST_RAD, x0: Optional[float] =
     e1, e2 = by_distance[0], by_distance[1]
     sens = (e1["max_twist_rad"] - e2["max_twist_rad"]) / (e1["log_shear_ratio"] - e2["log_shear_ratio"])
     converged = abs(best["residual_rad"]) <= rtol * target
-    brackets = _sign_brackets([(e["log_shear_ratio"], e["residual_rad"]) for e in evals])
-    if brackets:
-        # not converged: interpolate inside the tightest bracket of neighbours.  The secant of the
-        # two closest evaluations can lie on one side of a jump and extrapolate across it (measured
-        # on refinement 2: it gave 0.889, where the twist is 4.67 rad, for a target between 0.8774
+    bracket = _tightest_bracket(evals)
+    if converged:
+        value, value_kind = best["shear_ratio"], "evaluated"
+    elif bracket:
+        # interpolate inside the tightest bracket of neighbours.  The secant of the two closest
+        # evaluations can lie on one side of a jump and extrapolate across it (measured on
+        # refinement 2: it gave 0.889, where the twist is 4.67 rad, for a target between 0.8774
         # and 0.8791)
-        (xp, gp), (xq, gq) = min(brackets, key=lambda pq: pq[1][0] - pq[0][0])
-        x_star = xp - gp * (xq - xp) / (gq - gp)
+        p, q = bracket
+        xp, gp, xq, gq = p["log_shear_ratio"], p["residual_rad"], q["log_shear_ratio"], q["residual_rad"]
+        value = math.exp(xp - gp * (xq - xp) / (gq - gp))
         value_kind = "linear interpolation in log ratio inside the tightest bracket of the target (not evaluated)"
     else:               # linear interpolation of the two closest evaluations
-        x_star = e1["log_shear_ratio"] - e1["residual_rad"] / sens if sens != 0 else e1["log_shear_ratio"]
+        value = math.exp(e1["log_shear_ratio"] - e1["residual_rad"] / sens if sens != 0 else e1["log_shear_ratio"])
         value_kind = "linear interpolation in log ratio of the two evaluations closest to the target (not evaluated)"
-    value_kind = "evaluated" if converged else value_kind
     jump = None if converged else _jump(evals, target, rtol)
-    return dict(elastomer_shear_ratio=math.exp(x_star) if not converged else best["shear_ratio"],
+    return dict(elastomer_shear_ratio=value,
                 best_evaluated_ratio=best["shear_ratio"], best_evaluated_twist_rad=best["max_twist_rad"],
                 converged=converged, value_kind=value_kind, target_max_twist_rad=target, rtol=rtol,
                 sensitivity_rad_per_log_ratio=sens,
@@ -141,12 +143,22 @@ def _secant(p, q) -> float:
     return (q["max_twist_rad"] - p["max_twist_rad"]) / (q["log_shear_ratio"] - p["log_shear_ratio"])
 
 
-def _jump(evals, target, rtol=2e-3):
-    """dict(ratios, twists, message) of the tightest sign-changing bracket if it is a jump, else None."""
+def _tightest_bracket(evals):
+    """(p, q): the neighbouring evaluations (in log ratio) whose residuals change sign with the
+    smallest gap between them, or None."""
     brackets = _sign_brackets([(e["log_shear_ratio"], e["residual_rad"], e) for e in evals])
     if not brackets:
         return None
     (_, _, p), (_, _, q) = min(brackets, key=lambda pq: pq[1][0] - pq[0][0])
+    return p, q
+
+
+def _jump(evals, target, rtol=2e-3):
+    """dict(ratios, twists, message) of the tightest sign-changing bracket if it is a jump, else None."""
+    bracket = _tightest_bracket(evals)
+    if bracket is None:
+        return None
+    p, q = bracket
     step = abs(q["max_twist_rad"] - p["max_twist_rad"])
     if q["log_shear_ratio"] - p["log_shear_ratio"] > JUMP_WIDTH or step <= 2 * rtol * target:
         return None

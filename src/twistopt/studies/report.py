@@ -325,7 +325,7 @@ def build_report(results: Path, compare: Path | None = None) -> str:
           "(GEOMETRY.md); the paper's own moment table is not comparable in absolute terms.", ""]
     L += _mesh_section(studies, cal)
     cal_level = cal["mesh"]["refinement"] if cal else 2
-    study_levels = sorted({r["refinement"] for s in studies.values() if s for r in s["rows"]} - {None}) or [cal_level]
+    study_levels = _study_levels(studies) or [cal_level]
     L += ["## Commands", "", "```",
           "twistopt study verify-swelling --out RESULTS",
           "twistopt study verify-pillar --out RESULTS",
@@ -383,10 +383,15 @@ def _verification_section(results: Path) -> list:
     return L + [""]
 
 
+def _study_levels(studies) -> list:
+    """The mesh refinement levels the study runs used, sorted."""
+    return sorted({r["refinement"] for s in studies.values() if s for r in s["rows"]} - {None})
+
+
 def _mesh_section(studies, cal=None) -> list:
     dofs = sorted({int(r["dofs"]) for s in studies.values() if s for r in s["rows"]})
     ratios = sorted({r["shear_ratio"] for s in studies.values() if s for r in s["rows"]} - {None})
-    levels = sorted({r["refinement"] for s in studies.values() if s for r in s["rows"]} - {None})
+    levels = _study_levels(studies)
     wall = sum(r["runtime_s"] for s in studies.values() if s for r in s["rows"])
     calibrated = cal["elastomer_shear_ratio"] if cal else None
     cal_level = cal["mesh"]["refinement"] if cal else None
