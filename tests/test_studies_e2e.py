@@ -170,3 +170,72 @@ def test_reduced_blocked_end_study_is_refused_before_any_file(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "load.block_at_rad" in err and "full3d" in err
     assert not (tmp_path / "b").exists()
+
+
+def _size_400(out, *extra):
+    """The size study's a = 400 um case (L = 1 mm: L/a = 2.5, the length run's L = 0.5 mm case
+    at a = 200 um scaled by 2), with the length run's settings."""
+    return main(["study", "size", "--set", "mesh.refinement=1", "--set", "study.values=[400.0]",
+                 "--set", "study.snapshots_K=[292.0]", "--set", "load.T_end_K=292", "--set", "solver.step_K=2.0",
+                 "--out", str(out), *extra])
+
+
+def test_a_case_of_the_same_dimensionless_scene_is_rescaled_not_solved(length_run, tmp_path):
+    """--reuse: the size study's a = 400 um case comes from the length study's (a = 200 um,
+    L = 0.5 mm) case; checked against the same case solved (GEOMETRY.md scale invariance)."""
+    assert _size_400(tmp_path / "reused", "--reuse", str(length_run)) == 0
+    assert _size_400(tmp_path / "solved") == 0
+    case = "size/cases/edge_um_400"
+    reused = json.loads((tmp_path / "reused" / case / "result.json").read_text())
+    solved = json.loads((tmp_path / "solved" / case / "result.json").read_text())
+    source = json.loads((length_run / "length/cases/length_mm_0p5/result.json").read_text())
+    assert reused["reused_from"]["case"].endswith("length_mm_0p5") and reused["reused_from"]["edge_scale"] == 2.0
+    assert "reused_from" not in solved
+    assert reused["config"] == solved["config"] and reused["dofs"] == solved["dofs"]
+    assert reused["twist_rad"] == source["twist_rad"]                      # copied, not recomputed
+    # the independent solve of the scaled design: equal twist and strains, moments x 2^3, rates / 2
+    np.testing.assert_allclose(reused["twist_rad"], solved["twist_rad"], rtol=1e-7, atol=1e-12)
+    np.testing.assert_allclose(reused["max_hencky_strain"], solved["max_hencky_strain"], rtol=1e-7)
+    for key in ("strip_moment_Nm", "core_moment_Nm", "twist_rate_rad_per_m"):
+        r, s = np.array(reused[key][1:]), np.array(solved[key][1:])
+        np.testing.assert_allclose(r, s, rtol=1e-6, err_msg=key)
+    np.testing.assert_allclose(np.array(reused["strip_moment_Nm"][1:]),
+                               8.0 * np.array(source["strip_moment_Nm"][1:]), rtol=1e-14)
+    hist_r = _csv(tmp_path / "reused" / case / "history.csv")
+    hist_s = _csv(tmp_path / "solved" / case / "history.csv")
+    np.testing.assert_allclose([float(h["core_moment_Nm"]) for h in hist_r[1:]],
+                               [float(h["core_moment_Nm"]) for h in hist_s[1:]], rtol=1e-6)
+    vr = meshio.read(tmp_path / "reused" / case / "hencky_292K.vtu")
+    vs = meshio.read(tmp_path / "solved" / case / "hencky_292K.vtu")
+    np.testing.assert_allclose(vr.points, vs.points, rtol=0, atol=1e-12 * 400e-6)
+    np.testing.assert_allclose(vr.point_data["displacement"], vs.point_data["displacement"], rtol=0,
+                               atol=1e-7 * np.abs(vs.point_data["displacement"]).max())
+    np.testing.assert_allclose(vr.cell_data["hencky"][0], vs.cell_data["hencky"][0], rtol=0, atol=1e-9)
+    rows = _csv(tmp_path / "reused" / "size" / "summary.csv")
+    assert rows[0]["reused_from"].endswith("length_mm_0p5")
+    assert _csv(tmp_path / "solved" / "size" / "summary.csv")[0]["reused_from"] == ""
+
+
+def test_reuse_matches_only_the_same_scene(length_run):
+    from twistopt.config import load_config
+    from twistopt.studies.reuse import candidate_cases, find_source
+
+    cases = candidate_cases([length_run])
+    base = {"mesh.refinement": 1, "load.T_end_K": 292, "solver.step_K": 2.0, "geometry.edge_um": 400.0,
+            "geometry.length_mm": 1.0}
+    def cfg(**more):
+        return load_config(None, overrides=[f"{k}={v}" for k, v in dict(base, **more).items()]).to_dict()
+    assert find_source(cfg(), [292.0], cases).name == "length_mm_0p5"
+    assert find_source(cfg(**{"geometry.length_mm": 2.0}), [292.0], cases).name == "length_mm_1"
+    assert find_source(cfg(**{"output.fields": "true"}), [292.0], cases).name == "length_mm_0p5"  # output only
+    for other in ({"load.ph": 5.0}, {"geometry.length_mm": 1.2}, {"mesh.refinement": 2},
+                  {"material.elastomer_shear_ratio": 0.9}, {"solver.rtol": 1e-9}, {"load.T_end_K": 294}):
+        assert find_source(cfg(**other), [292.0], cases) is None, other
+    assert find_source(cfg(), [300.0], cases) is None                     # no snapshot at 300 K there
+
+
+def test_reuse_of_a_missing_folder_is_a_usage_error(tmp_path, capsys):
+    assert _size_400(tmp_path / "out", "--reuse", str(tmp_path / "nowhere")) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--reuse" in err[0] and "nowhere" in err[0]
+    assert not (tmp_path / "out").exists()                                # refused before any file

@@ -99,6 +99,10 @@ def build_parser() -> argparse.ArgumentParser:
     study.add_argument("--out", required=True, metavar="DIR", help="result folder (report: where the .md goes)")
     study.add_argument("--results", default=None, metavar="DIR",
                        help="report only: folder holding one sub-folder per study (default: the --out folder)")
+    study.add_argument("--reuse", action="append", default=[], metavar="DIR",
+                       help="rescale a 3-D case from a converged case of the same dimensionless scene (same shape "
+                            "ratios, L/a, material, stimulus, mesh, solver) found in DIR (a results folder or one "
+                            "study's folder) instead of solving it; repeatable")
     study.add_argument("--compare", default=None, metavar="DIR",
                        help="report only: the same studies run with --set model.kind=reduced, set beside the 3-D")
     study.set_defaults(handler="twistopt.commands.study:run")

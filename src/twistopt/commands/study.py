@@ -39,7 +39,7 @@ def run(args) -> int:
     from twistopt.studies.runner import load_study, run_study
 
     study = load_study(name, config_path=args.config, base_path=args.base, overrides=args.overrides)
-    rec = run_study(study, args.out, progress=progress)
+    rec = run_study(study, args.out, progress=progress, reuse=args.reuse)
     print(f"{name}: {len(study.cases)} cases, {rec['runtime_s']:.0f} s -> {Path(args.out) / name / 'summary.csv'}")
     if rec["failed"]:
         raise FloatingPointError(f"study {name}: {len(rec['failed'])} of {len(study.cases)} cases failed "

@@ -253,6 +253,13 @@ def _findings(studies, reduced=False) -> list:
     return out
 
 
+def _wall(r) -> str:
+    """Wall time of a summary row; a case rescaled from another (studies.reuse) says so."""
+    src = r.get("reused_from") or ""
+    return f"{r['runtime_s']:.0f} (rescaled from {Path(src).parent.parent.name}/{Path(src).name})" if src \
+        else f"{r['runtime_s']:.0f}"
+
+
 def _study_tables(studies, heading="") -> list:
     L = []
     for name, s in studies.items():
@@ -266,7 +273,7 @@ def _study_tables(studies, heading="") -> list:
         for r in s["rows"]:
             L.append(f"| {r['case']} | {r['value']} | {r['max_twist_rad']:.4g} | {_f(r['T_at_max_twist_K']):.2f} | "
                      f"{r['max_strip_moment_Nm']:.3e} | {r['max_reaction_moment_Nm']:.3e} | {int(r['dofs'])} | "
-                     f"{r['snaps']} | {r['runtime_s']:.0f} |")
+                     f"{r['snaps']} | {_wall(r)} |")
         for r in s.get("failed", []):
             L.append(f"| {r['case']} | {r['value']} | FAILED | - | - | - | - | - | {r['runtime_s']:.0f} |")
         for r in s.get("failed", []):

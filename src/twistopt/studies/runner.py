@@ -34,7 +34,7 @@ STUDY_DIR = Path(__file__).resolve().parents[3] / "configs" / "studies"
 STUDIES = ("cross-section", "size", "strip-aspect", "length", "environment", "blocked-end")
 SUMMARY_COLUMNS = ("case", "value", "max_twist_rad", "T_at_max_twist_K", "final_twist_rad",
                    "max_strip_moment_Nm", "max_reaction_moment_Nm", "edge_um", "dofs", "steps", "snaps",
-                   "runtime_s", "message", "converged", "model")
+                   "runtime_s", "message", "converged", "model", "reused_from")
 
 
 @dataclass(frozen=True)
@@ -249,21 +249,41 @@ def _summary_row(case: Case, r: dict) -> list:
     k = int(np.argmax(np.abs(tw)))
     return [case.label, case.value, r["max_twist_rad"], r["temperature_K"][k] if tw.size else "", r["final_twist_rad"],
             r["max_strip_moment_Nm"], r["max_reaction_moment_Nm"], case.config.geometry.edge_um, r["dofs"],
-            len(tw), len(r["snaps"]), r["runtime_s"], r["message"], bool(r["converged"]), r["model"]]
+            len(tw), len(r["snaps"]), r["runtime_s"], r["message"], bool(r["converged"]), r["model"],
+            (r.get("reused_from") or {}).get("case", "")]
 
 
-def run_study(study: Study, out, progress: Optional[Callable] = None) -> dict:
-    """Run every case; write the study's summary CSV, JSON and plot. Returns the study record."""
+def run_study(study: Study, out, progress: Optional[Callable] = None, reuse=()) -> dict:
+    """Run every case; write the study's summary CSV, JSON and plot. Returns the study record.
+
+    A 3-D case of the same dimensionless scene as an earlier case of this run, or as a converged
+    case in the `reuse` folders (results folders or study folders), is rescaled from it instead
+    of solved (`studies.reuse`); its result.json says so."""
     from twistopt.io.files import prepare_output_dir, write_csv_atomic, write_json_atomic
     from twistopt.io.plots import plot_twist_and_moment
+    from twistopt.studies.reuse import candidate_cases, find_source, rescale_case
 
+    for r in reuse:
+        if not Path(r).is_dir():
+            raise ConfigError(f"--reuse: {str(r)!r} is not a folder (allowed: a results folder or a study folder)")
     folder = prepare_output_dir(Path(out) / study.name)
+    own = (folder / "cases").resolve()
+    earlier = [c for c in candidate_cases(reuse) if c.resolve().parent != own]   # never this study's old cases
     t0 = time.perf_counter()
     rows, curves, cases = [], [], []
     for case in study.cases:
+        case_dir = folder / "cases" / case.label
+        source = None
+        if _model_kind(case.config) == "full3d":
+            done = [folder / "cases" / c["label"] for c in cases]
+            source = find_source(case.config.to_dict(), study.snapshots_K, done + earlier)
         if progress is not None:
-            progress(f"[{study.name}] case {case.label}")
-        r = run_case(case, folder / "cases" / case.label, study.snapshots_K, progress=None)
+            progress(f"[{study.name}] case {case.label}" + (f": rescaled from {source}" if source else ""))
+        if source is not None:
+            r = rescale_case(source, case_dir, case.config.to_dict(), case=case.label, value=case.value,
+                             snapshots=study.snapshots_K)
+        else:
+            r = run_case(case, case_dir, study.snapshots_K, progress=None)
         rows.append(_summary_row(case, r))
         curves.append(dict(x=r["temperature_K"], twist_rad=r["twist_rad"], strip_moment_Nm=r["strip_moment_Nm"],
                            label=f"{study.parameter.split('.')[-1]} = {case.value}"))
