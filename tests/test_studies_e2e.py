@@ -77,7 +77,8 @@ def test_report_regenerates_from_the_files(length_run, tmp_path):
     rc = main(["study", "report", "--results", str(length_run), "--out", str(tmp_path)])
     assert rc == 0
     text = (tmp_path / "reproduction.md").read_text()
-    assert "### length (complete)" in text and "| length_mm_0p5 | 0.5 |" in text
+    assert "### length (complete; run without the config's value(s) 1.5, 2.0)" in text
+    assert "| length_mm_0p5 | 0.5 |" in text
     assert "| Length: twist grows about linearly with L; the moment hardly depends on L |" in text
 
 
@@ -155,7 +156,7 @@ def test_report_sets_the_reduced_studies_beside_the_3d(length_run, reduced_lengt
     assert rc == 0
     text = (tmp_path / "reproduction.md").read_text()
     assert "| finding (STUDIES.md) | 3-D verdict | 3-D computed | reduced verdict | reduced computed |" in text
-    assert "### reduced: length (complete)" in text and "### length (complete)" in text
+    assert "### reduced: length (complete; run without" in text and "### length (complete; run without" in text
     line = next(s for s in text.splitlines() if s.startswith("| Length:"))
     assert line.count(" | ") == 4 and "not run" not in line     # five cells: both models judged
     assert "--set model.kind=reduced" in text
@@ -239,3 +240,11 @@ def test_reuse_of_a_missing_folder_is_a_usage_error(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--reuse" in err[0] and "nowhere" in err[0]
     assert not (tmp_path / "out").exists()                                # refused before any file
+
+
+def test_report_names_the_config_values_a_run_left_out(length_run, tmp_path):
+    from twistopt.studies.report import write_report
+
+    text = write_report(length_run, tmp_path).read_text()
+    assert "### length (complete; run without the config's value(s) 1.5, 2.0)" in text
+    assert "(without the config's value(s) 1.5, 2.0)" in text

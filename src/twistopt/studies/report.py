@@ -11,6 +11,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -55,13 +56,26 @@ def load_study_results(folder: Path) -> dict | None:
         r["model"] = r.get("model") or "full3d"   # summaries written before the column existed are 3-D
     meta = folder / "study.json"
     complete = meta.exists()
-    planned = None
+    planned, omitted = None, []
     if complete:
-        planned = len(json.loads(meta.read_text())["cases"])
+        record = json.loads(meta.read_text())
+        planned = len(record["cases"])
+        omitted = _omitted_values(folder.name, [c["value"] for c in record["cases"]])
     # A case whose ramp failed keeps its path on disk but takes no part in a verdict.
     failed = [r for r in rows if r.get("converged") == "False"]
     rows = [r for r in rows if r.get("converged") != "False"]
-    return dict(rows=rows, failed=failed, complete=complete, planned=planned)
+    return dict(rows=rows, failed=failed, complete=complete, planned=planned, omitted=omitted)
+
+
+def _omitted_values(name: str, ran) -> list:
+    """The values of configs/studies/NAME.toml that a run (`--set study.values=...`) left out."""
+    from twistopt.studies.runner import STUDIES, study_path
+
+    if name not in STUDIES:
+        return []
+    with open(study_path(name), "rb") as fh:
+        values = tomllib.load(fh)["study"]["values"]
+    return [v for v in values if not any(v == r or _f(v) == _f(r) for r in ran)]
 
 
 def onset_temperature(T, twist, fraction: float = ONSET_FRACTION) -> float:
@@ -243,6 +257,8 @@ def _findings(studies, reduced=False) -> list:
             s = studies.get(name)
             res = judge(s) if s else None
             note = "" if not s or s["complete"] else " (partial run: only the finished cases)"
+            if s and s.get("omitted"):
+                note += f" (without the config's value(s) {', '.join(map(str, s['omitted']))})"
         if res is None and reduced and name == "blocked-end":
             out.append((text, "-", "3-D only: the reduced model has no ends"))
         elif res is None:
@@ -267,6 +283,8 @@ def _study_tables(studies, heading="") -> list:
             L += [f"### {heading}{name}", "", "Not run.", ""]
             continue
         status = "complete" if s["complete"] else "PARTIAL (run interrupted or still running)"
+        if s.get("omitted"):
+            status += f"; run without the config's value(s) {', '.join(map(str, s['omitted']))}"
         L += [f"### {heading}{name} ({status})", "",
               "| case | value | max twist [rad] | T at max [K] | max strip moment [N m] | max reaction moment [N m] "
               "| DOFs | snaps | wall time [s] |", "|---|---|---|---|---|---|---|---|---|"]
