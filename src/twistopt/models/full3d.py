@@ -329,14 +329,48 @@ def _force_scale(model: Full3D) -> float:
     return model.spec.shear_scale() * model.spec.edge ** 2
 
 
+def _settle(model: Full3D, problem, x, T: float, *, rtol: float, max_iter: int, work):
+    """Minimise at T from x (not an equilibrium) -> NewtonResult; SolveFailure if it does not converge."""
+    from twistopt.solve.newton import newton
+
+    q = problem.load(T)
+    res = newton(lambda z: problem.energy(z, q), lambda z: problem.residual_and_tangent(z, q), model.solver, x,
+                 residual=lambda z: problem.residual(z, q), rtol=rtol, force_scale=_force_scale(model),
+                 max_iter=max_iter, indefinite="positive")
+    count_newton(work, res)
+    if not res.converged:
+        raise SolveFailure(f"settling the start at T = {T:.6g} K: Newton (pure minimisation, {max_iter} "
+                           f"iterations) did not converge: {res.message}", load=T, step=0.0,
+                           residual_history=list(res.residual_history),
+                           tried=[f"pure-minimisation Newton from the given start: {res.message}"])
+    return res
+
+
+def turned_end(model: Full3D, u, angle: float) -> np.ndarray:
+    """Displacements u [nn, 3] with every node's current position turned about the free end
+    face's current centroid axis (parallel to z) by angle Z/L: the free end turns by `angle`
+    (its face fit: Procrustes, exact for rotations), the clamped end stays."""
+    X = np.asarray(model.X)
+    x = X + np.asarray(u).reshape(X.shape)
+    c = x[np.asarray(model.topology.free_end), :2].mean(axis=0)
+    phi = angle * X[:, 2] / model.spec.length
+    dx, dy = x[:, 0] - c[0], x[:, 1] - c[1]
+    x[:, 0] = c[0] + np.cos(phi) * dx - np.sin(phi) * dy
+    x[:, 1] = c[1] + np.sin(phi) * dx + np.cos(phi) * dy
+    return x - X
+
+
 def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, min_step: float = 2e-3,
              max_step: float = 2.0, rtol: float = 1e-8, max_newton: int = 30,
              progress: Optional[Callable[[str], None]] = None, on_step: Optional[Callable] = None,
              stop_when: Optional[Callable[[dict], bool]] = None, snap_step: float = 0.25,
              snap_iterations: int = 1000, x0=None, twist0: float = 0.0, u_p=None,
              leave_saddles: bool = True, work: Optional[dict] = None,
-             curvature_iterations: int = 3000, moments: bool = True) -> RampResult:
+             curvature_iterations: int = 3000, moments: bool = True, settle_start: bool = False) -> RampResult:
     """Quasi-static temperature ramp T_start -> T_end from the reference state.
+
+    settle_start (with x0): x0 is not an equilibrium at T_start (the blocked end turned back to
+    its blocking angle); minimise from it at T_start first, the start recorded is that state.
 
     work: the Newton work record (`stepping.count_newton`) to add to (None: a new one); the
     result's .work is it.  On a SolveFailure it holds the work done up to the failure.
@@ -423,10 +457,17 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
                        curvature_iterations=curvature_iterations, moments=False)
         x0, twist0 = pre.x_free, pre.history[-1]["twist"]
     x = np.zeros(part.n_free) if x0 is None else np.asarray(x0, dtype=np.float64)
+    settled = None
+    if settle_start and x0 is not None:
+        settled = _settle(model, problem, x, T_start, rtol=rtol, max_iter=snap_iterations, work=work)
+        x = np.array(settled.x)
     state["twist"] = twist0
     u0 = system.displacement(jnp.asarray(x), u_p)
     o0 = observe(model, u0, model.materials(T_start), twist0, moments)
     o0.update(T=float(T_start), newton_iterations=0, negative_eigenvalues=None, residual=0.0)
+    if settled is not None:
+        o0.update(newton_iterations=int(settled.iterations), negative_eigenvalues=settled.negative_eigenvalues,
+                  residual=float(settled.residual_history[-1]) if settled.residual_history else 0.0)
     history.append(o0)
     if on_step is not None and fresh:
         on_step(T_start, u0, o0)
@@ -559,21 +600,30 @@ def simulate(spec: ActuatorSpec, T_start: float, T_end: float, *, block_at: Opti
     history, snaps, its = list(first.history), list(first.snaps), first.newton_iterations
     message, blocked_at = first.message, None
     if block_at is not None and first.message.startswith("stopped"):
-        blocked_at = dict(T=history[-1]["T"], twist=history[-1]["twist"])
+        # The step that reached block_at may have gone past it (a snap jumps over it): the end is
+        # turned back to exactly block_at and held there, and the state at that T is re-solved.
+        free_twist = history[-1]["twist"]
+        target = float(np.copysign(block_at, free_twist))
+        blocked_at = dict(T=history[-1]["T"], twist=target, free_twist=free_twist)
         bmodel = build_full3d(spec, linear=linear, resolution=resolution, blocked=True)
         part = bmodel.system.partition
-        u_flat = first.u.reshape(-1)
+        overshoot = abs(free_twist - target) > 1e-12 * max(1.0, abs(target))
+        u_flat = (turned_end(model, first.u, target - free_twist) if overshoot else np.asarray(first.u)).reshape(-1)
         try:
             second = run_ramp(bmodel, history[-1]["T"], T_end, progress=progress, on_step=on_step,
-                              x0=u_flat[part.free], twist0=history[-1]["twist"], u_p=u_flat[part.prescribed],
-                              work=work, **ramp_options)
+                              x0=u_flat[part.free], twist0=target, u_p=u_flat[part.prescribed],
+                              work=work, settle_start=overshoot, **ramp_options)
         except SolveFailure as fail:  # the free part of the path belongs to it too
-            fail.path = history + fail.path[1:]
+            fail.path = history + (fail.path or [])[1:]
             raise
+        if overshoot:          # the held state at the blocking T replaces the free state past block_at
+            history[-1] = second.history[0]
         history += second.history[1:]
         snaps += second.snaps
         its += second.newton_iterations
-        message = f"blocked at T = {blocked_at['T']:.4f} K (twist {blocked_at['twist']:.4f} rad); {second.message}"
+        message = (f"blocked at T = {blocked_at['T']:.4f} K (twist {target:.4f} rad"
+                   + (f"; that step's free path went on to {free_twist:.4f} rad, so the end was turned back "
+                      "and held" if overshoot else "") + f"); {second.message}")
         final_u = second.u
     else:
         final_u = first.u
