@@ -10,7 +10,8 @@ reduced twist rate is scale-free as tau a, so any a will do.  At each T it print
     l_c = L/a - theta_3D / (tau_reduced a)
 
 the length (in units of a) by which the clamped and free ends shorten the uniformly twisting
-rod (GEOMETRY.md's theta = tau (L - l_c a)); "-" where the reduced state is untwisted
+rod (GEOMETRY.md's theta = tau (L - l_c a)); "(other sign)" where the 3-D rod twists the other way
+(past the transition both senses are equilibria: l_c of the magnitudes); "-" where the reduced state is untwisted
 (tau = 0: the reduced model's uniform state twists only past its bifurcation, while the 3-D
 rod's free end twists from the start) or the 3-D case did not reach T.  A constant l_c over
 L/a and T would make the reduced theta exact; its spread is the error of any one value.
@@ -77,7 +78,11 @@ def end_corrections(full_results: Path, reduced_results: Path, temperatures) -> 
         for t in temperatures:
             tau_a = _value_at(Tr, taur, t) * ar
             theta = _value_at(T3, th3, t)
-            lc[t] = L / a - theta / tau_a if abs(tau_a) > 1e-9 and math.isfinite(theta) else math.nan
+            if abs(tau_a) > 1e-9 and math.isfinite(theta):
+                # opposite signs: the 3-D rod is on the other branch; l_c of the magnitudes, marked
+                lc[t] = (L / a - abs(theta / tau_a), theta * tau_a < 0)
+            else:
+                lc[t] = (math.nan, False)
         rows.append(dict(case=f"{case.parent.parent.name}/{case.name}", n=g["polygon"], b_c=g["strip_aspect"],
                          c_a=g["strip_fraction"], L_a=L / a, refinement=cfg["mesh"]["refinement"],
                          reduced=f"{match[0].parent.parent.name}/{match[0].name}", l_c=lc))
@@ -94,7 +99,8 @@ def main(argv=None) -> int:
     print("| 3-D case | n | b/c | c/a | L/a | refinement | " + " | ".join(f"l_c at {t:g} K" for t in args.T) + " |")
     print("|---|---|---|---|---|---|" + "---|" * len(args.T))
     for r in sorted(rows, key=lambda r: (r["n"], r["b_c"], r["c_a"], r["L_a"])):
-        cells = " | ".join("-" if math.isnan(v) else f"{v:+.2f}" for v in r["l_c"].values())
+        cells = " | ".join("-" if math.isnan(v) else f"{v:+.2f}" + (" (other sign)" if other else "")
+                           for v, other in r["l_c"].values())
         print(f"| {r['case']} | {r['n']} | {r['b_c']:g} | {r['c_a']:g} | {r['L_a']:.3g} | {r['refinement']} | {cells} |")
     return 0
 
