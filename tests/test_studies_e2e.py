@@ -214,6 +214,13 @@ def test_a_case_of_the_same_dimensionless_scene_is_rescaled_not_solved(length_ru
     np.testing.assert_allclose(vr.cell_data["hencky"][0], vs.cell_data["hencky"][0], rtol=0, atol=1e-9)
     rows = _csv(tmp_path / "reused" / "size" / "summary.csv")
     assert rows[0]["reused_from"].endswith("length_mm_0p5")
+    from twistopt.studies.report import write_report
+
+    text = write_report(tmp_path / "reused", tmp_path / "doc").read_text()
+    row = next(line for line in text.splitlines() if line.startswith("| edge_um_400 |"))
+    assert row.endswith(f"| {source['runtime_s']:.0f} (solved as length/length_mm_0p5; rescaled here in "
+                        f"{reused['runtime_s']:.1f}) |")
+    assert "1 case(s) were rescaled from a solve of the same dimensionless scene" in text
     assert _csv(tmp_path / "solved" / "size" / "summary.csv")[0]["reused_from"] == ""
 
 

@@ -49,7 +49,11 @@ def load_study_results(folder: Path) -> dict | None:
         for k in ("max_twist_rad", "max_strip_moment_Nm", "max_reaction_moment_Nm", "runtime_s", "dofs"):
             r[k] = _f(r[k])
         res = folder / "cases" / r["case"] / "result.json"
-        cfg = json.loads(res.read_text())["config"] if res.exists() else {}
+        result = json.loads(res.read_text()) if res.exists() else {}
+        cfg = result.get("config", {})
+        source = result.get("reused_from") or {}
+        r["reused_from"] = source.get("case") or r.get("reused_from") or ""
+        r["source_runtime_s"] = source.get("runtime_s")
         r["shear_ratio"] = cfg.get("material", {}).get("elastomer_shear_ratio")
         r["refinement"] = cfg.get("mesh", {}).get("refinement")
         r["ph"] = cfg.get("load", {}).get("ph")
@@ -270,10 +274,26 @@ def _findings(studies, reduced=False) -> list:
 
 
 def _wall(r) -> str:
-    """Wall time of a summary row; a case rescaled from another (studies.reuse) says so."""
+    """Wall time of a summary row; a case rescaled from another (studies.reuse) gives its source's."""
     src = r.get("reused_from") or ""
-    return f"{r['runtime_s']:.0f} (rescaled from {Path(src).parent.parent.name}/{Path(src).name})" if src \
-        else f"{r['runtime_s']:.0f}"
+    if not src:
+        return f"{r['runtime_s']:.0f}"
+    solved = r.get("source_runtime_s")
+    return (f"{solved:.0f} " if solved is not None else "") + \
+        f"(solved as {Path(src).parent.parent.name}/{Path(src).name}; rescaled here in {r['runtime_s']:.1f})"
+
+
+def _solve_time(studies) -> tuple[float, int, int]:
+    """(wall time of the distinct solves behind the rows, their count, rows rescaled from another)."""
+    solves, rescaled = {}, 0
+    for s in studies.values():
+        for r in (s["rows"] if s else []):
+            if r.get("reused_from"):
+                rescaled += 1
+                solves[r["reused_from"]] = r.get("source_runtime_s") or 0.0
+            else:
+                solves[id(r)] = r["runtime_s"]
+    return sum(solves.values()), len(solves), rescaled
 
 
 def _study_tables(studies, heading="") -> list:
@@ -417,7 +437,7 @@ def _mesh_section(studies, cal=None) -> list:
     dofs = sorted({int(r["dofs"]) for s in studies.values() if s for r in s["rows"]})
     ratios = sorted({r["shear_ratio"] for s in studies.values() if s for r in s["rows"]} - {None})
     levels = _study_levels(studies)
-    wall = sum(r["runtime_s"] for s in studies.values() if s for r in s["rows"])
+    wall, solves, rescaled = _solve_time(studies)
     calibrated = cal["elastomer_shear_ratio"] if cal else None
     cal_level = cal["mesh"]["refinement"] if cal else None
     branch = ("- Past the transition refinement 1 is not even on the finer meshes' branch for the calibration's square: "
@@ -434,15 +454,17 @@ def _mesh_section(studies, cal=None) -> list:
                    "past ~307 K are one mesh's branch, not converged values.")
     return ["## Mesh and what is not converged", "",
             f"- Study runs used {', '.join(map(str, dofs)) if dofs else 'no'} DOFs (linear hexahedra, refinement "
-            f"level(s) {', '.join(map(str, levels))}); total wall time of the study cases {wall:.0f} s on 2 cores "
-            f"(other jobs sometimes ran at the same time: the times are upper bounds).",
+            f"level(s) {', '.join(map(str, levels))}); total wall time of the {solves} distinct solves behind the "
+            f"study cases {wall:.0f} s on 2 cores (other jobs sometimes ran at the same time: the times are upper "
+            "bounds)" + (f"; {rescaled} case(s) were rescaled from a solve of the same dimensionless scene "
+                         "(`twistopt study --reuse`, GEOMETRY.md scale invariance)." if rescaled else "."),
             f"- The study runs used mu_e/NkT = {', '.join(f'{x:g}' for x in ratios) or 'n/a'} (the config default at run "
             + ("time): the calibrated value above." if calibrated is not None and ratios
                and all(abs(x - calibrated) < 5e-5 for x in ratios)
                else "time), not the calibrated value above: rerun them with the current default to compare."),
             "- None of the study numbers is mesh converged. NUMERICS.md 3: with linear hexahedra the twist converges "
-            "slowly from below (an independent model was still 6-12 % low at 10k-33k DOFs); a refinement-1 mesh is far "
-            "coarser, so absolute twists are low.",
+            "slowly from below (an independent model was still 6-12 % low at 10k-33k DOFs); refinement "
+            f"{', '.join(map(str, levels)) or '1'} is coarser, so absolute twists are low.",
             branch,
             "- Past about 307 K the gel's mixing energy is non-convex where the strips or the clamp hold it swollen "
             "(NUMERICS.md 2; the pillar reference loses ellipticity there too): paths past the snap may depend on the "
