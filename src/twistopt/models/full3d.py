@@ -329,15 +329,22 @@ def _force_scale(model: Full3D) -> float:
     return model.spec.shear_scale() * model.spec.edge ** 2
 
 
-def _settle(model: Full3D, problem, x, T: float, *, rtol: float, max_iter: int, work):
-    """Minimise at T from x (not an equilibrium) -> NewtonResult; SolveFailure if it does not converge."""
+def _minimise(model: Full3D, problem, q, seed, *, rtol: float, max_iter: int, work, **options):
+    """Newton minimisation at load q from seed (pure minimisation unless options say otherwise),
+    counted in the work record -> NewtonResult."""
     from twistopt.solve.newton import newton
 
-    q = problem.load(T)
-    res = newton(lambda z: problem.energy(z, q), lambda z: problem.residual_and_tangent(z, q), model.solver, x,
-                 residual=lambda z: problem.residual(z, q), rtol=rtol, force_scale=_force_scale(model),
-                 max_iter=max_iter, indefinite="positive")
+    res = newton(lambda z: problem.energy(z, q), lambda z: problem.residual_and_tangent(z, q), model.solver, seed,
+                 rtol=rtol, force_scale=_force_scale(model), max_iter=max_iter, **{"indefinite": "positive", **options})
     count_newton(work, res)
+    return res
+
+
+def _settle(model: Full3D, problem, x, T: float, *, rtol: float, max_iter: int, work):
+    """Minimise at T from x (not an equilibrium) -> NewtonResult; SolveFailure if it does not converge."""
+    q = problem.load(T)
+    res = _minimise(model, problem, q, x, rtol=rtol, max_iter=max_iter, work=work,
+                    residual=lambda z: problem.residual(z, q))
     if not res.converged:
         raise SolveFailure(f"settling the start at T = {T:.6g} K: Newton (pure minimisation, {max_iter} "
                            f"iterations) did not converge: {res.message}", load=T, step=0.0,
@@ -545,7 +552,6 @@ def leave_saddle(model: Full3D, problem, x, T: float, *, rtol: float, max_iter: 
     a = 100 um, L/a = 10, pH 2 at 307.34 K: every push failed after 1000 iterations).
     work: Newton work record (`stepping.count_newton`)."""
     from twistopt.solve.linear import lowest_eigenpair, symmetric_matrix
-    from twistopt.solve.newton import newton
 
     q = problem.load(float(T))
     _, data = problem.residual_and_tangent(x, q)
@@ -561,9 +567,7 @@ def leave_saddle(model: Full3D, problem, x, T: float, *, rtol: float, max_iter: 
             seed = np.asarray(x) + sign * scale * amp * v
             if not np.isfinite(float(energy(seed))):
                 continue
-            res = newton(energy, lambda z: problem.residual_and_tangent(z, q), sol, seed, rtol=rtol,
-                         force_scale=_force_scale(model), max_iter=max_iter, indefinite="positive")
-            count_newton(work, res)
+            res = _minimise(model, problem, q, seed, rtol=rtol, max_iter=max_iter, work=work)
             if res.converged:
                 if best is None or res.energy < best.energy:
                     best = res
@@ -571,10 +575,8 @@ def leave_saddle(model: Full3D, problem, x, T: float, *, rtol: float, max_iter: 
     seeds = [np.asarray(x) + scale * amp * v for scale in (1.0, 0.1)]
     seeds = [z for z in seeds if np.isfinite(float(energy(z)))]
     if best is None and curvature_iterations and seeds:     # from the push: at x itself r = 0 already
-        res = newton(energy, lambda z: problem.residual_and_tangent(z, q), sol, seeds[0], rtol=rtol,
-                     force_scale=_force_scale(model), max_iter=curvature_iterations, indefinite="curvature",
-                     curvature_step=1e-3 * model.spec.edge)
-        count_newton(work, res)
+        res = _minimise(model, problem, q, seeds[0], rtol=rtol, max_iter=curvature_iterations, work=work,
+                        indefinite="curvature", curvature_step=1e-3 * model.spec.edge)
         best = res if res.converged else None
     return best
 

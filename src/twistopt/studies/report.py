@@ -11,7 +11,6 @@ from __future__ import annotations
 import csv
 import json
 import math
-import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -73,12 +72,11 @@ def load_study_results(folder: Path) -> dict | None:
 
 def _omitted_values(name: str, ran) -> list:
     """The values of configs/studies/NAME.toml that a run (`--set study.values=...`) left out."""
-    from twistopt.studies.runner import STUDIES, study_path
+    from twistopt.studies.runner import STUDIES, _read_toml, study_path
 
     if name not in STUDIES:
         return []
-    with open(study_path(name), "rb") as fh:
-        values = tomllib.load(fh)["study"]["values"]
+    values = _read_toml(study_path(name))["study"]["values"]
     return [v for v in values if not any(v == r or _f(v) == _f(r) for r in ran)]
 
 
