@@ -221,6 +221,11 @@ def test_a_case_of_the_same_dimensionless_scene_is_rescaled_not_solved(length_ru
     assert row.endswith(f"| {source['runtime_s']:.0f} (solved as length/length_mm_0p5; rescaled here in "
                         f"{reused['runtime_s']:.1f}) |")
     assert "1 case(s) were rescaled from a solve of the same dimensionless scene" in text
+    # the code that solved the states is the source's (result.json software.source; None outside git)
+    assert reused["reused_from"]["software"] == source["software"]
+    commit = source["software"]["source"]
+    name = (commit[:7] + ("+dirty" if commit.endswith("+dirty") else "")) if commit else "unrecorded"
+    assert f"result.json `software.source`): {name} (1)." in text
     assert _csv(tmp_path / "solved" / "size" / "summary.csv")[0]["reused_from"] == ""
 
 

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -72,7 +73,26 @@ def software() -> dict:
             out[name] = version(name)
         except PackageNotFoundError:
             out[name] = None
+    out["source"] = source_commit(Path(twistopt.__file__).parent)
     return out
+
+
+def source_commit(package_dir: Path) -> str | None:
+    """The git commit of the source tree the package was imported from, with '+dirty' when
+    tracked files differ from it; None outside a git checkout (an installed wheel).  The
+    version number alone does not change between commits, so this is what tells two results'
+    code apart (a case reused by `twistopt study --reuse`, a benchmark row)."""
+    import subprocess
+
+    def git(*args):
+        return subprocess.run(["git", "-C", str(package_dir), *args], capture_output=True, text=True,
+                              timeout=10, check=True).stdout.strip()
+    try:
+        commit = git("rev-parse", "HEAD")
+        dirty = bool(git("status", "--porcelain", "--untracked-files=no", "--", "."))
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return commit + ("+dirty" if dirty else "")
 
 
 def write_history(path, history):

@@ -53,6 +53,8 @@ def load_study_results(folder: Path) -> dict | None:
         source = result.get("reused_from") or {}
         r["reused_from"] = source.get("case") or r.get("reused_from") or ""
         r["source_runtime_s"] = source.get("runtime_s")
+        # the code that solved this case's states (its source's, if rescaled); None before it was recorded
+        r["solved_by"] = ((source.get("software") if source else result.get("software")) or {}).get("source")
         r["shear_ratio"] = cfg.get("material", {}).get("elastomer_shear_ratio")
         r["refinement"] = cfg.get("mesh", {}).get("refinement")
         r["ph"] = cfg.get("load", {}).get("ph")
@@ -294,6 +296,20 @@ def _solve_time(studies) -> tuple[float, int, int]:
     return sum(solves.values()), len(solves), rescaled
 
 
+def _solved_by(studies) -> str:
+    """The source commits of the distinct solves behind the rows, with counts ("unrecorded" for
+    results written before result.json carried it)."""
+    commits = {}
+    for s in studies.values():
+        for r in (s["rows"] if s else []):
+            commits[r.get("reused_from") or id(r)] = r.get("solved_by")
+    counts = {}
+    for c in commits.values():
+        name = c[:7] + ("+dirty" if c.endswith("+dirty") else "") if c else "unrecorded"
+        counts[name] = counts.get(name, 0) + 1
+    return ", ".join(f"{k} ({v})" for k, v in sorted(counts.items(), key=lambda kv: -kv[1]))
+
+
 def _study_tables(studies, heading="") -> list:
     L = []
     for name, s in studies.items():
@@ -456,6 +472,8 @@ def _mesh_section(studies, cal=None) -> list:
             f"study cases {wall:.0f} s on 2 cores (other jobs sometimes ran at the same time: the times are upper "
             "bounds)" + (f"; {rescaled} case(s) were rescaled from a solve of the same dimensionless scene "
                          "(`twistopt study --reuse`, GEOMETRY.md scale invariance)." if rescaled else "."),
+            f"- Code that solved them (git commit of src/twistopt, result.json `software.source`): {_solved_by(studies)}."
+            if solves else "- No solves.",
             f"- The study runs used mu_e/NkT = {', '.join(f'{x:g}' for x in ratios) or 'n/a'} (the config default at run "
             + ("time): the calibrated value above." if calibrated is not None and ratios
                and all(abs(x - calibrated) < 5e-5 for x in ratios)

@@ -1,0 +1,30 @@
+"""result.json's software record names the code: the git commit of the package's source tree."""
+import subprocess
+
+from twistopt.commands.simulate import software, source_commit
+
+
+def _git(cwd, *args):
+    return subprocess.run(["git", "-C", str(cwd), "-c", "user.name=t", "-c", "user.email=t@t", *args],
+                          capture_output=True, text=True, check=True).stdout.strip()
+
+
+def test_source_commit_names_the_commit_and_a_dirty_tree(tmp_path):
+    pkg = tmp_path / "repo" / "pkg"
+    pkg.mkdir(parents=True)
+    (pkg / "m.py").write_text("x = 1\n")
+    _git(tmp_path / "repo", "init", "-q")
+    _git(tmp_path / "repo", "add", ".")
+    _git(tmp_path / "repo", "commit", "-q", "-m", "one")
+    head = _git(tmp_path / "repo", "rev-parse", "HEAD")
+    assert len(head) == 40 and source_commit(pkg) == head
+    (tmp_path / "repo" / "other.txt").write_text("untracked, outside the package\n")
+    assert source_commit(pkg) == head
+    (pkg / "m.py").write_text("x = 2\n")
+    assert source_commit(pkg) == head + "+dirty"
+
+
+def test_outside_a_checkout_there_is_no_commit(tmp_path):
+    assert source_commit(tmp_path) is None
+    assert source_commit(tmp_path / "missing") is None
+    assert "source" in software()
