@@ -24,6 +24,8 @@ import sys
 import time
 from pathlib import Path
 
+from twistopt.commands.simulate import source_commit  # noqa: E402  (after the cache setting)
+
 ROOT = Path(__file__).resolve().parents[1]
 PY = sys.executable
 
@@ -97,7 +99,8 @@ def run_one(name, argv, folder: Path, reuse: bool) -> dict:
     t0 = time.perf_counter()
     proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
     rec = dict(name=name, command=" ".join(cmd[1:]), rc=proc.returncode, seconds=time.perf_counter() - t0,
-               load_start=load0, load_end=os.getloadavg()[0])
+               load_start=load0, load_end=os.getloadavg()[0], source=source_commit(ROOT / "src" / "twistopt"),
+               finished=datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"))
     (folder / "stdout.txt").write_text(proc.stdout + ("\n--- stderr (tail) ---\n" + proc.stderr[-3000:]
                                                       if proc.returncode else ""))
     rec_path.write_text(json.dumps(rec, indent=1))
@@ -108,7 +111,9 @@ def run_one(name, argv, folder: Path, reuse: bool) -> dict:
 def _section(title, rec, folder: Path, md_name):
     lines = [f"## {title}", "",
              f"`{rec['command']}` -- exit code {rec['rc']}, {rec['seconds']:.0f} s wall, load average "
-             f"{rec['load_start']:.1f} -> {rec['load_end']:.1f}", ""]
+             f"{rec['load_start']:.1f} -> {rec['load_end']:.1f}"
+             + (f", finished {rec['finished']}" if rec.get("finished") else "")
+             + f", code {_commit(rec.get('source'))}", ""]
     md = folder / md_name if md_name else None
     if md is not None and md.exists():
         lines += [md.read_text().strip(), ""]
@@ -122,6 +127,20 @@ def _section(title, rec, folder: Path, md_name):
         else:
             lines += ["```", text.strip()[-12000:], "```", ""]
     return lines
+
+
+def _commit(source) -> str:
+    """A run.json's source commit, short (records written before it was kept: 'unrecorded')."""
+    if not source:
+        return "unrecorded"
+    return source[:7] + ("+dirty" if source.endswith("+dirty") else "")
+
+
+def _counts(items) -> list:
+    out = {}
+    for x in items:
+        out[x] = out.get(x, 0) + 1
+    return sorted(out.items(), key=lambda kv: -kv[1])
 
 
 def document(recs, folders, titles, mds, meta, quick) -> str:
@@ -149,6 +168,8 @@ def document(recs, folders, titles, mds, meta, quick) -> str:
     lines += ["## Machine", "",
               f"- CPU: {m['cpu']}", f"- cores: {m['cores']}", f"- memory: {m['memory']}",
               f"- platform: {m['platform']}, Python {m['python']}",
+              "- code (git commit of src/twistopt per benchmark, `run.json` source): "
+              + ", ".join(f"{c} ({n})" for c, n in _counts(_commit(r.get("source")) for r in recs.values())),
               f"- load average (1 min) at the start of the first benchmark: {first['load_start']:.2f}; at the end of "
               f"the last: {last['load_end']:.2f} (each benchmark's own start/end load is in its section); when this "
               f"document was written: {meta['load_start']:.2f} -> {meta['load_end']:.2f}"
