@@ -223,6 +223,7 @@ def test_a_case_of_the_same_dimensionless_scene_is_rescaled_not_solved(length_ru
     assert "1 case(s) were rescaled from a solve of the same dimensionless scene" in text
     # the code that solved the states is the source's (result.json software.source; None outside git)
     assert reused["reused_from"]["software"] == source["software"]
+    assert reused["reused_from"]["same_code"] is (True if source["software"]["source"] else None)
     commit = source["software"]["source"]
     name = (commit[:7] + ("+dirty" if commit.endswith("+dirty") else "")) if commit else "unrecorded"
     assert f"result.json `software.source`): {name} (1)." in text
@@ -245,6 +246,25 @@ def test_reuse_matches_only_the_same_scene(length_run):
                   {"material.elastomer_shear_ratio": 0.9}, {"solver.rtol": 1e-9}, {"load.T_end_K": 294}):
         assert find_source(cfg(**other), [292.0], cases) is None, other
     assert find_source(cfg(), [300.0], cases) is None                     # no snapshot at 300 K there
+
+
+def test_a_source_solved_by_other_code_is_flagged(length_run, tmp_path, capsys):
+    """A source whose result.json names another commit is still rescaled (the scene is the same)
+    but the run warns and the result says same_code = false."""
+    import shutil
+
+    src = tmp_path / "older" / "length" / "cases" / "length_mm_0p5"
+    shutil.copytree(length_run / "length" / "cases" / "length_mm_0p5", src)
+    result = json.loads((src / "result.json").read_text())
+    result["software"]["source"] = "0" * 40
+    (src / "result.json").write_text(json.dumps(result))
+    capsys.readouterr()
+    assert _size_400(tmp_path / "out", "--reuse", str(tmp_path / "older")) == 0
+    err = capsys.readouterr().err
+    assert f"edge_um_400 is rescaled from {src}, solved by {'0' * 40}" in err
+    reused = json.loads((tmp_path / "out" / "size" / "cases" / "edge_um_400" / "result.json").read_text())
+    assert reused["reused_from"]["same_code"] is False
+    assert reused["reused_from"]["software"]["source"] == "0" * 40
 
 
 def test_reuse_of_a_missing_folder_is_a_usage_error(tmp_path, capsys):

@@ -130,10 +130,14 @@ def rescale_case(source: Path, case_dir: Path, config: dict, *, case: str, value
             _rescale_vtu(source / snap["file"], case_dir / snap["file"], s)
             written.append(dict(snap))
     result = {k: _scaled(k, v, s) for k, v in src.items()}
-    result.update(config=config, case=case, value=value, snapshots=written, software=software(),
+    here = software()
+    solved_by = (src.get("software") or {}).get("source")
+    result.update(config=config, case=case, value=value, snapshots=written, software=here,
                   runtime_s=time.perf_counter() - t0,
                   reused_from=dict(case=str(source), edge_scale=s, runtime_s=src["runtime_s"],
                                    software=src.get("software"),
+                                   # None: one of the two commits is unrecorded (older result, no checkout)
+                                   same_code=(solved_by == here["source"]) if solved_by and here["source"] else None,
                                    why="same dimensionless scene (GEOMETRY.md scale invariance): twist and "
                                        "strains equal, lengths x s, rates / curvatures / s, moments x s^3, "
                                        "s = a / a_source"))

@@ -19,6 +19,7 @@ the middle of a long rod, without the ends.
 from __future__ import annotations
 
 import math
+import sys
 import time
 import tomllib
 from dataclasses import dataclass
@@ -282,6 +283,11 @@ def run_study(study: Study, out, progress: Optional[Callable] = None, reuse=()) 
         if source is not None:
             r = rescale_case(source, case_dir, case.config.to_dict(), case=case.label, value=case.value,
                              snapshots=study.snapshots_K)
+            if not r["reused_from"]["same_code"]:
+                solved_by = (r["reused_from"]["software"] or {}).get("source") or "an unrecorded commit"
+                print(f"warning: [{study.name}] {case.label} is rescaled from {source}, solved by {solved_by}; "
+                      f"this run is {r['software']['source'] or 'not in a git checkout'}: check that the solver "
+                      "did not change in between (result.json reused_from.software)", file=sys.stderr)
         else:
             r = run_case(case, case_dir, study.snapshots_K, progress=None)
         rows.append(_summary_row(case, r))
