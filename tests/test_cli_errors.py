@@ -23,10 +23,19 @@ from twistopt.cli import main
     (["sweep", "--set", "model.reduced_kinematics=helical", "--set", "sweep.strip_aspect=[0.5, 1.0]",
       "--out", "OUT"], ["model.reduced_kinematics", "helical", "'twist'"]),
     (["frobnicate"], ["frobnicate"]),
+    # refused before the output folder exists (checked below: `out` is never created)
+    (["simulate", "--set", "model.kind=reduced", "--set", "load.block_at_rad=1.0", "--out", "OUT"],
+     ["load.block_at_rad", "full3d"]),
+    (["simulate", "--gradient", "--set", "model.kind=reduced", "--out", "OUT"], ["--gradient", "full3d"]),
+    (["study", "size", "--set", "study.snapshots_K=[1000.0]", "--out", "OUT"],
+     ["study.snapshots_K", "1000", "290 .. 320 K"]),
+    (["study", "report", "--results", "NOWHERE", "--out", "OUT"], ["--results", "is not a folder"]),
+    (["study", "report", "--compare", "NOWHERE", "--out", "OUT"], ["--compare", "is not a folder"]),
+    (["swell", "--set", "swell.temperatures=[-1.0]"], ["swell.temperatures", "START:STOP:COUNT"]),
 ])
 def test_bad_input_one_line_exit_2(argv, words, capsys, tmp_path):
     out = tmp_path / "out"
-    code = main([str(out) if a == "OUT" else a for a in argv])
+    code = main([str(out) if a == "OUT" else str(tmp_path / "nowhere") if a == "NOWHERE" else a for a in argv])
     captured = capsys.readouterr()
     assert code == 2
     err = captured.err.strip()
@@ -36,6 +45,22 @@ def test_bad_input_one_line_exit_2(argv, words, capsys, tmp_path):
         assert w in err, (w, err)
     assert captured.out == ""
     assert not out.exists()                     # nothing written, not even the folder
+
+
+def test_study_snapshots_past_a_shortened_ramp_are_dropped_and_said(tmp_path, capsys, monkeypatch):
+    import twistopt.studies.runner as runner
+
+    seen = {}
+
+    def no_work(study, out, progress=None, reuse=()):
+        seen["snapshots"] = study.snapshots_K
+        return dict(runtime_s=0.0, failed=[])
+
+    monkeypatch.setattr(runner, "run_study", no_work)
+    assert main(["study", "size", "--set", "load.T_end_K=308", "--out", str(tmp_path)]) == 0
+    assert seen["snapshots"] == (300.0, 306.0)
+    err = capsys.readouterr().err
+    assert "snapshot(s) 310, 320 K lie outside the ramp" in err
 
 
 def test_unknown_key_in_config_file(tmp_path, capsys):

@@ -51,6 +51,7 @@ def test_overrides_reach_the_study_table_and_every_case():
     assert [c.value for c in study.cases] == [2.0, 11.0]
     assert all(c.config.load.T_end_K == 300.0 for c in study.cases)
     assert [c.config.load.ph for c in study.cases] == [2.0, 11.0]
+    assert study.snapshots_K == (300.0,)          # the config's 306, 310, 320 K lie past the shortened ramp
     blocked = load_study("blocked-end")
     assert [c.config.load.block_at_rad for c in blocked.cases] == [None, pytest.approx(math.pi / 2)]
 
@@ -63,6 +64,15 @@ def test_overrides_reach_the_study_table_and_every_case():
 def test_bad_study_input_names_the_key(overrides, match):
     with pytest.raises(ConfigError, match=match):
         load_study("cross-section", overrides=overrides)
+
+
+def test_a_snapshot_outside_the_ramp_asked_for_is_refused():
+    with pytest.raises(ConfigError, match=r"study.snapshots_K = 1000 is out of range \(allowed: within every "
+                                          r"case's ramp, 290 .. 320 K\)"):
+        load_study("size", overrides=["study.snapshots_K=[300.0, 1000.0]"])
+    with pytest.raises(ConfigError, match="must be a list of temperatures"):
+        load_study("size", overrides=['study.snapshots_K=["a"]'])
+    assert load_study("size", overrides=["study.snapshots_K=[290.0, 320.0]"]).snapshots_K == (290.0, 320.0)
 
 
 def test_unknown_study_name():

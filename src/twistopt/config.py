@@ -249,7 +249,8 @@ def _coerce(key: str, f: dataclasses.Field, value: Any):
         return value
     if base == "str":
         if not isinstance(value, str):
-            raise ConfigError(f"config: {key} = {value!r} must be a string ({_range_text(meta)})")
+            allowed = _range_text(meta) if meta["choices"] is not None else (meta["doc"] or "text")
+            raise ConfigError(f"config: {key} = {value!r} must be a string ({allowed})")
         out = value
     elif base == "int":
         if isinstance(value, bool) or not isinstance(value, int):

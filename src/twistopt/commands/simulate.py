@@ -175,8 +175,6 @@ def _run_reduced(cfg, out, choice) -> int:
     from twistopt.models.full3d import spec_from_config
     from twistopt.models.scene import simulate_reduced
 
-    if cfg.load.block_at_rad is not None:
-        raise ConfigError("config: load.block_at_rad needs model.kind = 'full3d' (the reduced model has no ends)")
     t0 = time.perf_counter()
     spec = spec_from_config(cfg)
     spec.design
@@ -203,20 +201,23 @@ def _run_reduced(cfg, out, choice) -> int:
 
 def run(args) -> int:
     cfg = config_from_args(args)
-    out = prepare_output_dir(args.out)
     from twistopt.models.scene import choose_model
 
     choice = choose_model(cfg)
     gradient = getattr(args, "gradient", False)
+    # every refusal before the output folder exists: a refused run leaves nothing behind
     if gradient and (choice.kind == "reduced" or cfg.load.block_at_rad is not None):
         raise ConfigError("--gradient needs the free 3-D model (model.kind = 'full3d', no load.block_at_rad)")
-    if choice.kind == "reduced":
-        return _run_reduced(cfg, out, choice)
+    if choice.kind == "reduced" and cfg.load.block_at_rad is not None:
+        raise ConfigError("config: load.block_at_rad needs model.kind = 'full3d' (the reduced model has no ends)")
     from twistopt.models.full3d import simulate, spec_from_config
     from twistopt.solve import SolveFailure
 
     spec = spec_from_config(cfg)
     spec.design  # validates the geometry before any work
+    out = prepare_output_dir(args.out)
+    if choice.kind == "reduced":
+        return _run_reduced(cfg, out, choice)
     s = cfg.solver
     t0 = time.perf_counter()
     writer = _FieldWriter(out, cfg.load.T_start_K, cfg.load.T_end_K) if cfg.output.fields else None

@@ -5,6 +5,7 @@ or report (docs/reproduction.md regenerated from the study folders on disk).
 """
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 from twistopt.commands.common import progress
@@ -20,6 +21,10 @@ def run(args) -> int:
     if name == "report":
         from twistopt.studies.report import write_report
 
+        for flag, folder in (("--results", args.results), ("--compare", args.compare)):
+            if folder is not None and not Path(folder).is_dir():
+                raise ConfigError(f"{flag}: {str(folder)!r} is not a folder (allowed: a results folder written by "
+                                  "`twistopt study NAME --out DIR`)")
         path = write_report(Path(args.results) if args.results else Path(args.out), Path(args.out),
                             compare=args.compare)
         print(f"report -> {path}")
@@ -39,6 +44,10 @@ def run(args) -> int:
     from twistopt.studies.runner import load_study, run_study
 
     study = load_study(name, config_path=args.config, base_path=args.base, overrides=args.overrides)
+    dropped = [t for t in study.table.get("snapshots_K", ()) if float(t) not in study.snapshots_K]
+    if dropped:
+        print(f"warning: study {name}: snapshot(s) {', '.join(f'{float(t):g}' for t in dropped)} K lie outside the "
+              "ramp (load.T_start_K .. load.T_end_K) and are not written", file=sys.stderr)
     rec = run_study(study, args.out, progress=progress, reuse=args.reuse)
     print(f"{name}: {len(study.cases)} cases, {rec['runtime_s']:.0f} s -> {Path(args.out) / name / 'summary.csv'}")
     if rec["failed"]:

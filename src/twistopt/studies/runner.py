@@ -108,7 +108,11 @@ def load_study(name: str, *, config_path=None, base_path=None, overrides=()) -> 
     values = table["values"] if isinstance(table["values"], list) else [table["values"]]
     if not values:
         raise ConfigError("config: study.values must list at least one value")
-    snaps = tuple(float(t) for t in table.get("snapshots_K", ()))
+    raw = table.get("snapshots_K", ())
+    try:
+        snaps = tuple(float(t) for t in (raw if isinstance(raw, list) else [raw]) if not isinstance(t, bool))
+    except (TypeError, ValueError):
+        raise ConfigError(f"config: study.snapshots_K = {raw!r} must be a list of temperatures in K") from None
     base = _read_toml(Path(base_path) if base_path is not None else DEFAULT_CONFIG)
     for section, vals in data.get("base", {}).items():
         base.setdefault(section, {})
@@ -130,6 +134,16 @@ def load_study(name: str, *, config_path=None, base_path=None, overrides=()) -> 
             raise ConfigError(f"config: model.kind = {cfg.model.kind!r} picks the reduced model, which has no ends: "
                               f"case {value!r} with load.block_at_rad = {cfg.load.block_at_rad!r} needs 'full3d'")
         cases.append(Case(_label(parameter, value), value, cfg))
+    # A snapshot no ramp reaches: an error when asked for on the command line; dropped (the command
+    # says so) when it is the study config's own and the ramp was shortened with load.T_*_K.
+    explicit = any(o.split("=", 1)[0].strip() == "snapshots_K" for o in study_over)
+    lo = max(min(c.config.load.T_start_K, c.config.load.T_end_K) for c in cases)
+    hi = min(max(c.config.load.T_start_K, c.config.load.T_end_K) for c in cases)
+    outside = [t for t in snaps if not (lo <= t <= hi)]
+    if outside and explicit:
+        raise ConfigError(f"config: study.snapshots_K = {outside[0]:g} is out of range (allowed: within every "
+                          f"case's ramp, {lo:g} .. {hi:g} K)")
+    snaps = tuple(t for t in snaps if t not in outside)
     return Study(name, str(table.get("title", name)), parameter, snaps, tuple(cases), table)
 
 
