@@ -198,3 +198,21 @@ def test_reduced_accuracy_note_names_what_was_measured():
         note = scene.reduced_accuracy_note(n, 320.0)
         assert f"n = {n}:" in note and "l_c = 0" in note
         assert ("not measured" in note) == (n in (3, 7, 8))
+
+
+def test_a_stiff_elastomer_saddle_without_twist_is_left(tmp_path):
+    """mu_e/NkT = 1000 on the refinement-2 section: at 309 K the softest mode of the symmetric
+    state has no twist and an eigenvalue of -1.3e-5 against max |K_ii| = 1e6; the three short
+    pushes stalled beside the saddle (the stress test's red-mu1000 failed there).  The longer
+    middle push leaves it for a stable state and the ramp goes on."""
+    import json
+
+    from twistopt.cli import main
+    code = main(["simulate", "--set", "model.kind=reduced", "--set", "mesh.refinement=2",
+                 "--set", "material.elastomer_shear_ratio=1000", "--set", "load.T_end_K=310",
+                 "--set", "output.plot=false", "--out", str(tmp_path)])
+    assert code == 0
+    saved = json.loads((tmp_path / "result.json").read_text())
+    assert saved["converged"] is True and saved["temperature_K"][-1] == 310.0
+    assert "left an unstable state at T = 309 K" in saved["message"]
+    assert np.all(np.isfinite(saved["twist_rad"]))
