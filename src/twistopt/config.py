@@ -49,8 +49,8 @@ class Geometry:
 #: --set mesh.refinement=2` (2026-12-21, 8 ramps of 9,660 DOFs): the max twist falls smoothly with the
 #: ratio (-6.7 rad per log ratio) except for a 0.19 rad jump between 0.87743 (4.925 rad) and 0.87909
 #: (4.734 rad) that holds the target; 0.8782 is interpolated inside it, so the default reproduces the
-#: paper to about 2 %.  Refinement 2 is NOT mesh converged (refinement 3 is 5.9 % above it in max twist
-#: at mu_e/NkT = 1).  Record: twistopt/data/calibration.json.  Earlier: 0.9674 on refinement 1
+#: paper to about 2 %.  Refinement 2 is NOT mesh converged: at this ratio refinement 3 (2026-12-21) stays
+#: on its branch with a max twist of 4.830 rad, 1.8 % below refinement 2's 4.919 (at mu_e/NkT = 1, 5.9 % above).  Record: twistopt/data/calibration.json.  Earlier: 0.9674 on refinement 1
 #: (2026-12-20), which ends on the other branch past the transition.
 CALIBRATED_SHEAR_RATIO = 0.8782
 

@@ -456,7 +456,10 @@ def _mesh_section(studies, cal=None) -> list:
     cal_level = cal["mesh"]["refinement"] if cal else None
     branch = ("- Past the transition refinement 1 is not even on the finer meshes' branch for the calibration's square: "
               "with mu_e/NkT = 1, refinements 2 and 3 (9,660 and 30,330 DOFs) end at -3.20 / -3.23 rad at 320 K, 0.9 % "
-              "apart, and refinement 1 at +4.63 rad (`benchmarks/error_vs_time.py`, docs/measurements.md, 2026-12-21). ")
+              "apart, and refinement 1 at +4.63 rad (`benchmarks/error_vs_time.py`, docs/measurements.md, 2026-12-21). "
+              "At the calibrated mu_e/NkT = 0.8782 refinement 3 stays on refinement 2's branch: max twist +4.830 rad "
+              "at 320 K against +4.919 rad at 319.03 K (-1.8 %), +4.830 against +4.711 rad at 320 K (`twistopt "
+              "simulate --set mesh.refinement=3`, 30,330 DOFs, docs/measurements.md, 2026-12-21). ")
     if cal_level == 1:
         branch += ("The calibration therefore fits the coarse mesh's branch, and the study twists past ~307 K are that "
                    "mesh's, not converged values.")
