@@ -121,6 +121,28 @@ def test_a_ramp_that_cannot_go_on_is_reported_not_hidden(square):
     assert f"T = {T_GRID[k]:.6g} K" in msg and f"up to T = {T_GRID[k - 1]:.6g} K" in msg
 
 
+def test_a_push_that_runs_out_of_budget_is_retried_from_the_saddle(square):
+    """The host ramp's ladder of pushes (reduced.SEED_LADDER): with the first three pushes cut
+    to 2 Newton iterations, the square still leaves its saddles through the last push and reaches
+    the twisted state of the full budgets; without that last push it fails at the 312 K saddle,
+    where the twist grows, and says so (the stress case red-mu1000 failed this way before the
+    ladder: its 400-iteration pushes stalled)."""
+    am, f = square
+    ok = B.ramp_one(am, SQUARE, temperatures=T_GRID, ramp=f)
+    short = ((1.0, 2), (0.1, 2), (0.01, 2))
+    retried = B.ramp_one(am, SQUARE, temperatures=T_GRID,
+                         ramp=B.make_ramp(am, T_GRID, seed_ladder=short + ((0.3, 400),)))
+    assert retried.converged.all() and abs(ok.theta[-1]) > 1.0
+    np.testing.assert_allclose(retried.theta, ok.theta, rtol=0, atol=1e-6)
+    assert retried.newton_iterations.sum() > ok.newton_iterations.sum()      # the cut pushes were run
+    stalled = B.ramp_one(am, SQUARE, temperatures=T_GRID, ramp=B.make_ramp(am, T_GRID, seed_ladder=short))
+    k = int(np.argmin(stalled.converged))
+    assert not stalled.converged.all() and 309.0 <= T_GRID[k] <= 313.0
+    assert f"T = {T_GRID[k]:.6g} K" in B.failure_message(stalled)
+    with pytest.raises(ValueError, match="seed_ladder must be"):
+        B.build_ramp(am, T_GRID, seed_ladder=((1.0, 0),))
+
+
 def test_twist_only_scene_skips_the_moments(square):
     am, f = square
     full = B.ramp_one(am, SQUARE, temperatures=T_GRID, ramp=f)

@@ -604,6 +604,16 @@ def negative_eigenvalues(am: ActuatorReduced, x, q) -> int:
     return int(np.sum(np.linalg.eigvalsh(K.toarray()) < 0))
 
 
+#: The pushes that leave a saddle along its softest mode: (fraction of the amplitude, Newton
+#: budget), tried in order (`leave_unstable_state`; `reduced_batch` the same).  A large push can
+#: invert elements: shrink it.  Last, a middle push with a longer budget: with a stiff elastomer
+#: (mu_e/NkT = 1000, refinement 2, 309 K) the softest mode has no twist (amp = 1), its eigenvalue
+#: is -1.3e-5 against max |K_ii| = 1e6 and the energy drop next to the saddle is below round-off;
+#: Newton stalled beside the saddle from the small pushes (|r| ~ 1e-7 after 400 iterations) and
+#: needed 830 iterations from amplitude 1, 218 from 0.3.
+SEED_LADDER = ((1.0, 400), (0.1, 400), (0.01, 400), (0.3, 1500))
+
+
 def leave_unstable_state(am: ActuatorReduced, x, q, opts, work: Optional[dict] = None):
     """Perturb x along the softest mode (|tau ell| ~ 1e-3) and minimise; (x, its, neg).
     Raises `stepping.SolveFailure` naming the amplitudes tried if no minimisation converges.
@@ -618,12 +628,7 @@ def leave_unstable_state(am: ActuatorReduced, x, q, opts, work: Optional[dict] =
     opts = {**opts, "force_scale": 1.0, "max_iter": 400, "indefinite": "positive"}
     energy = lambda z: am.model.fns["energy_with_floor"](z, q, am.model.args)  # noqa: E731
     tried = []
-    # A large push along the mode can invert elements: shrink it.  Last, a middle push with a
-    # longer budget: with a stiff elastomer (mu_e/NkT = 1000, refinement 2, 309 K) the softest mode
-    # has no twist (amp = 1), its eigenvalue is -1.3e-5 against max |K_ii| = 1e6 and the energy
-    # drop next to the saddle is below round-off; Newton stalled beside the saddle from the small
-    # pushes (|r| ~ 1e-7 after 400 iterations) and needed 830 iterations from amplitude 1, 218 from 0.3.
-    for scale, budget in ((1.0, 400), (0.1, 400), (0.01, 400), (0.3, 1500)):
+    for scale, budget in SEED_LADDER:
         x_seed = x + sign * scale * amp * v
         if not np.isfinite(float(energy(x_seed))):
             tried.append(f"amplitude {scale * amp:.2e}: inverted elements")

@@ -24,7 +24,9 @@ Method: the algorithm of `solve_ramp` (`solve.continuation.ramp`), written with 
 - a converged saddle (the untwisted symmetric state past the twisting bifurcation, which
   the symmetric gradient cannot leave) is pushed along its softest mode with the sign
   convention of `reduced.leave_unstable_state` (tau takes the section's chirality) and
-  minimised again;
+  minimised again; a push whose minimisation runs out of budget is retried from the saddle
+  with the next push of `reduced.SEED_LADDER` (amplitudes 1, 0.1, 0.01, 0.3 with 400, 400,
+  400, 1,500 iterations, as the host ramp);
 - a ramp that cannot go on (all snap attempts failed) is marked failed from there: later
   outputs have converged = False and repeat the last converged output (never NaN);
   `failure_message` says where and with what residual.
@@ -48,9 +50,7 @@ RTOL = R.NEWTON_OPTIONS["rtol"]
 #: A residual within this factor of rtol that stopped halving for 3 iterations is converged
 #: (the round-off floor; `solve.newton`'s stagnation rule).
 STAGNATION = 10.0
-#: Newton budget of the minimisation that leaves a saddle (`reduced.leave_unstable_state`).
-SEED_ITERATIONS = 400
-#: Bifurcation seeds allowed per minimisation before it is declared failed.
+#: Saddles (bifurcation seeds) allowed per minimisation before it is declared failed.
 MAX_SEEDS = 3
 #: Sections with at most this many free DOFs run the ramp with one BLAS thread.  The dense
 #: Cholesky factors go to OpenBLAS, whose threads spin after each call and take the cores from
@@ -133,13 +133,17 @@ def controls(**kw) -> Controls:
                     jnp.asarray(c.snap_step, jnp.float64), jnp.asarray(c.snap_iterations, jnp.int32))
 
 
-def build_ramp(am: R.ActuatorReduced, temperatures, *, rtol: float = RTOL, moments: bool = True):
+def build_ramp(am: R.ActuatorReduced, temperatures, *, rtol: float = RTOL, moments: bool = True,
+               seed_ladder=R.SEED_LADDER):
     """(ramp, parts): ramp(design [5], material [4], pH, Controls) -> BatchRamp for one
     topology and one output temperature grid (static), not yet jitted; parts: its building
     blocks (energy, minimise) for tests.  `make_ramp` jits it.
 
     temperatures: [nT] K, monotonic, the first = the model's T0 (state x = 0 there).
     moments=False skips the moment integrals (a twist-only scene).
+    seed_ladder: the pushes that leave a saddle, ((fraction of the amplitude, Newton budget), ...)
+    in order (`reduced.SEED_LADDER`, the host ramp's): a push whose minimisation runs out of
+    budget is retried from the saddle with the next.
     """
     if am.model.helical:
         raise ValueError("the compiled batch ramp takes the twist kinematics only (reduced_kinematics = 'twist'); "
@@ -160,22 +164,34 @@ def build_ramp(am: R.ActuatorReduced, temperatures, *, rtol: float = RTOL, momen
     has_tau = itau < n and int(m.free[itau]) == m.ndof - 2
     chirality = float(am.topology.chirality)
     eps = float(np.finfo(np.float64).eps)
+    seed_scales = np.array([float(f) for f, _ in seed_ladder])
+    seed_budgets = np.array([int(b) for _, b in seed_ladder], dtype=np.int32)
+    if seed_scales.size < 1 or not np.all(seed_scales > 0) or not np.all(seed_budgets >= 1):
+        raise ValueError(f"seed_ladder must be ((fraction > 0, budget >= 1), ...), got {seed_ladder}")
 
     def energy(x, q):
         E = fns["energy_with_floor"](x, q, A)
         return jnp.where(jnp.isfinite(E), E, jnp.inf)
 
+    def push(x_sad, w, q, k0):
+        """The first push x_sad + f_k w of the ladder (k >= k0) that inverts no element
+        -> (start, k, found)."""
+        trials = x_sad[None, :] + jnp.asarray(seed_scales)[:, None] * w[None, :]
+        ok = jax.vmap(lambda t: jnp.isfinite(energy(t, q)))(trials) & (jnp.arange(seed_scales.size) >= k0)
+        k = jnp.argmax(ok)
+        return trials[k], k.astype(jnp.int32), ok[k]
+
     def seed(x, q, K):
-        """Push a saddle along the softest mode of K (sign: tau with the chirality)."""
+        """A saddle's softest mode of K, scaled and signed as `reduced.leave_unstable_state`
+        (|tau ell| ~ 1e-3, tau with the chirality), and the first push along it."""
         v = jnp.linalg.eigh(K)[1][:, 0]
         if has_tau:
             s = chirality * jnp.where(v[itau] != 0.0, jnp.sign(v[itau]), 1.0)
             amp = 1e-3 / jnp.maximum(jnp.abs(v[itau]), 1e-3)
         else:
             s, amp = chirality, 1e-2
-        trials = jnp.stack([x + s * f * amp * v for f in (1.0, 0.1, 0.01)])   # shrink if it inverts
-        ok = jax.vmap(lambda t: jnp.isfinite(energy(t, q)))(trials)
-        return trials[jnp.argmax(ok)]
+        w = s * amp * v
+        return (w, *push(x, w, q, 0))
 
     def direction(K, r, pure):
         """(dx, K positive definite, Cholesky factor of K) as `solve.newton` with the "shift"
@@ -222,8 +238,15 @@ def build_ramp(am: R.ActuatorReduced, temperatures, *, rtol: float = RTOL, momen
             small = (rn <= rtol) | ((it - s["it0"] >= 3) & (rn <= STAGNATION * rtol)
                                     & (rn > 0.5 * jnp.min(s["hist"])))
             done = small & spd
-            seed_now = small & ~spd & (s["nseed"] < MAX_SEEDS)
+            saddle = small & ~spd & (s["nseed"] < MAX_SEEDS)
             at_limit = it >= s["limit"]
+            # a push that ran out of budget: the next push of the ladder from the same saddle
+            retry = ~done & ~saddle & at_limit & (s["nseed"] > 0) & (s["k"] + 1 < seed_scales.size)
+            w, x_seed, k_seed, found = _run_if(
+                saddle, lambda x, K: seed(x, q, K), (s["w"], x, s["k"], jnp.asarray(False)), x, K)
+            x_re, k_re, found_re = _run_if(retry, lambda xs, w, k: push(xs, w, q, k + 1),
+                                           (x, s["k"], jnp.asarray(False)), s["x_sad"], s["w"], s["k"])
+            seed_now = (saddle & found) | (retry & found_re)
             # E(x) is the last line search's accepted value; recomputed only after a seed or a
             # step taken because it halved ||r|| (whose energy was not evaluated)
             E0 = _run_if(~s["E_ok"], lambda x: energy(x, q), s["E"], x)
@@ -246,16 +269,19 @@ def build_ramp(am: R.ActuatorReduced, temperatures, *, rtol: float = RTOL, momen
                              jnp.asarray(False), x + dx)
             a, k, Ea = jax.lax.while_loop(ls_cond, ls_body, (1.0, 0, jnp.where(halves, -jnp.inf, E1)))
             moved = (jnp.isfinite(Ea) & (k < 30)) | halves
-            stepping = ~done & ~seed_now & ~at_limit & moved
-            x_new = _run_if(seed_now, lambda x, K: seed(x, q, K), x + jnp.where(stepping, a, 0.0) * dx, x, K)
+            stepping = ~done & ~saddle & ~seed_now & ~at_limit & moved
+            x_new = jnp.where(saddle & found, x_seed, jnp.where(retry & found_re, x_re,
+                                                               x + jnp.where(stepping, a, 0.0) * dx))
+            k_new = jnp.where(saddle, k_seed, jnp.where(retry, k_re, s["k"]))
             # leaving a saddle is a new minimisation with its own budget and history
             # (solve_ramp's leave_unstable_state: 400 iterations, pure minimisation)
             return dict(x=x_new, it=it + (stepping | seed_now).astype(jnp.int32), rn=rn,
                         E=jnp.where(stepping, Ea, E0), E_ok=~seed_now & ~(stepping & halves),
                         hist=jnp.where(seed_now, jnp.inf, jnp.concatenate([s["hist"][1:], rn[None]])),
                         it0=jnp.where(seed_now, it + 1, s["it0"]),
-                        limit=jnp.where(seed_now, it + 1 + SEED_ITERATIONS, s["limit"]),
-                        nseed=s["nseed"] + seed_now.astype(jnp.int32),
+                        limit=jnp.where(seed_now, it + 1 + jnp.asarray(seed_budgets)[k_new], s["limit"]),
+                        nseed=s["nseed"] + (saddle & found).astype(jnp.int32),
+                        x_sad=jnp.where(saddle, x, s["x_sad"]), w=w, k=k_new,
                         finished=~stepping & ~seed_now, done=done, L=L)
 
         def cond(s):
@@ -264,6 +290,7 @@ def build_ramp(am: R.ActuatorReduced, temperatures, *, rtol: float = RTOL, momen
         init = dict(x=x0, it=jnp.int32(0), rn=jnp.asarray(jnp.inf), E=jnp.asarray(jnp.inf), E_ok=jnp.asarray(False),
                     hist=jnp.full(3, jnp.inf),
                     it0=jnp.int32(0), limit=jnp.asarray(budget, jnp.int32), nseed=jnp.int32(0),
+                    x_sad=x0, w=jnp.zeros(n), k=jnp.int32(0),
                     finished=~active, done=jnp.asarray(False), L=jnp.zeros((n, n)))
         s = jax.lax.while_loop(cond, body, init)
         return s["x"], s["it"], s["rn"], active & s["done"], s["L"]
