@@ -52,7 +52,7 @@ def test_study_snapshots_past_a_shortened_ramp_are_dropped_and_said(tmp_path, ca
 
     seen = {}
 
-    def no_work(study, out, progress=None, reuse=()):
+    def no_work(study, out, progress=None, reuse=(), same_code=False):
         seen["snapshots"] = study.snapshots_K
         return dict(runtime_s=0.0, failed=[])
 

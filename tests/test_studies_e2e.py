@@ -223,8 +223,9 @@ def test_a_case_of_the_same_dimensionless_scene_is_rescaled_not_solved(length_ru
     assert "1 case(s) were rescaled from a solve of the same dimensionless scene" in text
     # the code that solved the states is the source's (result.json software.source; None outside git)
     assert reused["reused_from"]["software"] == source["software"]
-    assert reused["reused_from"]["same_code"] is (True if source["software"]["source"] else None)
     commit = source["software"]["source"]
+    # one clean commit: True; unrecorded, or one commit with uncommitted changes (which may differ): None
+    assert reused["reused_from"]["same_code"] is (True if commit and not commit.endswith("+dirty") else None)
     name = (commit[:7] + ("+dirty" if commit.endswith("+dirty") else "")) if commit else "unrecorded"
     assert f"result.json `software.source`): {name} (1)." in text
     assert _csv(tmp_path / "solved" / "size" / "summary.csv")[0]["reused_from"] == ""
@@ -251,13 +252,7 @@ def test_reuse_matches_only_the_same_scene(length_run):
 def test_a_source_solved_by_other_code_is_flagged(length_run, tmp_path, capsys):
     """A source whose result.json names another commit is still rescaled (the scene is the same)
     but the run warns and the result says same_code = false."""
-    import shutil
-
-    src = tmp_path / "older" / "length" / "cases" / "length_mm_0p5"
-    shutil.copytree(length_run / "length" / "cases" / "length_mm_0p5", src)
-    result = json.loads((src / "result.json").read_text())
-    result["software"]["source"] = "0" * 40
-    (src / "result.json").write_text(json.dumps(result))
+    src = _older_source(length_run, tmp_path, "0" * 40)
     capsys.readouterr()
     assert _size_400(tmp_path / "out", "--reuse", str(tmp_path / "older")) == 0
     err = capsys.readouterr().err
@@ -265,6 +260,53 @@ def test_a_source_solved_by_other_code_is_flagged(length_run, tmp_path, capsys):
     reused = json.loads((tmp_path / "out" / "size" / "cases" / "edge_um_400" / "result.json").read_text())
     assert reused["reused_from"]["same_code"] is False
     assert reused["reused_from"]["software"]["source"] == "0" * 40
+
+
+def _older_source(length_run, tmp_path, commit):
+    """A copy of the length run's L = 0.5 mm case whose result.json says `commit` solved it."""
+    import shutil
+
+    src = tmp_path / "older" / "length" / "cases" / "length_mm_0p5"
+    shutil.copytree(length_run / "length" / "cases" / "length_mm_0p5", src)
+    result = json.loads((src / "result.json").read_text())
+    result["software"]["source"] = commit
+    (src / "result.json").write_text(json.dumps(result))
+    return src
+
+
+def _this_commit(monkeypatch, commit):
+    """Make this run's code the given commit (result.json software.source)."""
+    import twistopt.commands.simulate as simulate
+
+    real = simulate.software
+    monkeypatch.setattr(simulate, "software", lambda: dict(real(), source=commit))
+
+
+def test_reuse_same_code_solves_what_another_commit_solved(length_run, tmp_path, capsys, monkeypatch):
+    """--reuse-same-code: a source solved by another commit is not rescaled but solved again
+    (no warning, no reused_from); one solved by this commit is rescaled."""
+    _this_commit(monkeypatch, "1" * 40)
+    _older_source(length_run, tmp_path / "a", "0" * 40)
+    capsys.readouterr()
+    assert _size_400(tmp_path / "a" / "out", "--reuse", str(tmp_path / "a" / "older"), "--reuse-same-code") == 0
+    assert "rescaled" not in capsys.readouterr().err
+    solved = json.loads((tmp_path / "a" / "out" / "size" / "cases" / "edge_um_400" / "result.json").read_text())
+    assert "reused_from" not in solved and solved["converged"] and solved["software"]["source"] == "1" * 40
+    src = _older_source(length_run, tmp_path / "b", "1" * 40)
+    assert _size_400(tmp_path / "b" / "out", "--reuse", str(tmp_path / "b" / "older"), "--reuse-same-code") == 0
+    reused = json.loads((tmp_path / "b" / "out" / "size" / "cases" / "edge_um_400" / "result.json").read_text())
+    assert reused["reused_from"]["case"] == str(src) and reused["reused_from"]["same_code"] is True
+    np.testing.assert_allclose(reused["twist_rad"], solved["twist_rad"], rtol=1e-7, atol=1e-12)
+
+
+def test_reuse_same_code_needs_a_clean_commit(length_run, tmp_path, capsys, monkeypatch):
+    """Uncommitted changes make "the same code" unknowable: one line, exit 2, nothing written."""
+    _this_commit(monkeypatch, "1" * 40 + "+dirty")
+    _older_source(length_run, tmp_path, "1" * 40 + "+dirty")
+    rc = _size_400(tmp_path / "out", "--reuse", str(tmp_path / "older"), "--reuse-same-code")
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "--reuse-same-code" in err[0] and "+dirty" in err[0]
+    assert not (tmp_path / "out").exists()
 
 
 def test_reuse_of_a_missing_folder_is_a_usage_error(tmp_path, capsys):

@@ -103,6 +103,9 @@ def build_parser() -> argparse.ArgumentParser:
                        help="rescale a 3-D case from a converged case of the same dimensionless scene (same shape "
                             "ratios, L/a, material, stimulus, mesh, solver) found in DIR (a results folder or one "
                             "study's folder) instead of solving it; repeatable")
+    study.add_argument("--reuse-same-code", action="store_true",
+                       help="with --reuse: rescale only cases solved by this commit (result.json software.source; "
+                            "needs a clean git checkout) and solve the others")
     study.add_argument("--compare", default=None, metavar="DIR",
                        help="report only: the same studies run with --set model.kind=reduced, set beside the 3-D")
     study.set_defaults(handler="twistopt.commands.study:run")

@@ -48,7 +48,7 @@ def run(args) -> int:
     if dropped:
         print(f"warning: study {name}: snapshot(s) {', '.join(f'{float(t):g}' for t in dropped)} K lie outside the "
               "ramp (load.T_start_K .. load.T_end_K) and are not written", file=sys.stderr)
-    rec = run_study(study, args.out, progress=progress, reuse=args.reuse)
+    rec = run_study(study, args.out, progress=progress, reuse=args.reuse, same_code=args.reuse_same_code)
     print(f"{name}: {len(study.cases)} cases, {rec['runtime_s']:.0f} s -> {Path(args.out) / name / 'summary.csv'}")
     if rec["failed"]:
         raise FloatingPointError(f"study {name}: {len(rec['failed'])} of {len(study.cases)} cases failed "

@@ -70,9 +70,10 @@ def candidate_cases(folders) -> list[Path]:
     return out
 
 
-def find_source(config: dict, snapshots, case_dirs) -> Path | None:
+def find_source(config: dict, snapshots, case_dirs, code: str | None = None) -> Path | None:
     """The first converged 3-D case folder of `case_dirs` of the same dimensionless scene whose
-    snapshots cover `snapshots` (itself not a reused case); None if there is none."""
+    snapshots cover `snapshots` (itself not a reused case); None if there is none.
+    code: if given, only a case solved by that commit (result.json software.source) qualifies."""
     want = scene_key(config)
     need = {float(t) for t in snapshots}
     for case_dir in map(Path, case_dirs):
@@ -82,10 +83,23 @@ def find_source(config: dict, snapshots, case_dirs) -> Path | None:
             continue
         if not (r.get("converged") and r.get("model") == "full3d" and "config" in r and not r.get("reused_from")):
             continue
+        if code is not None and (r.get("software") or {}).get("source") != code:
+            continue
         have = {float(snap["snapshot_K"]) for snap in r.get("snapshots", [])}
         if need <= have and (case_dir / "history.csv").exists() and _same(scene_key(r["config"]), want):
             return case_dir
     return None
+
+
+def same_code(solved_by: str | None, here: str | None) -> bool | None:
+    """Whether a source was solved by this run's code: True for one clean commit, False for two
+    different commits, None when either is unrecorded (an older result, no checkout) or both are
+    the same commit with uncommitted changes (which may differ)."""
+    if not solved_by or not here:
+        return None
+    if solved_by != here:
+        return False
+    return None if here.endswith("+dirty") else True
 
 
 def _scaled(name: str, value, s: float):
@@ -136,8 +150,7 @@ def rescale_case(source: Path, case_dir: Path, config: dict, *, case: str, value
                   runtime_s=time.perf_counter() - t0,
                   reused_from=dict(case=str(source), edge_scale=s, runtime_s=src["runtime_s"],
                                    software=src.get("software"),
-                                   # None: one of the two commits is unrecorded (older result, no checkout)
-                                   same_code=(solved_by == here["source"]) if solved_by and here["source"] else None,
+                                   same_code=same_code(solved_by, here["source"]),
                                    why="same dimensionless scene (GEOMETRY.md scale invariance): twist and "
                                        "strains equal, lengths x s, rates / curvatures / s, moments x s^3, "
                                        "s = a / a_source"))

@@ -268,12 +268,14 @@ def _summary_row(case: Case, r: dict) -> list:
             (r.get("reused_from") or {}).get("case", "")]
 
 
-def run_study(study: Study, out, progress: Optional[Callable] = None, reuse=()) -> dict:
+def run_study(study: Study, out, progress: Optional[Callable] = None, reuse=(), same_code: bool = False) -> dict:
     """Run every case; write the study's summary CSV, JSON and plot. Returns the study record.
 
     A 3-D case of the same dimensionless scene as an earlier case of this run, or as a converged
     case in the `reuse` folders (results folders or study folders), is rescaled from it instead
-    of solved (`studies.reuse`); its result.json says so."""
+    of solved (`studies.reuse`); its result.json says so.  same_code: rescale only cases solved
+    by this run's commit (a clean checkout; else ConfigError), solve the others."""
+    from twistopt.commands.simulate import software
     from twistopt.io.files import prepare_output_dir, write_csv_atomic, write_json_atomic
     from twistopt.io.plots import plot_twist_and_moment
     from twistopt.studies.reuse import candidate_cases, find_source, rescale_case
@@ -281,6 +283,13 @@ def run_study(study: Study, out, progress: Optional[Callable] = None, reuse=()) 
     for r in reuse:
         if not Path(r).is_dir():
             raise ConfigError(f"--reuse: {str(r)!r} is not a folder (allowed: a results folder or a study folder)")
+    code = None
+    if same_code:
+        code = software()["source"]
+        if not code or code.endswith("+dirty"):
+            raise ConfigError(f"--reuse-same-code: this run's code is {code or 'not in a git checkout'} "
+                              "(allowed: a clean git commit, to compare with a source's result.json "
+                              "software.source): commit the changes or drop --reuse-same-code")
     folder = prepare_output_dir(Path(out) / study.name)
     own = (folder / "cases").resolve()
     earlier = [c for c in candidate_cases(reuse) if c.resolve().parent != own]   # never this study's old cases
@@ -291,7 +300,7 @@ def run_study(study: Study, out, progress: Optional[Callable] = None, reuse=()) 
         source = None
         if _model_kind(case.config) == "full3d":
             done = [folder / "cases" / c["label"] for c in cases]
-            source = find_source(case.config.to_dict(), study.snapshots_K, done + earlier)
+            source = find_source(case.config.to_dict(), study.snapshots_K, done + earlier, code=code)
         if progress is not None:
             progress(f"[{study.name}] case {case.label}" + (f": rescaled from {source}" if source else ""))
         if source is not None:
