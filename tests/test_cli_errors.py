@@ -63,6 +63,22 @@ def test_study_snapshots_past_a_shortened_ramp_are_dropped_and_said(tmp_path, ca
     assert "snapshot(s) 310, 320 K lie outside the ramp" in err
 
 
+def test_a_single_study_snapshot_need_not_be_a_list(tmp_path, capsys, monkeypatch):
+    """study.snapshots_K = 300 (a number, not a list) is one snapshot, not a traceback."""
+    import twistopt.studies.runner as runner
+
+    seen = {}
+
+    def no_work(study, out, progress=None, reuse=(), same_code=False):
+        seen["snapshots"] = study.snapshots_K
+        return dict(runtime_s=0.0, failed=[])
+
+    monkeypatch.setattr(runner, "run_study", no_work)
+    assert main(["study", "size", "--set", "study.snapshots_K=300", "--out", str(tmp_path)]) == 0
+    assert seen["snapshots"] == (300.0,)
+    assert "lie outside" not in capsys.readouterr().err
+
+
 def test_unknown_key_in_config_file(tmp_path, capsys):
     cfg = tmp_path / "c.toml"
     cfg.write_text("[geometry]\npolgon = 4\n")

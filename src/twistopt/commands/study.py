@@ -44,10 +44,10 @@ def run(args) -> int:
     from twistopt.studies.runner import load_study, run_study
 
     study = load_study(name, config_path=args.config, base_path=args.base, overrides=args.overrides)
-    dropped = [t for t in study.table.get("snapshots_K", ()) if float(t) not in study.snapshots_K]
-    if dropped:
-        print(f"warning: study {name}: snapshot(s) {', '.join(f'{float(t):g}' for t in dropped)} K lie outside the "
-              "ramp (load.T_start_K .. load.T_end_K) and are not written", file=sys.stderr)
+    if study.dropped_snapshots_K:
+        listed = ", ".join(f"{t:g}" for t in study.dropped_snapshots_K)
+        print(f"warning: study {name}: snapshot(s) {listed} K lie outside the ramp (load.T_start_K .. "
+              "load.T_end_K) and are not written", file=sys.stderr)
     rec = run_study(study, args.out, progress=progress, reuse=args.reuse, same_code=args.reuse_same_code)
     print(f"{name}: {len(study.cases)} cases, {rec['runtime_s']:.0f} s -> {Path(args.out) / name / 'summary.csv'}")
     if rec["failed"]:

@@ -53,6 +53,7 @@ class Study:
     snapshots_K: tuple
     cases: tuple
     table: dict           # the [study] table after overrides (saved with the results)
+    dropped_snapshots_K: tuple = ()   # the config's own snapshots outside the (shortened) ramps
 
 
 def polygon_edge_for_area(n: int, area: float) -> float:
@@ -144,7 +145,7 @@ def load_study(name: str, *, config_path=None, base_path=None, overrides=()) -> 
         raise ConfigError(f"config: study.snapshots_K = {outside[0]:g} is out of range (allowed: within every "
                           f"case's ramp, {lo:g} .. {hi:g} K)")
     snaps = tuple(t for t in snaps if t not in outside)
-    return Study(name, str(table.get("title", name)), parameter, snaps, tuple(cases), table)
+    return Study(name, str(table.get("title", name)), parameter, snaps, tuple(cases), table, tuple(outside))
 
 
 def _model_kind(cfg) -> str:
