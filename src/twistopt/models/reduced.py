@@ -625,7 +625,7 @@ def leave_unstable_state(am: ActuatorReduced, x, q, opts, work: Optional[dict] =
     if has_tau and v[itau] != 0.0:
         sign *= np.sign(v[itau])
     amp = 1e-3 / max(abs(v[itau]), 1e-3) if has_tau else 1e-2
-    opts = {**opts, "force_scale": 1.0, "max_iter": 400, "indefinite": "positive"}
+    opts = {**opts, "force_scale": 1.0, "indefinite": "positive"}
     energy = lambda z: am.model.fns["energy_with_floor"](z, q, am.model.args)  # noqa: E731
     tried = []
     for scale, budget in SEED_LADDER:

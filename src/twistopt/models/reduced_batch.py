@@ -274,7 +274,7 @@ def build_ramp(am: R.ActuatorReduced, temperatures, *, rtol: float = RTOL, momen
                                                                x + jnp.where(stepping, a, 0.0) * dx))
             k_new = jnp.where(saddle, k_seed, jnp.where(retry, k_re, s["k"]))
             # leaving a saddle is a new minimisation with its own budget and history
-            # (solve_ramp's leave_unstable_state: 400 iterations, pure minimisation)
+            # (solve_ramp's leave_unstable_state: the rung's budget of the ladder, pure minimisation)
             return dict(x=x_new, it=it + (stepping | seed_now).astype(jnp.int32), rn=rn,
                         E=jnp.where(stepping, Ea, E0), E_ok=~seed_now & ~(stepping & halves),
                         hist=jnp.where(seed_now, jnp.inf, jnp.concatenate([s["hist"][1:], rn[None]])),
