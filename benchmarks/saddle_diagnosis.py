@@ -68,13 +68,12 @@ def main(argv=None):
         d2E = (energy(x + h * v) - 2 * energy(x) + energy(x - h * v)) / h**2
         d2r = v @ (rt(x + h * v)[0] - rt(x - h * v)[0]) / (2 * h)
         print(f"  along the mode, h = {h:g}: energy 2nd difference {d2E:.4e}, v.dr {d2r:.4e} (v.K.v {v @ (K @ v):.4e})")
-    amp = 1e-3 / max(abs(v[itau]), 1e-3)
-    sign = float(am.topology.chirality) * (np.sign(v[itau]) or 1.0)
+    push, _ = R.saddle_push(am, v)
     o = {**opts, "force_scale": 1.0, "indefinite": "positive", "max_iter": a.budget}
     print("| push (x amp) | converged | iterations | shifted | negative eigenvalues | |r| | tau |")
     print("|---|---|---|---|---|---|---|")
     for scale in a.amplitudes:
-        res = R.newton(energy, rt, m.solver, x + sign * scale * amp * v, **o)
+        res = R.newton(energy, rt, m.solver, x + scale * push, **o)
         print(f"| {scale:g} | {res.converged} | {res.iterations} | {res.shifted_steps} | {res.negative_eigenvalues} | "
               f"{res.residual_history[-1]:.2e} | {res.x[itau]:.3e} |")
     return 0

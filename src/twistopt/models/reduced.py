@@ -614,22 +614,29 @@ def negative_eigenvalues(am: ActuatorReduced, x, q) -> int:
 SEED_LADDER = ((1.0, 400), (0.1, 400), (0.01, 400), (0.3, 1500))
 
 
-def leave_unstable_state(am: ActuatorReduced, x, q, opts, work: Optional[dict] = None):
-    """Perturb x along the softest mode (|tau ell| ~ 1e-3) and minimise; (x, its, neg).
-    Raises `stepping.SolveFailure` naming the amplitudes tried if no minimisation converges.
-    work: Newton work record to add every minimisation to (`stepping.count_newton`)."""
-    w, v = lowest_eigenpair(_tangent_matrix(am, x, q), dense_max=4000)
+def saddle_push(am: ActuatorReduced, v):
+    """(push, amp): the softest mode v scaled to |tau ell| ~ 1e-3 (amp = 1e-2 without a tau unknown)
+    and signed so that tau takes the section's chirality; the ladder's pushes are fractions of it."""
     itau = int(np.searchsorted(am.model.free, am.model.ndof - 2))
     has_tau = itau < am.model.nfree and am.model.free[itau] == am.model.ndof - 2
     sign = float(am.topology.chirality)
     if has_tau and v[itau] != 0.0:
         sign *= np.sign(v[itau])
     amp = 1e-3 / max(abs(v[itau]), 1e-3) if has_tau else 1e-2
+    return sign * amp * np.asarray(v), amp
+
+
+def leave_unstable_state(am: ActuatorReduced, x, q, opts, work: Optional[dict] = None):
+    """Perturb x along the softest mode (|tau ell| ~ 1e-3) and minimise; (x, its, neg).
+    Raises `stepping.SolveFailure` naming the amplitudes tried if no minimisation converges.
+    work: Newton work record to add every minimisation to (`stepping.count_newton`)."""
+    w, v = lowest_eigenpair(_tangent_matrix(am, x, q), dense_max=4000)
+    push, amp = saddle_push(am, v)
     opts = {**opts, "force_scale": 1.0, "indefinite": "positive"}
     energy = lambda z: am.model.fns["energy_with_floor"](z, q, am.model.args)  # noqa: E731
     tried = []
     for scale, budget in SEED_LADDER:
-        x_seed = x + sign * scale * amp * v
+        x_seed = x + scale * push
         if not np.isfinite(float(energy(x_seed))):
             tried.append(f"amplitude {scale * amp:.2e}: inverted elements")
             continue
