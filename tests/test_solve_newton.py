@@ -221,3 +221,67 @@ def test_ramp_takes_the_curvature_snap_only_when_every_plain_snap_failed():
     with pytest.raises(SolveFailure) as info:
         continuation.ramp(prob, solver, x0, 0.0, 5.0, curvature_step=0.1, curvature_iterations=1, **opts)
     assert "energy minimisation with negative-curvature steps" in str(info.value)
+
+
+def test_a_snap_ladder_started_at_the_last_converged_rung_skips_the_rungs_that_failed(monkeypatch):
+    """The tilted double-well chain snaps 8 times on its way to lam = 5.  Snap minimisations
+    that jump more than 0.3 are made to fail (as a snap past a micro-fold that lands nowhere):
+    with the ladder started at its top every snap first fails at the full snap_step, with
+    snap_ladder_start = "last" only the first does; both reach lam = 5 in the same state
+    through snaps to the same loads but the last (at the top of the ladder capped by lam = 5,
+    where it is short enough to converge; 0.1 short of it from the remembered rung).  A rung below the remembered one that fails
+    sends the ladder back up to the rungs above it."""
+    from twistopt.solve import continuation
+
+    E, g, rt = _double_well()
+    loads, equilibria, tried = [], [0.0], []
+    prob = equilibrium_problem(lambda x, q: E(x, q), lambda x, q: g(x, q), lambda x, q: rt(x, q),
+                               lambda lam: (loads.append(float(lam)), jnp.float64(lam))[1])
+    solver = analyse(INDPTR, INDICES, "auto")
+    real = continuation.newton
+    snap_budget = 77                      # marks the snaps' minimisations
+    fail_above = [0.3]
+
+    def newton_failing_long_snaps(energy, tangent, solver, x0, **kw):
+        if kw.get("max_iter") == snap_budget:
+            jump = loads[-1] - equilibria[-1]
+            tried.append(round(jump, 9))
+            if jump > fail_above[0]:
+                kw = dict(kw, max_iter=1, rtol=1e-300)       # cannot converge
+        return real(energy, tangent, solver, x0, **kw)
+
+    monkeypatch.setattr(continuation, "newton", newton_failing_long_snaps)
+    opts = dict(step=0.5, min_step=0.05, max_step=0.5, force_scale=1.0, rtol=1e-10, max_newton=4,
+                snap_step=0.5, snap_iterations=snap_budget, callback=lambda lam, x, r: equilibria.append(float(lam)))
+    out = {}
+    for start in ("top", "last"):
+        tried.clear()
+        equilibria[:] = [0.0]
+        out[start] = (continuation.ramp(prob, solver, -np.ones(N), 0.0, 5.0, snap_ladder_start=start, **opts),
+                      list(tried))
+    (top, tried_top), (last, tried_last) = out["top"], out["last"]
+    assert top.load == last.load == 5.0 and len(top.snaps) == len(last.snaps) >= 3
+    failed_top = sum(t > 0.3 for t in tried_top)
+    failed_last = sum(t > 0.3 for t in tried_last)
+    assert failed_top >= len(top.snaps) - 1 and failed_last == 1, (tried_top, tried_last)
+    np.testing.assert_allclose([s.load_after for s in last.snaps[:-1]], [s.load_after for s in top.snaps[:-1]],
+                               atol=1e-12)
+    np.testing.assert_allclose(last.x, top.x, atol=1e-8)
+
+    # the remembered rung (0.2 of snap_step = 0.1) fails once snaps of more than 0.05 fail: the
+    # ladder goes on below it (0.02) and, a snap later, starts there
+    fail_above[0] = 0.05
+    tried.clear()
+    equilibria[:] = [0.0]
+    state = {"first_rung": 1}
+    res = continuation.ramp(prob, solver, -np.ones(N), 0.0, 5.0, snap_ladder_start="last", snap_state=state, **opts)
+    assert res.load == 5.0 and state["first_rung"] == 2
+    assert tried[:2] == [0.1, 0.02] and all(t == 0.02 for t in tried[2:]), tried
+    # and "top" never remembers
+    state = {"first_rung": 0}
+    tried.clear()
+    equilibria[:] = [0.0]
+    continuation.ramp(prob, solver, -np.ones(N), 0.0, 5.0, snap_ladder_start="top", snap_state=state, **opts)
+    assert state["first_rung"] == 0 and tried.count(0.5) == tried.count(0.1) and 0.02 in tried
+    with pytest.raises(ValueError, match="snap_ladder_start"):
+        continuation.ramp(prob, solver, -np.ones(N), 0.0, 5.0, snap_ladder_start="lowest", **opts)
