@@ -285,35 +285,3 @@ def test_a_snap_ladder_started_at_the_last_converged_rung_skips_the_rungs_that_f
     assert state["first_rung"] == 0 and tried.count(0.5) == tried.count(0.1) and 0.02 in tried
     with pytest.raises(ValueError, match="snap_ladder_start"):
         continuation.ramp(prob, solver, -np.ones(N), 0.0, 5.0, snap_ladder_start="lowest", **opts)
-
-
-def test_a_snap_ladder_started_at_the_last_rung_remembers_the_negative_curvature_attempt(monkeypatch):
-    """With a 1-iteration snap budget every plain snap of the double-well chain fails and the
-    negative-curvature attempt lands (as in the test above): "top" pays the three plain
-    failures at every snap, "last" only at the first, and both reach lam = 5 in the same wells."""
-    from twistopt.solve import continuation
-
-    E, g, rt = _double_well()
-    prob = equilibrium_problem(lambda x, q: E(x, q), lambda x, q: g(x, q), lambda x, q: rt(x, q),
-                               lambda lam: jnp.float64(lam))
-    solver = analyse(INDPTR, INDICES, "auto")
-    real, calls = continuation.newton, []
-
-    def counting(energy, tangent, solver, x0, **kw):
-        calls.append(kw.get("indefinite"))
-        return real(energy, tangent, solver, x0, **kw)
-
-    monkeypatch.setattr(continuation, "newton", counting)
-    opts = dict(step=0.5, min_step=0.05, max_step=0.5, force_scale=1.0, rtol=1e-10, max_newton=4,
-                snap_step=0.5, snap_iterations=1, curvature_step=0.1, curvature_iterations=100)
-    runs = {}
-    for start in ("top", "last"):
-        calls.clear()
-        runs[start] = (continuation.ramp(prob, solver, -np.ones(N), 0.0, 5.0, snap_ladder_start=start, **opts),
-                       calls.count("positive"), calls.count("curvature"))
-    (top, plain_top, curv_top), (last, plain_last, curv_last) = runs["top"], runs["last"]
-    assert top.load == last.load == 5.0
-    assert len(top.snaps) >= 3 and curv_top == len(top.snaps) and plain_top == 3 * len(top.snaps)
-    assert curv_last == len(last.snaps) and plain_last == 3, (plain_last, curv_last, len(last.snaps))
-    assert np.array_equal(np.sign(last.x), np.sign(top.x))
-    np.testing.assert_allclose(np.asarray(g(jnp.asarray(last.x), 5.0)), 0.0, atol=1e-9)

@@ -26,8 +26,7 @@ from .stepping import EquilibriumProblem, SolveFailure, add_timings, count_newto
 #: Fractions of snap_step tried in turn by a snap (the first minimisation that converges wins).
 SNAP_LADDER = (1.0, 0.2, 0.04)
 #: Where a snap's ladder starts: "top" (always its first rung, the default) or "last" (the rung
-#: that converged in the ramp's previous snap -- the negative-curvature attempt included -- then
-#: the rungs below it, then those above).
+#: that converged in the ramp's previous snap, then the rungs below it, then those above).
 SNAP_LADDER_STARTS = ("top", "last")
 
 
@@ -98,13 +97,12 @@ def ramp(problem: EquilibriumProblem, solver, x0, lam0: float, lam1: float, *, s
             # converge there, try closer to the last equilibrium (snap_step / 5, / 25) before
             # giving up: a short snap lands in a nearer basin.  Last, if the caller gave a
             # curvature step, the full snap_step once more with negative-curvature steps.
-            # snap_ladder_start = "last" begins at the attempt that converged in the last snap.
-            rungs = [(frac, dict(max_iter=snap_iterations, indefinite="positive")) for frac in SNAP_LADDER]
+            first = snap_state["first_rung"]
+            order = list(range(first, len(SNAP_LADDER))) + list(range(first))
+            tries = [(i, SNAP_LADDER[i], dict(max_iter=snap_iterations, indefinite="positive")) for i in order]
             if curvature_step is not None:
-                rungs.append((1.0, dict(max_iter=curvature_iterations, indefinite="curvature",
-                                        curvature_step=curvature_step)))
-            first = min(snap_state["first_rung"], len(rungs) - 1)
-            tries = [(i, *rungs[i]) for i in list(range(first, len(rungs))) + list(range(first))]
+                tries.append((None, 1.0, dict(max_iter=curvature_iterations, indefinite="curvature",
+                                              curvature_step=curvature_step)))
             attempts = []
             for rung, frac, how in tries:
                 lam_new = last["lam"] + sign * min(snap_step * frac, abs(lam1 - last["lam"]))
@@ -118,7 +116,7 @@ def ramp(problem: EquilibriumProblem, solver, x0, lam0: float, lam1: float, *, s
                                 f"energy minimisation with negative-curvature steps at load {lam_new:.6g}: "
                                 f"{res.message} ({res.curvature_steps} curvature steps)")
                 if res.converged:
-                    if snap_ladder_start == "last":
+                    if snap_ladder_start == "last" and rung is not None:
                         snap_state["first_rung"] = rung
                     break
             if not res.converged:
