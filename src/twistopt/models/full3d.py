@@ -373,8 +373,7 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
              stop_when: Optional[Callable[[dict], bool]] = None, snap_step: float = 0.25,
              snap_iterations: int = 1000, x0=None, twist0: float = 0.0, u_p=None,
              leave_saddles: bool = True, work: Optional[dict] = None,
-             curvature_iterations: int = 3000, moments: bool = True, settle_start: bool = False,
-             snap_ladder_start: str = "top") -> RampResult:
+             curvature_iterations: int = 3000, moments: bool = True, settle_start: bool = False) -> RampResult:
     """Quasi-static temperature ramp T_start -> T_end from the reference state.
 
     settle_start (with x0): x0 is not an equilibrium at T_start (the blocked end turned back to
@@ -392,8 +391,6 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
     stop_when(obs) -> True ends the ramp after that step (scene-aware early stop).
     moments=False: a twist-only scene, no section moments (`observe`); the walk from the
     reference to a T_start elsewhere never computes them (it is not recorded).
-    snap_ladder_start: `continuation.ramp`'s ("top", the default; "last": a snap starts at the
-    rung of the ladder where the ramp's previous snap converged, carried across saddles).
     snap_iterations: Newton budget of one snap's energy minimisation (the square at L/a = 10,
     refinement 1, needs 730 at 308.19 K; 300 failed there).
     curvature_iterations: budget of the last snap attempt and of the last attempt to leave a
@@ -464,8 +461,7 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
         pre = run_ramp(model, model.spec.T_reference, T_start, step=step, min_step=min_step,
                        max_step=max_step, rtol=rtol, max_newton=max_newton, snap_step=snap_step,
                        snap_iterations=snap_iterations, leave_saddles=leave_saddles, work=work,
-                       curvature_iterations=curvature_iterations, moments=False,
-                       snap_ladder_start=snap_ladder_start)
+                       curvature_iterations=curvature_iterations, moments=False)
         x0, twist0 = pre.x_free, pre.history[-1]["twist"]
     x = np.zeros(part.n_free) if x0 is None else np.asarray(x0, dtype=np.float64)
     settled = None
@@ -484,7 +480,6 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
         on_step(T_start, u0, o0)
     msg = "reached T_end"
     left = []
-    snap_state = {}         # the snap ladder's start, carried across restarts after saddles
     try:
         x_a, T_a = x, T_start
         while True:
@@ -496,8 +491,7 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
                                              on_snap=lambda sn: state.update(snapping=True), work=work,
                                              timings=timings,
                                              curvature_step=1e-3 * model.spec.edge if curvature_iterations else None,
-                                             curvature_iterations=curvature_iterations,
-                                             snap_ladder_start=snap_ladder_start, snap_state=snap_state)
+                                             curvature_iterations=curvature_iterations)
                 break
             except _Unstable as un:
                 # the path crossed a bifurcation: leave the saddle along its softest mode to the

@@ -25,9 +25,6 @@ from .stepping import EquilibriumProblem, SolveFailure, add_timings, count_newto
 
 #: Fractions of snap_step tried in turn by a snap (the first minimisation that converges wins).
 SNAP_LADDER = (1.0, 0.2, 0.04)
-#: Where a snap's ladder starts: "top" (always its first rung, the default) or "last" (the rung
-#: that converged in the ramp's previous snap, then the rungs below it, then those above).
-SNAP_LADDER_STARTS = ("top", "last")
 
 
 class Snap(NamedTuple):
@@ -50,8 +47,7 @@ def ramp(problem: EquilibriumProblem, solver, x0, lam0: float, lam1: float, *, s
          callback: Optional[Callable] = None, on_snap: Optional[Callable] = None,
          newton_options: Optional[dict] = None, retry_unpredicted: bool = False,
          work: Optional[dict] = None, timings: Optional[dict] = None,
-         curvature_step: Optional[float] = None, curvature_iterations: int = 3000,
-         snap_ladder_start: str = "top", snap_state: Optional[dict] = None) -> RampResult:
+         curvature_step: Optional[float] = None, curvature_iterations: int = 3000) -> RampResult:
     """Follow equilibria from (x0, lam0) to lam1, snapping past limit points.
 
     callback(lam, x, newton_result) after every converged state (snaps included);
@@ -62,18 +58,9 @@ def ramp(problem: EquilibriumProblem, solver, x0, lam0: float, lam1: float, *, s
     count the snaps' Newton, and keep the work of paths that ended in a snap).
     curvature_step: the first negative-curvature step [state units] of the last snap attempt
     (None: no such attempt); curvature_iterations: its Newton budget.
-    snap_ladder_start: "top" or "last" (`SNAP_LADDER_STARTS`).  "last" skips the rungs that
-    failed in the previous snap (each failure costs the full snap_iterations); it changes
-    which state a snap can reach, so it is not the default.  snap_state: a dict that carries
-    the rung to start at ("first_rung") from one call to the next (a ramp restarted after a
-    saddle); None: this call's own.
     """
     if not (snap_step > 0 and math.isfinite(snap_step)):
         raise ValueError(f"snap_step must be finite and > 0, got {snap_step}")
-    if snap_ladder_start not in SNAP_LADDER_STARTS:
-        raise ValueError(f"snap_ladder_start = {snap_ladder_start!r} is not one of {SNAP_LADDER_STARTS}")
-    snap_state = {} if snap_state is None else snap_state
-    snap_state.setdefault("first_rung", 0)      # the ladder's rung that a snap tries first
     sign = 1.0 if lam1 >= lam0 else -1.0
     last = dict(lam=float(lam0), x=np.array(x0, dtype=np.float64))
     snaps: list = []
@@ -97,14 +84,12 @@ def ramp(problem: EquilibriumProblem, solver, x0, lam0: float, lam1: float, *, s
             # converge there, try closer to the last equilibrium (snap_step / 5, / 25) before
             # giving up: a short snap lands in a nearer basin.  Last, if the caller gave a
             # curvature step, the full snap_step once more with negative-curvature steps.
-            first = snap_state["first_rung"]
-            order = list(range(first, len(SNAP_LADDER))) + list(range(first))
-            tries = [(i, SNAP_LADDER[i], dict(max_iter=snap_iterations, indefinite="positive")) for i in order]
+            tries = [(frac, dict(max_iter=snap_iterations, indefinite="positive")) for frac in SNAP_LADDER]
             if curvature_step is not None:
-                tries.append((None, 1.0, dict(max_iter=curvature_iterations, indefinite="curvature",
-                                              curvature_step=curvature_step)))
+                tries.append((1.0, dict(max_iter=curvature_iterations, indefinite="curvature",
+                                        curvature_step=curvature_step)))
             attempts = []
-            for rung, frac, how in tries:
+            for frac, how in tries:
                 lam_new = last["lam"] + sign * min(snap_step * frac, abs(lam1 - last["lam"]))
                 q = problem.load(lam_new)
                 res = newton(lambda z: problem.energy(z, q), lambda z: problem.residual_and_tangent(z, q),
@@ -116,8 +101,6 @@ def ramp(problem: EquilibriumProblem, solver, x0, lam0: float, lam1: float, *, s
                                 f"energy minimisation with negative-curvature steps at load {lam_new:.6g}: "
                                 f"{res.message} ({res.curvature_steps} curvature steps)")
                 if res.converged:
-                    if snap_ladder_start == "last" and rung is not None:
-                        snap_state["first_rung"] = rung
                     break
             if not res.converged:
                 raise SolveFailure(
