@@ -104,3 +104,20 @@ def test_lowest_eigenpair_dense_and_shift_invert_agree_with_eigh(dense_max):
     assert w == pytest.approx(-4.4e-3, rel=1e-8)
     assert abs(abs(v @ Q[:, 0]) - 1.0) < 1e-8
     np.testing.assert_allclose(K @ v, w * v, atol=1e-10)
+
+
+def test_the_shift_invert_eigenpair_has_the_same_bits_in_every_process():
+    """ARPACK's own start vector is random per process: a saddle push along it differed by
+    ~1e-16 from run to run, and a 3-D ramp past a saddle ended 1e-11 rad apart with other
+    Newton counts.  The eigenpair of one matrix must be bitwise the same in two processes."""
+    import subprocess
+    import sys
+    code = ("import hashlib, numpy as np, scipy.sparse as sp\n"
+            "from twistopt.solve.linear import lowest_eigenpair\n"
+            "n = 400\n"
+            "K = sp.diags([-1.0, 2.0, -1.0], [-1, 0, 1], shape=(n, n)) + sp.diags(np.linspace(-0.01, 0.01, n))\n"
+            "w, v = lowest_eigenpair(sp.csr_matrix(K), dense_max=10)\n"
+            "print(hashlib.sha1(np.float64(w).tobytes() + v.tobytes()).hexdigest())\n")
+    out = [subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip()
+           for _ in range(3)]
+    assert len(out[0]) == 40 and out[0] == out[1] == out[2], out

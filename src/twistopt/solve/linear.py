@@ -180,14 +180,18 @@ def lowest_eigenpair(K, dense_max: int = 200) -> tuple[float, np.ndarray]:
     """(lowest eigenvalue, its unit eigenvector) of a symmetric sparse K: dense up to dense_max
     rows, else shift-invert about 0.  Soft positive modes can lie nearer 0 than the negative one
     (the 3-D square at 308.18 K: -4.4e-3 behind 1.2e-4 and 2.1e-4 twice), so the search widens
-    from 6 to 24 eigenvalues nearest 0 before it settles for a non-negative lowest one."""
+    from 6 to 24 eigenvalues nearest 0 before it settles for a non-negative lowest one.
+    Deterministic: the same K gives the same bits in every process."""
     n = K.shape[0]
     if n <= dense_max:
         w, v = np.linalg.eigh(K.toarray())
     else:
         K = sp.csc_matrix(K)
+        # ARPACK's own start vector is random per process (scipy 1.18): a seeded one makes the
+        # eigenvector, and with it every saddle push and the ramp after it, the same run to run
+        v0 = np.random.default_rng(0).standard_normal(n)
         for k in (6, 24):
-            w, v = spla.eigsh(K, k=min(k, n - 2), sigma=0.0, which="LM")
+            w, v = spla.eigsh(K, k=min(k, n - 2), sigma=0.0, which="LM", v0=v0)
             if w.min() < 0:
                 break
     i = int(np.argmin(w))
