@@ -121,3 +121,28 @@ def test_the_shift_invert_eigenpair_has_the_same_bits_in_every_process():
     out = [subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip()
            for _ in range(3)]
     assert len(out[0]) == 40 and out[0] == out[1] == out[2], out
+
+
+def test_importing_twistopt_turns_on_mkls_reproducible_mode_unless_the_user_chose():
+    """Two-threaded PARDISO differs at round-off from run to run without MKL_CBWR (a refinement-2
+    ramp ended 1.7e-7 rad apart); twistopt sets it to AUTO before MKL loads, and keeps a user's value."""
+    import os
+    import subprocess
+    import sys
+    code = "import os, twistopt; print(os.environ.get('MKL_CBWR'))"
+    env = {k: v for k, v in os.environ.items() if k != "MKL_CBWR"}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env)
+    assert out.stdout.strip() == "AUTO"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                         env=dict(env, MKL_CBWR="COMPATIBLE"))
+    assert out.stdout.strip() == "COMPATIBLE"
+    from twistopt.solve.linear import pardiso_available
+    if pardiso_available():     # and MKL itself runs in that mode (MKL_CBWR_Get: 2 = AUTO)
+        code = ("import ctypes, scipy.sparse as sp, twistopt\n"
+                "from twistopt.solve.linear import PardisoSolver\n"
+                "U = sp.triu(sp.identity(5, format='csr') * 2.0).tocsr()\n"
+                "get = PardisoSolver(U.indptr, U.indices)._lib.libmkl.MKL_CBWR_Get\n"
+                "get.restype, get.argtypes = ctypes.c_int, [ctypes.c_int]\n"
+                "print(get(1))\n")
+        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env)
+        assert out.stdout.strip() == "2", out.stdout

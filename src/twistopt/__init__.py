@@ -10,11 +10,19 @@ default: compiled programs that took over 0.5 s are kept under
 ``TWISTOPT_COMPILATION_CACHE=off`` disables it (the benchmarks that report times
 "including compilation" do); ``TWISTOPT_COMPILATION_CACHE=DIR`` moves it; a cache
 directory set through JAX's own ``JAX_COMPILATION_CACHE_DIR`` is left alone.
+
+``MKL_CBWR`` defaults to ``AUTO`` (bitwise-reproducible PARDISO) unless already set.
 """
 import os
 from pathlib import Path
 
-import jax
+# MKL's conditional numerical reproducibility: two-threaded PARDISO otherwise gives round-off
+# differences from run to run (a refinement-2 ramp to 309.5 K: 1.7e-7 rad apart, 570 / 568 Newton
+# iterations; with it two runs are bitwise equal).  Read by MKL when it loads (pypardiso, later);
+# a value the user set is kept.
+os.environ.setdefault("MKL_CBWR", "AUTO")
+
+import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 
