@@ -25,9 +25,9 @@ import argparse
 import datetime
 import json
 import platform
+import re
 import subprocess
 import sys
-import re
 import time
 from pathlib import Path
 from typing import NamedTuple, Optional

@@ -47,7 +47,9 @@ def test_bad_input_one_line_exit_2(argv, words, capsys, tmp_path):
     assert not out.exists()                     # nothing written, not even the folder
 
 
-def test_study_snapshots_past_a_shortened_ramp_are_dropped_and_said(tmp_path, capsys, monkeypatch):
+@pytest.fixture
+def study_not_run(monkeypatch):
+    """`twistopt study` with run_study replaced by a stub that records the study it was given."""
     import twistopt.studies.runner as runner
 
     seen = {}
@@ -57,23 +59,20 @@ def test_study_snapshots_past_a_shortened_ramp_are_dropped_and_said(tmp_path, ca
         return dict(runtime_s=0.0, failed=[])
 
     monkeypatch.setattr(runner, "run_study", no_work)
+    return seen
+
+
+def test_study_snapshots_past_a_shortened_ramp_are_dropped_and_said(tmp_path, capsys, study_not_run):
+    seen = study_not_run
     assert main(["study", "size", "--set", "load.T_end_K=308", "--out", str(tmp_path)]) == 0
     assert seen["snapshots"] == (300.0, 306.0)
     err = capsys.readouterr().err
     assert "snapshot(s) 310, 320 K lie outside the ramp" in err
 
 
-def test_a_single_study_snapshot_need_not_be_a_list(tmp_path, capsys, monkeypatch):
+def test_a_single_study_snapshot_need_not_be_a_list(tmp_path, capsys, study_not_run):
     """study.snapshots_K = 300 (a number, not a list) is one snapshot, not a traceback."""
-    import twistopt.studies.runner as runner
-
-    seen = {}
-
-    def no_work(study, out, progress=None, reuse=(), same_code=False):
-        seen["snapshots"] = study.snapshots_K
-        return dict(runtime_s=0.0, failed=[])
-
-    monkeypatch.setattr(runner, "run_study", no_work)
+    seen = study_not_run
     assert main(["study", "size", "--set", "study.snapshots_K=300", "--out", str(tmp_path)]) == 0
     assert seen["snapshots"] == (300.0,)
     assert "lie outside" not in capsys.readouterr().err
