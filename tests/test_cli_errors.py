@@ -32,6 +32,9 @@ from twistopt.cli import main
     (["study", "report", "--results", "NOWHERE", "--out", "OUT"], ["--results", "is not a folder"]),
     (["study", "report", "--compare", "NOWHERE", "--out", "OUT"], ["--compare", "is not a folder"]),
     (["swell", "--set", "swell.temperatures=[-1.0]"], ["swell.temperatures", "START:STOP:COUNT"]),
+    (["stress", "--random", "0", "--out", "OUT"], ["--random", "count", ">= 1", "0"]),
+    (["stress", "--random", "2", "--seed", "-3", "--out", "OUT"], ["--seed", ">= 0", "-3"]),
+    (["stress", "--random", "2", "--only", "rand9", "--out", "OUT"], ["--only", "rand9", "rand0-0-red"]),
 ])
 def test_bad_input_one_line_exit_2(argv, words, capsys, tmp_path):
     out = tmp_path / "out"

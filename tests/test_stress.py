@@ -184,3 +184,43 @@ def test_needle_mesh_case_is_refused_not_bad():
     # L/a = 1 gets the product's minimum of 4 layers (node layers at L/4, L/2, 3L/4 for the middle)
     assert cases["3d-L50a"].resolution[4] == 40 and cases["3d-L1a"].resolution[4] == 4
     assert cases["3d-L50a-4-layers"].resolution[4] == 4
+
+
+def test_random_designs_are_reproducible_valid_and_spread_over_the_ranges():
+    from twistopt.models.full3d import spec_from_config
+
+    cases = stress.random_cases(60, seed=5, quick=False)
+    assert cases == stress.random_cases(60, seed=5, quick=False)
+    assert stress.random_cases(6, seed=5, quick=False) == cases[:8]      # design i depends on (seed, i) only
+    assert [c.overrides for c in stress.random_cases(6, seed=6, quick=False)] != [c.overrides for c in cases[:8]]
+    assert len({c.name for c in cases}) == len(cases)
+    base = load_config()
+    three_d = [c for c in cases if c.model == "full3d"]
+    assert len(three_d) == 60 // stress.RANDOM_3D_EVERY and all(c.mirror for c in three_d)
+    for c in cases:      # every drawn design is a valid config and geometry
+        spec = spec_from_config(stress._case_config(base, c))
+        spec.design
+        assert c.temperatures[0] == 290.0 and 300.0 <= max(c.temperatures) <= 335.0
+        if c.model == "full3d":
+            assert "mesh.refinement=1" in c.overrides and spec.length / spec.edge <= 10.0 + 1e-9
+    assert _values(cases, "geometry.polygon") == {3, 4, 5, 6, 7, 8}
+    offsets = _values(cases, "geometry.offset_um")
+    assert 0.0 in offsets and len(offsets) > 10
+    for key, name in (("load.ph", "ph"), ("geometry.strip_aspect", "strip_aspect"),
+                      ("material.elastomer_shear_ratio", "elastomer_shear_ratio")):
+        lo, hi = stress.RANDOM_RANGES[name][:2]
+        vals = _values(cases, key)
+        assert lo <= min(vals) and max(vals) <= hi and max(vals) / max(min(vals), 1e-3) > 3.0
+    assert {'material.mixing="exact"', 'material.mixing="truncated"'} <= {o for c in cases for o in c.overrides}
+    assert any(c.temperatures[-1] == 290.0 and len(c.temperatures) > 2 for c in cases)      # cooled back
+    assert all(max(c.temperatures) == 300.0 for c in stress.random_cases(6, seed=5, quick=True))
+
+
+def test_a_random_design_end_to_end_records_its_overrides(tmp_path):
+    out = tmp_path / "rnd"
+    assert main(["stress", "--random", "2", "--quick", "--only", "rand0-1-red", "--out", str(out)]) == 0
+    data = json.loads((out / "stress.json").read_text())
+    assert data["complete"] is True and data["random"] == 2 and data["seed"] == 0
+    (case,) = data["cases"]
+    assert case["name"] == "rand0-1-red" and case["outcome"] == "ok", case
+    assert case["overrides"].split() == list(stress.random_cases(2, quick=True)[1].overrides)

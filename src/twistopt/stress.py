@@ -51,7 +51,7 @@ MIRROR_RTOL = 1e-6
 #: |g| at a free-swelling root (the solver accepts 1e-10).
 SWELLING_RESIDUAL_TOL = 1e-9
 SUMMARY_COLUMNS = ("name", "group", "model", "outcome", "seconds", "dofs", "T_last_K", "twist_last_rad",
-                   "strip_moment_last_Nm", "checks", "message")
+                   "strip_moment_last_Nm", "checks", "message", "overrides")
 
 
 class StressCase(NamedTuple):
@@ -85,10 +85,12 @@ class CaseOutcome(NamedTuple):
     T_last_K: Optional[float]
     twist_last_rad: Optional[float]
     strip_moment_last_Nm: Optional[float]
+    overrides: tuple = ()       # the case's config overrides (a random case is reproducible from them)
 
     def as_row(self) -> dict:
         d = self._asdict()
         d["checks"] = ";".join(self.checks)
+        d["overrides"] = " ".join(self.overrides)
         return d
 
 
@@ -159,6 +161,62 @@ def stress_cases(quick: bool = True) -> list:
                  for c in cases]
     names = [c.name for c in cases]
     assert len(set(names)) == len(names), "stress case names must be unique"
+    return cases
+
+
+#: Ranges of the random designs (`random_cases`): (low, high); log-uniform where marked.
+RANDOM_RANGES = dict(polygon=(3, 8), strip_aspect=(0.25, 3.0, "log"), strip_fraction=(0.15, 0.95),
+                     edge_um=(50.0, 1000.0, "log"), length_over_edge=(1.5, 50.0, "log"),
+                     length_over_edge_3d=(1.5, 10.0, "log"), ph=(0.0, 14.0),
+                     elastomer_shear_ratio=(0.03, 30.0, "log"), T_end_K=(300.0, 335.0))
+#: Every RANDOM_3D_EVERY-th random design is also run in 3-D (refinement 1, with its mirror image).
+RANDOM_3D_EVERY = 3
+
+
+def _draw(rng, name):
+    lo, hi, *log = RANDOM_RANGES[name]
+    if isinstance(lo, int):
+        return int(rng.integers(lo, hi + 1))
+    return float(np.exp(rng.uniform(np.log(lo), np.log(hi)))) if log else float(rng.uniform(lo, hi))
+
+
+def random_cases(count: int, seed: int = 0, quick: bool = True) -> list:
+    """`count` random designs with every input drawn at once (the fixed sweep moves one at a
+    time, which misses interactions): n, b/c, c/a, the offset (none for half of them), a,
+    L/a, pH, mixing, mu_e/NkT and the end temperature of the ramp (a quarter also cool back
+    to 290 K), from RANDOM_RANGES.  Each design runs in the reduced model, and every
+    RANDOM_3D_EVERY-th also in 3-D on refinement 1 with its mirror image (L/a <= 10 there).
+    Design i depends on (seed, i) only, so a case is reproducible from its name.  Quick: ramps
+    end at 300 K and the reduced section is level 1."""
+    if isinstance(count, bool) or int(count) != count or count < 1:
+        raise ValueError(f"count must be an integer >= 1, got {count!r}")
+    if isinstance(seed, bool) or int(seed) != seed or seed < 0:
+        raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
+    cases = []
+    for i in range(int(count)):
+        rng = np.random.default_rng([int(seed), i])
+        n, bc, ca = _draw(rng, "polygon"), _draw(rng, "strip_aspect"), _draw(rng, "strip_fraction")
+        a = _draw(rng, "edge_um")
+        offset = 0.0 if rng.uniform() < 0.5 else float(rng.uniform(0.05, 0.9)) * a * (1.0 - ca)
+        la, la3 = _draw(rng, "length_over_edge"), _draw(rng, "length_over_edge_3d")
+        ph, mu = _draw(rng, "ph"), _draw(rng, "elastomer_shear_ratio")
+        mixing = "exact" if rng.uniform() < 0.5 else "truncated"
+        T_end = 300.0 if quick else round(_draw(rng, "T_end_K"), 2)
+        cool = (not quick) and rng.uniform() < 0.25
+        design = (f"geometry.polygon={n}", f"geometry.strip_aspect={bc:.6g}", f"geometry.strip_fraction={ca:.6g}",
+                  f"geometry.edge_um={a:.6g}", f"geometry.offset_um={offset:.6g}", f"load.ph={ph:.6g}",
+                  f'material.mixing="{mixing}"', f"material.elastomer_shear_ratio={mu:.6g}")
+        grid = tuple(float(t) for t in np.arange(290.0, T_end - 1e-9, 2.0)) + (T_end,)
+        red_T = grid + (tuple(reversed(grid[:-1])) if cool else ())
+        tag = f"rand{seed}-{i}"
+        red_mesh = ("mesh.refinement=1",) if quick else ()
+        cases.append(StressCase(f"{tag}-red", "random", "reduced",
+                                red_mesh + design + (f"geometry.length_mm={la * a * 1e-3:.6g}",), red_T))
+        if i % RANDOM_3D_EVERY == RANDOM_3D_EVERY - 1:
+            path = (290.0, T_end, 290.0) if cool else (290.0, T_end)
+            cases.append(StressCase(f"{tag}-3d", "random", "full3d",
+                                    ("mesh.refinement=1",) + design + (f"geometry.length_mm={la3 * a * 1e-3:.6g}",),
+                                    path, None, mirror=True))
     return cases
 
 
@@ -431,7 +489,8 @@ def run_case(case: StressCase, base_cfg, cache: Optional[ModelCache] = None) -> 
         if v is not None and not math.isfinite(v):
             outcome, out["message"] = "BAD", f"non-finite {k} = {v!r}; " + out["message"]
     return CaseOutcome(case.name, case.group, case.model, outcome, out["message"], tuple(checks),
-                       time.perf_counter() - t0, out["dofs"], out["T_last"], out["twist"], out["moment"])
+                       time.perf_counter() - t0, out["dofs"], out["T_last"], out["twist"], out["moment"],
+                       tuple(case.overrides))
 
 
 def run_stress(cases, base_cfg, *, progress: Optional[Callable[[CaseOutcome], None]] = None) -> list:

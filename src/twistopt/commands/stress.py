@@ -19,15 +19,23 @@ def run(args) -> int:
     from twistopt import stress
 
     cfg = config_from_args(args)
-    cases = stress.stress_cases(quick=args.quick)
+    if args.random is not None:
+        try:
+            cases = stress.random_cases(args.random, seed=args.seed, quick=args.quick)
+        except ValueError as err:
+            raise ConfigError(f"--random / --seed: {err}") from None
+    else:
+        cases = stress.stress_cases(quick=args.quick)
+    cases_all = cases
     if args.only:
         wanted = [w for w in args.only]
         cases = [c for c in cases if any(w in c.name for w in wanted)]
         if not cases:
             raise ConfigError(f"--only: {' '.join(wanted)!r} matches no case (names: "
-                              f"{', '.join(c.name for c in stress.stress_cases(quick=args.quick))})")
+                              f"{', '.join(c.name for c in cases_all)})")
     out = prepare_output_dir(args.out)
-    meta = dict(quick=bool(args.quick), config=cfg.to_dict(), machine=platform.platform(),
+    meta = dict(quick=bool(args.quick), random=args.random, seed=args.seed if args.random is not None else None,
+                config=cfg.to_dict(), machine=platform.platform(),
                 cores=os.cpu_count(), load_average_start=os.getloadavg()[0])
 
     def progress(r, done):
