@@ -216,3 +216,27 @@ def test_a_stiff_elastomer_saddle_without_twist_is_left(tmp_path):
     assert saved["converged"] is True and saved["temperature_K"][-1] == 310.0
     assert "left an unstable state at T = 309 K" in saved["message"]
     assert np.all(np.isfinite(saved["twist_rad"]))
+
+
+def test_the_gauge_of_a_reduced_model_belongs_to_its_topology_not_to_its_sample_design():
+    """Two n = 6 designs of one section topology whose own coordinates pick different gauge nodes
+    (rigid-motion pins): a model built on either pins the same DOFs, so a design's result cannot
+    depend on which design of a sweep built the shared model (stress --random seed 1: design 4
+    failed after design 1 had built the model and passed alone)."""
+    from twistopt.models.full3d import section_topology, spec_from_config
+    from twistopt.models.reduced_assembly import _pinned_dofs
+    from twistopt.config import load_config
+
+    def spec(**geo):
+        return spec_from_config(load_config(None, ["geometry.polygon=6", "mesh.refinement=2"]
+                                            + [f"geometry.{k}={v}" for k, v in geo.items()]))
+
+    a = spec(edge_um=79.858, strip_aspect=1.14363, strip_fraction=0.556106, offset_um=2.34082)
+    b = spec(edge_um=237.761, strip_aspect=2.06797, strip_fraction=0.887888, offset_um=23.8059)
+    topo = section_topology(a)
+    assert section_topology(b).key == topo.key
+    own = [_pinned_dofs(np.asarray(actuator.section_coordinates(topo, s.design))) for s in (a, b)]
+    assert not np.array_equal(*own)                 # the designs' own coordinates disagree on the gauge
+    pins = [R.make_reduced_model(topo, sample_design=s.design).model.pinned for s in (a, b)]
+    np.testing.assert_array_equal(pins[0], pins[1])
+    np.testing.assert_array_equal(pins[0], R.make_reduced_model(topo).model.pinned)

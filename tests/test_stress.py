@@ -179,6 +179,20 @@ def test_edge_ratio_of_a_known_box():
     assert edge_ratio(X, cells) == pytest.approx(1.0)
 
 
+def test_a_needle_refusal_names_the_setting_that_fixes_it():
+    from twistopt.mesh.quality import check_edge_ratio
+    from twistopt.models.verification import box_mesh
+
+    X, cells = box_mesh(1, 2, 1, (1.0, 1.0, 10.5))     # axial edges 21 x the thinnest
+    with pytest.raises(ValueError, match=r"axial layers .* mesh.axial_refinement = 2 \(now 1\) or more"):
+        check_edge_ratio(X, cells, "simulate", axial_refinement=1)
+    with pytest.raises(ValueError, match=r"mesh.axial_refinement = 4 \(now 3\)"):
+        check_edge_ratio(X, cells, "simulate", axial_refinement=3)   # ceil(3 x 21 / 20) = 4
+    X, cells = box_mesh(1, 1, 1, (21.0, 1.0, 1.0))     # a thin in-plane segment, not the layers
+    with pytest.raises(ValueError, match="cross-section segment .* mesh.refinement"):
+        check_edge_ratio(X, cells, "simulate", axial_refinement=1)
+
+
 def test_needle_mesh_case_is_refused_not_bad():
     cases = {c.name: c for c in stress.stress_cases(quick=True)}
     # L/a = 1 gets the product's minimum of 4 layers (node layers at L/4, L/2, 3L/4 for the middle)
@@ -203,6 +217,8 @@ def test_random_designs_are_reproducible_valid_and_spread_over_the_ranges():
         assert c.temperatures[0] == 290.0 and 300.0 <= max(c.temperatures) <= 335.0
         if c.model == "full3d":
             assert "mesh.refinement=1" in c.overrides and spec.length / spec.edge <= 10.0 + 1e-9
+            twin = next(r for r in cases if r.name == c.name.replace("-3d", "-red"))    # the same rod
+            assert set(c.overrides) - set(twin.overrides) == {"mesh.refinement=1"}
     assert _values(cases, "geometry.polygon") == {3, 4, 5, 6, 7, 8}
     offsets = _values(cases, "geometry.offset_um")
     assert 0.0 in offsets and len(offsets) > 10

@@ -185,7 +185,8 @@ def random_cases(count: int, seed: int = 0, quick: bool = True) -> list:
     time, which misses interactions): n, b/c, c/a, the offset (none for half of them), a,
     L/a, pH, mixing, mu_e/NkT and the end temperature of the ramp (a quarter also cool back
     to 290 K), from RANDOM_RANGES.  Each design runs in the reduced model, and every
-    RANDOM_3D_EVERY-th also in 3-D on refinement 1 with its mirror image (L/a <= 10 there).
+    RANDOM_3D_EVERY-th also in 3-D on refinement 1 with its mirror image (the same rod in both
+    models, L/a <= 10).
     Design i depends on (seed, i) only, so a case is reproducible from its name.  Quick: ramps
     end at 300 K and the reduced section is level 1."""
     if isinstance(count, bool) or int(count) != count or count < 1:
@@ -199,6 +200,8 @@ def random_cases(count: int, seed: int = 0, quick: bool = True) -> list:
         a = _draw(rng, "edge_um")
         offset = 0.0 if rng.uniform() < 0.5 else float(rng.uniform(0.05, 0.9)) * a * (1.0 - ca)
         la, la3 = _draw(rng, "length_over_edge"), _draw(rng, "length_over_edge_3d")
+        in_3d = i % RANDOM_3D_EVERY == RANDOM_3D_EVERY - 1
+        la = la3 if in_3d else la       # one rod in both models, so that their twists compare
         ph, mu = _draw(rng, "ph"), _draw(rng, "elastomer_shear_ratio")
         mixing = "exact" if rng.uniform() < 0.5 else "truncated"
         T_end = 300.0 if quick else round(_draw(rng, "T_end_K"), 2)
@@ -212,7 +215,7 @@ def random_cases(count: int, seed: int = 0, quick: bool = True) -> list:
         red_mesh = ("mesh.refinement=1",) if quick else ()
         cases.append(StressCase(f"{tag}-red", "random", "reduced",
                                 red_mesh + design + (f"geometry.length_mm={la * a * 1e-3:.6g}",), red_T))
-        if i % RANDOM_3D_EVERY == RANDOM_3D_EVERY - 1:
+        if in_3d:
             path = (290.0, T_end, 290.0) if cool else (290.0, T_end)
             cases.append(StressCase(f"{tag}-3d", "random", "full3d",
                                     ("mesh.refinement=1",) + design + (f"geometry.length_mm={la3 * a * 1e-3:.6g}",),
@@ -369,7 +372,7 @@ def _run_full3d_once(cfg, case, cache, checks, chirality=None):
     spec.design  # validates the geometry
     s = cfg.solver
     model = _full3d_model(spec, case.resolution, cache, s.linear)
-    check_edge_ratio(model.X, model.topology.cells, "stress (full3d)")   # ValueError: a refusal, as simulate
+    check_edge_ratio(model.X, model.topology.cells, "stress (full3d)", spec.axial_refinement)   # ValueError: a refusal, as simulate
     checks.append("edge ratio")
     temps = list(case.temperatures)
     history, x0, twist0, snaps, saddles = [], None, 0.0, [], []

@@ -12,18 +12,38 @@ _EDGES = np.array([(0, 1), (1, 2), (2, 3), (3, 0), (4, 5), (5, 6), (6, 7), (7, 4
                    (0, 4), (1, 5), (2, 6), (3, 7)])
 
 
+def _worst_cell(X, cells):
+    """(edge ratio, the worst cell's edge vectors [12, 3]) over hex8 cells [ne, 8] (VTK order)."""
+    X, cells = np.asarray(X), np.asarray(cells)
+    v = X[cells[:, _EDGES[:, 1]]] - X[cells[:, _EDGES[:, 0]]]                             # [ne, 12, 3]
+    e = np.linalg.norm(v, axis=-1)
+    ratios = e.max(axis=1) / e.min(axis=1)
+    k = int(np.argmax(ratios))
+    return float(ratios[k]), v[k]
+
+
 def edge_ratio(X, cells) -> float:
     """Max over hex8 cells [ne, 8] (VTK order) of longest / shortest of the 12 edges; X [nnodes, 3]."""
-    X, cells = np.asarray(X), np.asarray(cells)
-    e = np.linalg.norm(X[cells[:, _EDGES[:, 0]]] - X[cells[:, _EDGES[:, 1]]], axis=-1)   # [ne, 12]
-    return float(np.max(e.max(axis=1) / e.min(axis=1)))
+    return _worst_cell(X, cells)[0]
 
 
-def check_edge_ratio(X, cells, what: str = "mesh") -> float:
-    """The edge ratio, or ValueError (one line) above MAX_EDGE_RATIO."""
-    r = edge_ratio(X, cells)
+def check_edge_ratio(X, cells, what: str = "mesh", axial_refinement: int | None = None) -> float:
+    """The edge ratio, or ValueError (one line) above MAX_EDGE_RATIO that says which edges are
+    too long and, where they are the axial ones (a rod axis along z), the mesh.axial_refinement
+    that brings the ratio within bounds (axial_refinement: the mesh's current factor)."""
+    r, v = _worst_cell(X, cells)
     if not r <= MAX_EDGE_RATIO:
+        e = np.linalg.norm(v, axis=-1)
+        longest = v[int(np.argmax(e))]
+        if abs(longest[2]) >= 0.9 * np.linalg.norm(longest):
+            # the ratio falls in proportion to the layer height while the axial edges are the longest
+            k = int(np.ceil((axial_refinement or 1) * r / MAX_EDGE_RATIO))
+            fix = (f"the axial layers are too long for its thinnest strip or face segment: set "
+                   f"mesh.axial_refinement = {k}" + ("" if axial_refinement is None else
+                                                     f" (now {axial_refinement})") + " or more")
+        else:
+            fix = ("a cross-section segment is much thinner than its neighbours (a small offset or a thin "
+                   "strip): raise mesh.refinement or change the design")
         raise ValueError(f"{what}: element edge ratio {r:.3g} is above the allowed {MAX_EDGE_RATIO:g} "
-                         "(such needle elements gave silently wrong twists): its thinnest strip or "
-                         "face segment is too small for the axial layers of this mesh level")
+                         f"(such needle elements gave silently wrong twists): {fix}")
     return r

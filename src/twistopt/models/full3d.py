@@ -590,7 +590,7 @@ def simulate(spec: ActuatorSpec, T_start: float, T_end: float, *, block_at: Opti
     with block_at the stop is the blocking itself."""
     t0 = time.perf_counter()
     model = build_full3d(spec, linear=linear, resolution=resolution)
-    check_edge_ratio(model.X, model.topology.cells, "simulate (full3d)")
+    check_edge_ratio(model.X, model.topology.cells, "simulate (full3d)", spec.axial_refinement)
     stop = ramp_options.pop("stop_when", None)
     if block_at is not None:
         if stop is not None:

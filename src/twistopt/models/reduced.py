@@ -120,8 +120,12 @@ def make_reduced_model(topology, settings: Settings = Settings(), *, backend: st
                        sample_design=None) -> ActuatorReduced:
     """Static set-up for a `mesh.actuator.SectionTopology` (or ActuatorTopology).
 
-    sample_design: any valid design of the topology (picks the pinned nodes); defaults to
-    a = 200 um with the paper's ratios (offset 20 um if the topology has a gap).
+    sample_design: a design of the topology whose quads are checked for orientation.  The pinned
+    nodes (the rigid-motion gauge) are picked on the topology's canonical design -- a = 200 um with
+    the paper's ratios, offset 20 um if the topology has a gap -- whatever the sample: a gauge that
+    followed the first design of a sweep made every later design of its topology depend on it
+    (the same reduced case passed alone and failed after another design of its topology: past a
+    saddle the gauge's round-off picks the branch).
     """
     if settings.mixing not in ("truncated", "exact"):
         raise ValueError(f"mixing must be 'truncated' or 'exact', got {settings.mixing!r}")
@@ -134,12 +138,15 @@ def make_reduced_model(topology, settings: Settings = Settings(), *, backend: st
     if settings.gradient_length > 0.0 and not settings.gradient_penalty > 0.0:
         raise ValueError(f"gradient_penalty must be > 0 with a gradient length, got {settings.gradient_penalty}")
     sec = topology.section if isinstance(topology, actuator.ActuatorTopology) else topology
-    if sample_design is None:
-        a = 200e-6
-        off = 0.1 * a if sec.has_offset else 0.0
-        frac = 0.5 if sec.has_free_face else 1.0 - off / a
-        sample_design = actuator.make_design(a, 1.0, frac, off, 5 * a)
-    X = np.asarray(actuator.section_coordinates(sec, sample_design))
+    a = 200e-6
+    off = 0.1 * a if sec.has_offset else 0.0
+    frac = 0.5 if sec.has_free_face else 1.0 - off / a
+    X = np.asarray(actuator.section_coordinates(sec, actuator.make_design(a, 1.0, frac, off, 5 * a)))
+    if sample_design is not None:
+        det = rs.quad_jacobians_numpy(np.asarray(actuator.section_coordinates(sec, sample_design)), sec.quads)
+        if np.any(det <= 0):
+            raise ValueError(f"sample_design: quad {int(np.flatnonzero((det <= 0).any(axis=1))[0])} of the section "
+                             "is inverted or not counter-clockwise")
     en = energies if energies is not None else rs.default_energies(settings.mixing)
     model = ra.build_reduced_model(sec.quads, sec.phase, sec.strip_index, X, en,
                                    prescribe_tau=prescribe_tau, backend=backend,
