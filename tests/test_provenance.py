@@ -28,3 +28,18 @@ def test_outside_a_checkout_there_is_no_commit(tmp_path):
     assert source_commit(tmp_path) is None
     assert source_commit(tmp_path / "missing") is None
     assert "source" in software()
+
+
+def test_the_software_record_is_taken_once_at_launch(monkeypatch):
+    """Results written later in a run name the code as launched, even if the tree changed since."""
+    from twistopt.commands import simulate
+
+    trees = iter(["a" * 40, "b" * 40 + "+dirty"])
+    monkeypatch.setattr(simulate, "source_commit", lambda package_dir: next(trees))
+    simulate._software_at_first_call.cache_clear()
+    try:
+        first = software()
+        first["source"] = "changed by a caller"
+        assert software()["source"] == "a" * 40          # the same record, and callers get copies
+    finally:
+        simulate._software_at_first_call.cache_clear()

@@ -126,6 +126,32 @@ def test_ramp_snaps_past_the_collapse_whatever_the_step_floor():
     assert crawl.work["attempts"] > snap.work["attempts"]     # the lower floor costs more solves
 
 
+def test_when_every_plain_snap_fails_a_snap_with_negative_curvature_steps_is_tried(monkeypatch):
+    """The square's collapse near 308.6 K with plain snaps that cannot converge (2 Newton
+    iterations each): the ramp still passes it, by the last snap attempt (negative-curvature
+    steps, its own budget), and lands on the state of the normal ramp."""
+    am = R.make_reduced_model(actuator.build_section_topology(4, 1))
+    d = actuator.make_design(A0, 1.0, 0.5, 0.0, 1e-3)
+    temps = np.array([290.0, 300.0, 306.0, 308.0, 309.0])
+    from twistopt.solve import continuation
+
+    normal = R.solve_ramp(am, d, temperatures=temps)
+    snaps = []
+    real = continuation.newton
+
+    def recorded(*args, **kw):
+        res = real(*args, **kw)
+        snaps.append((kw.get("indefinite"), kw.get("max_iter"), res.converged))
+        return res
+    monkeypatch.setattr(continuation, "newton", recorded)       # the snaps' minimisations
+    monkeypatch.setattr(R, "SNAP_ITERATIONS", 2)
+    starved = R.solve_ramp(am, d, temperatures=temps)
+    assert normal.converged.all() and starved.converged.all() and len(starved.snaps) == len(normal.snaps) >= 1
+    assert ("positive", 2, False) in snaps and ("curvature", R.CURVATURE_ITERATIONS, True) in snaps
+    np.testing.assert_allclose(starved.lambda_z, normal.lambda_z, rtol=1e-7)
+    np.testing.assert_allclose(np.abs(starved.theta), np.abs(normal.theta), rtol=1e-6, atol=1e-9)
+
+
 def test_a_saddle_that_cannot_be_left_stops_the_ramp_with_its_reason(monkeypatch):
     """If no minimisation away from a saddle converges, solve_ramp(on_failure="stop") returns
     the converged prefix and says why (it used to escape as a bare RuntimeError); "raise" raises

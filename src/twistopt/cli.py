@@ -127,6 +127,9 @@ def build_parser() -> argparse.ArgumentParser:
 def _dispatch(args) -> int:
     import importlib
 
+    from twistopt.commands.simulate import software
+
+    software()          # the provenance record of the code as launched (results may be written hours later)
     module, func = args.handler.split(":")
     return getattr(importlib.import_module(module), func)(args)
 

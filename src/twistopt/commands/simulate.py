@@ -5,6 +5,7 @@ partial history) and then exits with code 1 and one line on stderr.
 """
 from __future__ import annotations
 
+import functools
 import sys
 import time
 from pathlib import Path
@@ -61,7 +62,15 @@ def summarise(cfg, history, *, model_kind, dofs, elements, runtime_s, newton_ite
 
 
 def software() -> dict:
-    """The versions a result was computed with (provenance for result.json)."""
+    """The versions a result was computed with (provenance for result.json): a copy of the record
+    taken at the first call in this process (the CLI takes it at launch, `cli._dispatch`).  A
+    result written hours after launch must name the code that was imported, not the tree as it
+    is then: a study's later cases named a commit made, and edits begun, while it ran."""
+    return dict(_software_at_first_call())
+
+
+@functools.cache
+def _software_at_first_call() -> dict:
     import platform
     from importlib.metadata import PackageNotFoundError, version
 

@@ -67,6 +67,13 @@ RAMP_STEP_ITERATIONS = 12
 #: 1/5 and 1/25 of it), with this Newton budget (as the 3-D model, `solve.continuation`).
 SNAP_STEP_K = 0.25
 SNAP_ITERATIONS = 400
+#: If every snap minimisation fails, a last one at T + SNAP_STEP_K adds negative-curvature steps
+#: (Newton policy "curvature", first step CURVATURE_STEP in the dimensionless unknowns, i.e. 1e-3 a,
+#: as the 3-D model) with this budget.  Random designs (`twistopt stress --random 12 --seed 1`):
+#: n = 6 and 7 at pH 13.3 / 12.8 with mu_e/NkT = 8.3 / 12 stopped at 310.5 / 311.0 K after every
+#: plain snap ran out of its 400 iterations; with it both ramps reached their end temperatures.
+CURVATURE_STEP = 1e-3
+CURVATURE_ITERATIONS = 3000
 #: The reduced model's kinematics (`Settings.kinematics`).
 KINEMATICS = ("twist", "helical")
 
@@ -427,7 +434,9 @@ def solve_ramp(am: ActuatorReduced, design, material=MaterialVector(), pH=2.0, t
     steps down to min_step [K], then a snap past the limit point by energy minimisation at
     T + SNAP_STEP_K (the untwisted square collapses at ~308.5 K: with a 1e-4 K floor and no
     snap the ramp crawled there through 356 Newton solves, 242 of them failing, 84 % of its
-    run time; with the 0.01 K floor of the config it failed).  Snaps are listed in .snaps.
+    run time; with the 0.01 K floor of the config it failed).  Snaps are listed in .snaps.  If
+    every snap minimisation fails, a last one adds negative-curvature steps (CURVATURE_STEP,
+    CURVATURE_ITERATIONS) before the ramp gives up.
     bifurcation_seed: at every output temperature the tangent's inertia is checked; a
     converged state with negative eigenvalues (e.g. the untwisted symmetric state past the
     twisting bifurcation) is left along the softest eigenvector, its sign chosen so that
@@ -486,6 +495,7 @@ def solve_ramp(am: ActuatorReduced, design, material=MaterialVector(), pH=2.0, t
                                          step=min(step, abs(T_b - T_a)), min_step=min_step, max_step=max_step,
                                          force_scale=1.0, rtol=opts["rtol"], max_newton=budget,
                                          snap_step=SNAP_STEP_K, snap_iterations=SNAP_ITERATIONS,
+                                         curvature_step=CURVATURE_STEP, curvature_iterations=CURVATURE_ITERATIONS,
                                          callback=counted, newton_options=extra, work=work)
             except _Unstable as u:
                 x_, T_a = leave(u.lam, u.x), u.lam

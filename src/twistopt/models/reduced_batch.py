@@ -14,7 +14,8 @@ Method: the algorithm of `solve_ramp` (`solve.continuation.ramp`), written with 
   (`stepping.load_path`'s default: no unpredicted retry); an attempt whose Newton needs more
   than `step_iterations` fails;
 - below `min_step` a snap: energy minimisation from the last equilibrium at T + 0.25 K
-  (then 0.05, 0.01 K: `continuation.SNAP_LADDER`) with `snap_iterations`;
+  (then 0.05, 0.01 K: `continuation.SNAP_LADDER`) with `snap_iterations` (not the host
+  ramp's last snap with negative-curvature steps: here a ramp whose snaps all fail is marked failed);
 - Newton on the energy as `solve.newton` ("shift"): the Newton step when it is a descent
   direction, else that of K + sigma I (the smallest x10 sigma that factors); Armijo
   backtracking on the energy (non-finite = inverted elements = reject, 16 eps |E| round-off
