@@ -240,3 +240,19 @@ def test_a_random_design_end_to_end_records_its_overrides(tmp_path):
     (case,) = data["cases"]
     assert case["name"] == "rand0-1-red" and case["outcome"] == "ok", case
     assert case["overrides"].split() == list(stress.random_cases(2, quick=True)[1].overrides)
+
+
+def test_the_mirror_check_scales_with_the_path_and_catches_a_wrong_chirality(monkeypatch):
+    """A heat-cool cycle ends at a twist of ~1e-16 rad, solver noise that the mirror image does not
+    cancel digit for digit: compared with the path's largest twist it passes (it was BAD against
+    the end twist itself, random seed 2).  A mirror image that twists the same way is BAD."""
+    case = stress.StressCase("mirror-cycle", "pH/T", "full3d", (), (290.0, 300.0, 290.0), (2, 2, 2, 2, 4),
+                             mirror=True)
+    r = stress.run_case(case, load_config())
+    assert r.outcome == "ok" and "mirror twist" in r.checks, r.message
+    assert abs(r.twist_last_rad) < 1e-12
+    real = stress._run_full3d_once
+    monkeypatch.setattr(stress, "_run_full3d_once", lambda cfg, case, cache, checks, chirality=None:
+                        real(cfg, case, cache, checks))               # the "mirror" keeps its chirality
+    wrong = stress.run_case(case._replace(temperatures=(290.0, 300.0)), load_config())
+    assert wrong.outcome == "BAD" and "mirror image twists" in wrong.message

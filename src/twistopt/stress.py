@@ -46,7 +46,7 @@ SYMMETRY_RTOL = 1e-5
 #: A reduced state whose strip moments differ must measure at least this asymmetry
 #: (`reduced_diagnostics.section_asymmetry`: symmetric states measure 1e-16 .. 1e-10).
 ASYMMETRY_FLOOR = 1e-8
-#: Mirror twist must be -twist to this relative accuracy.
+#: Mirror twist must be -twist to this fraction of the path's largest twist.
 MIRROR_RTOL = 1e-6
 #: |g| at a free-swelling root (the solver accepts 1e-10).
 SWELLING_RESIDUAL_TOL = 1e-9
@@ -409,7 +409,11 @@ def _run_full3d(cfg, case, cache, checks):
         mchecks: list = []
         _, mh = _run_full3d_once(cfg, case, cache, mchecks, chirality=-cfg.geometry.chirality)
         t, tm = last["twist"], mh[-1]["twist"]
-        if abs(t + tm) > MIRROR_RTOL * max(abs(t), 1e-12) or abs(mh[-1]["T"] - last["T"]) > 1e-9:
+        # relative to the path's largest twist: a ramp that cools back ends near 0 rad (6.7e-11 rad
+        # after 290 -> 330 -> 290 K, random seed 2), where the solver's tolerance, not the
+        # chirality, sets the last digits
+        scale = max(max(abs(h["twist"]) for h in history), 1e-12)
+        if abs(t + tm) > MIRROR_RTOL * scale or abs(mh[-1]["T"] - last["T"]) > 1e-9:
             raise SanityError(f"mirror image twists {tm:+.9e} rad, expected {-t:+.9e} rad (chirality)")
         checks.append("mirror twist")
         msg += f"; mirror twist {tm:+.6e} rad"
