@@ -35,6 +35,7 @@ from twistopt.cli import main
     (["stress", "--random", "0", "--out", "OUT"], ["--random", "count", ">= 1", "0"]),
     (["stress", "--random", "2", "--seed", "-3", "--out", "OUT"], ["--seed", ">= 0", "-3"]),
     (["stress", "--random", "2", "--only", "rand9", "--out", "OUT"], ["--only", "rand9", "rand0-0-red"]),
+    (["stress", "--seed", "4", "--out", "OUT"], ["--seed", "4", "--random"]),
 ])
 def test_bad_input_one_line_exit_2(argv, words, capsys, tmp_path):
     out = tmp_path / "out"

@@ -117,7 +117,7 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("--random", type=int, default=None, metavar="N",
                     help="instead of the fixed sweep, N random designs with every input drawn at once "
                          "(reduced model; every third also in 3-D, refinement 1, with its mirror image)")
-    st.add_argument("--seed", type=int, default=0, metavar="S", help="seed of --random (default 0)")
+    st.add_argument("--seed", type=int, default=None, metavar="S", help="seed of --random (default 0)")
     st.add_argument("--only", nargs="+", default=None, metavar="SUBSTRING",
                     help="run only the cases whose name contains one of these")
     st.set_defaults(handler="twistopt.commands.stress:run")

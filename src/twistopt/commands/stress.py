@@ -19,9 +19,12 @@ def run(args) -> int:
     from twistopt import stress
 
     cfg = config_from_args(args)
+    if args.seed is not None and args.random is None:
+        raise ConfigError(f"--seed {args.seed} needs --random N (the fixed sweep has no seed)")
+    seed = 0 if args.seed is None else args.seed
     if args.random is not None:
         try:
-            cases = stress.random_cases(args.random, seed=args.seed, quick=args.quick)
+            cases = stress.random_cases(args.random, seed=seed, quick=args.quick)
         except ValueError as err:
             raise ConfigError(f"--random / --seed: {err}") from None
     else:
@@ -34,7 +37,7 @@ def run(args) -> int:
             raise ConfigError(f"--only: {' '.join(wanted)!r} matches no case (names: "
                               f"{', '.join(c.name for c in cases_all)})")
     out = prepare_output_dir(args.out)
-    meta = dict(quick=bool(args.quick), random=args.random, seed=args.seed if args.random is not None else None,
+    meta = dict(quick=bool(args.quick), random=args.random, seed=seed if args.random is not None else None,
                 config=cfg.to_dict(), machine=platform.platform(),
                 cores=os.cpu_count(), load_average_start=os.getloadavg()[0])
 
