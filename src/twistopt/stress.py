@@ -199,9 +199,10 @@ def random_cases(count: int, seed: int = 0, quick: bool = True) -> list:
         n, bc, ca = _draw(rng, "polygon"), _draw(rng, "strip_aspect"), _draw(rng, "strip_fraction")
         a = _draw(rng, "edge_um")
         offset = 0.0 if rng.uniform() < 0.5 else float(rng.uniform(0.05, 0.9)) * a * (1.0 - ca)
+        # both drawn whatever the design, so that the later draws (and case i) stay as they are
         la, la3 = _draw(rng, "length_over_edge"), _draw(rng, "length_over_edge_3d")
         in_3d = i % RANDOM_3D_EVERY == RANDOM_3D_EVERY - 1
-        la = la3 if in_3d else la       # one rod in both models, so that their twists compare
+        length = f"geometry.length_mm={(la3 if in_3d else la) * a * 1e-3:.6g}"   # one rod in both models
         ph, mu = _draw(rng, "ph"), _draw(rng, "elastomer_shear_ratio")
         mixing = "exact" if rng.uniform() < 0.5 else "truncated"
         T_end = 300.0 if quick else round(_draw(rng, "T_end_K"), 2)
@@ -214,12 +215,11 @@ def random_cases(count: int, seed: int = 0, quick: bool = True) -> list:
         tag = f"rand{seed}-{i}"
         red_mesh = ("mesh.refinement=1",) if quick else ()
         cases.append(StressCase(f"{tag}-red", "random", "reduced",
-                                red_mesh + design + (f"geometry.length_mm={la * a * 1e-3:.6g}",), red_T))
+                                red_mesh + design + (length,), red_T))
         if in_3d:
             path = (290.0, T_end, 290.0) if cool else (290.0, T_end)
             cases.append(StressCase(f"{tag}-3d", "random", "full3d",
-                                    ("mesh.refinement=1",) + design + (f"geometry.length_mm={la3 * a * 1e-3:.6g}",),
-                                    path, None, mirror=True))
+                                    ("mesh.refinement=1",) + design + (length,), path, None, mirror=True))
     return cases
 
 
