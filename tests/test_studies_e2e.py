@@ -322,3 +322,46 @@ def test_report_names_the_config_values_a_run_left_out(length_run, tmp_path):
     text = write_report(length_run, tmp_path).read_text()
     assert "### length (complete; run without the config's value(s) 1.5, 2.0)" in text
     assert "(without the config's value(s) 1.5, 2.0)" in text
+
+
+def test_report_re_checks_the_calibration_on_the_studies_code(length_run, tmp_path):
+    """The calibration section names its file and code, and finds the study case that is the
+    calibration's scene at the calibrated mu_e/NkT (here L = 1 mm, a = 200 um: the paper's square)."""
+    import shutil
+
+    results = tmp_path / "results"
+    shutil.copytree(length_run / "length", results / "length")
+    case = json.loads((results / "length" / "cases" / "length_mm_1" / "result.json").read_text())
+    ratio = case["config"]["material"]["elastomer_shear_ratio"]
+    cfg = json.loads(json.dumps(case["config"]))
+    cfg["material"]["elastomer_shear_ratio"] = 0.9674          # the calibration's first guess, not its value
+    twist = float(_csv(results / "length" / "summary.csv")[1]["max_twist_rad"])
+    cal = dict(elastomer_shear_ratio=ratio, best_evaluated_ratio=ratio, best_evaluated_twist_rad=twist,
+               converged=True, target_max_twist_rad=round(2.0 * twist, 6), sensitivity_rad_per_log_ratio=-6.7,
+               mesh=dict(refinement=1, dofs=1, mesh_converged=False, note="test"), evaluations=[],
+               config=cfg, software=dict(source="0123456789abcdef"))
+    (results / "calibration").mkdir()
+    (results / "calibration" / "calibration.json").write_text(json.dumps(cal))
+    assert main(["study", "report", "--results", str(results), "--out", str(tmp_path / "docs")]) == 0
+    text = (tmp_path / "docs" / "reproduction.md").read_text()
+    assert f"calibration.json`; code that ran its ramps: 0123456" in text
+    line = next(x for x in text.splitlines() if "re-solved by the studies" in x)
+    assert "`length/length_mm_1`" in line and "-50.0 % from the target" in line
+    cal["elastomer_shear_ratio"] = 1.01 * ratio                   # another modulus: not the calibration's case
+    (results / "calibration" / "calibration.json").write_text(json.dumps(cal))
+    assert main(["study", "report", "--results", str(results), "--out", str(tmp_path / "docs")]) == 0
+    assert "re-solved by the studies" not in (tmp_path / "docs" / "reproduction.md").read_text()
+
+
+def test_calibrate_records_the_code_that_ran_it(tmp_path, monkeypatch):
+    from twistopt.commands import simulate
+    from twistopt.studies import calibration
+
+    def fake(cfg, **kw):
+        return dict(elastomer_shear_ratio=0.9, converged=True, sensitivity_rad_per_log_ratio=-6.0, jump=None,
+                    evaluations=[dict(dofs=10, elements=1, runtime_s=1.0)])
+
+    monkeypatch.setattr(calibration, "calibrate", fake)
+    assert main(["calibrate", "--out", str(tmp_path), "--no-package-data"]) == 0
+    rec = json.loads((tmp_path / "calibration.json").read_text())
+    assert rec["software"] == simulate.software() and "source" in rec["software"]

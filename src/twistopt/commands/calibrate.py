@@ -10,6 +10,7 @@ import time
 from pathlib import Path
 
 from twistopt.commands.common import config_from_args, progress
+from twistopt.commands.simulate import software
 from twistopt.config import ConfigError
 from twistopt.io.files import prepare_output_dir, write_json_atomic
 
@@ -48,7 +49,8 @@ def run(args) -> int:
                          note="linear hexahedra at this refinement; NUMERICS.md 3: the twist converges slowly "
                               "from below, so the value will move on a finer mesh"),
                runtime_s=time.perf_counter() - t0,
-               evaluation_wall_time_s=sum(e["runtime_s"] for e in res["evaluations"]), config=cfg.to_dict())
+               evaluation_wall_time_s=sum(e["runtime_s"] for e in res["evaluations"]), config=cfg.to_dict(),
+               software=software())
     write_json_atomic(out / "calibration.json", res)
     if not args.no_package_data:
         write_json_atomic(PACKAGE_DATA, res)

@@ -58,6 +58,7 @@ def load_study_results(folder: Path) -> dict | None:
         r["shear_ratio"] = cfg.get("material", {}).get("elastomer_shear_ratio")
         r["refinement"] = cfg.get("mesh", {}).get("refinement")
         r["ph"] = cfg.get("load", {}).get("ph")
+        r["config"] = cfg
         r["model"] = r.get("model") or "full3d"   # summaries written before the column existed are 3-D
     meta = folder / "study.json"
     complete = meta.exists()
@@ -368,8 +369,11 @@ def build_report(results: Path, compare: Path | None = None) -> str:
     L += ["## Study tables", ""] + _study_tables(studies)
     if other is not None:
         L += ["## Study tables, reduced model", ""] + _study_tables(other, heading="reduced: ")
-    cal = _load_json(results / "calibration" / "calibration.json") or _load_json(PACKAGE_CALIBRATION)
-    L += _calibration_section(cal) + _verification_section(results)
+    cal_path = results / "calibration" / "calibration.json"
+    cal = _load_json(cal_path)
+    if cal is None:
+        cal_path, cal = PACKAGE_CALIBRATION, _load_json(PACKAGE_CALIBRATION)
+    L += _calibration_section(cal, cal_path, studies) + _verification_section(results)
     L += ["## Assumed parameters and their effect", "",
           "| parameter | value | source | effect |", "|---|---|---|---|",
           "| N v | 0.01 | assumed (MODEL.md) | sets NkT ~ 0.4 MPa, the gel's stiffness against the strips |",
@@ -398,10 +402,53 @@ def build_report(results: Path, compare: Path | None = None) -> str:
     return "\n".join(L)
 
 
-def _calibration_section(cal) -> list:
+def calibration_case_rows(cal: dict, studies: dict) -> list[tuple[str, dict]]:
+    """The study cases that are the calibration's scene at the calibrated value: same shape ratios,
+    L/a, stimulus, mesh and material, mu_e/NkT equal to the calibrated one (a rescaled case counts:
+    same dimensionless scene). They re-solve the calibration on the studies' code."""
+    want = cal.get("config") or {}
+    value = cal["elastomer_shear_ratio"]
+
+    def scene(c):
+        g, m = c.get("geometry", {}), dict(c.get("material", {}))
+        m.pop("elastomer_shear_ratio", None)
+        a = g.get("edge_um")
+        if not a:
+            return None
+        shape = (g.get("polygon"), g.get("strip_aspect"), g.get("strip_fraction"), g.get("chirality"),
+                 round(g.get("offset_um", 0.0) / a, 9), round(1e3 * g.get("length_mm", 0.0) / a, 9))
+        load = {k: c.get("load", {}).get(k) for k in ("ph", "T_start_K", "T_end_K", "T_reference_K", "block_at_rad")}
+        return (shape, sorted(m.items()), sorted(load.items()), sorted(c.get("mesh", {}).items()),
+                sorted(c.get("solver", {}).items()), c.get("model", {}).get("kind"))
+
+    target = scene(want)
+    out = []
+    for name, s in studies.items():
+        for r in (s["rows"] if s else []):
+            ratio = r.get("shear_ratio")
+            if (target is not None and ratio is not None and abs(ratio - value) <= 1e-9 * value
+                    and scene(r.get("config") or {}) == target):
+                out.append((name, r))
+    return out
+
+
+def _calibration_section(cal, path: Path | None = None, studies: dict | None = None) -> list:
     L = ["## Calibration of mu_e/NkT", ""]
     if not cal:
         return L + ["Not run.", ""]
+    solved_by = (cal.get("software") or {}).get("source")
+    if path is not None:
+        L.append(f"- read from `{path.name if path == PACKAGE_CALIBRATION else path}`"
+                 + (" (the package default: no calibration folder under the results)" if path == PACKAGE_CALIBRATION
+                    else "") + f"; code that ran its ramps: {solved_by[:7] if solved_by else 'unrecorded'}")
+    for name, r in calibration_case_rows(cal, studies or {})[:1]:
+        gap = r["max_twist_rad"] / cal["target_max_twist_rad"] - 1.0
+        by = r.get("solved_by")
+        L.append(f"- the calibration's scene at the calibrated value, re-solved by the studies "
+                 f"(`{name}/{r['case']}`{', rescaled from ' + r['reused_from'] if r.get('reused_from') else ''}; "
+                 f"code {by[:7] if by else 'unrecorded'}): max twist {r['max_twist_rad']:.4g} rad at "
+                 f"{_f(r['T_at_max_twist_K']):.2f} K, {100 * gap:+.1f} % from the target "
+                 f"{cal['target_max_twist_rad']} rad")
     L += [f"- value: **mu_e/NkT = {cal['elastomer_shear_ratio']:.4g}** (converged to the twist tolerance: "
           f"{cal['converged']}; best evaluated ratio {cal['best_evaluated_ratio']:.4g} gave "
           f"{cal['best_evaluated_twist_rad']:.4g} rad against the target {cal['target_max_twist_rad']} rad)",
