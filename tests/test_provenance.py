@@ -43,3 +43,30 @@ def test_the_software_record_is_taken_once_at_launch(monkeypatch):
         assert software()["source"] == "a" * 40          # the same record, and callers get copies
     finally:
         simulate._software_at_first_call.cache_clear()
+
+
+def _openblas_threads(prelude: str, env: dict) -> list[int]:
+    import json as _json
+    import os
+    import subprocess
+    import sys
+
+    code = (prelude + "import twistopt, json, threadpoolctl, scipy.sparse.linalg\n"
+            "print(json.dumps([i['num_threads'] for i in threadpoolctl.threadpool_info() "
+            "if i['internal_api'] == 'openblas']))")
+    full = {k: v for k, v in os.environ.items() if k not in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS")}
+    full.update(env, TWISTOPT_COMPILATION_CACHE="off")
+    out = subprocess.run([sys.executable, "-c", code], env=full, capture_output=True, text=True, check=True)
+    return _json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def test_openblas_runs_on_one_thread_unless_the_user_chose():
+    """twistopt pins OpenBLAS to one thread (its threads spin against XLA's and PARDISO's and make
+    the reduced model's results depend on the core count), whether numpy was imported first or
+    not; a user's OPENBLAS_NUM_THREADS is kept."""
+    import os
+
+    assert set(_openblas_threads("", {})) == {1}
+    assert set(_openblas_threads("import numpy, scipy.linalg\n", {})) == {1}
+    if (os.cpu_count() or 1) >= 2:
+        assert set(_openblas_threads("", {"OPENBLAS_NUM_THREADS": "2"})) == {2}

@@ -11,9 +11,11 @@ default: compiled programs that took over 0.5 s are kept under
 "including compilation" do); ``TWISTOPT_COMPILATION_CACHE=DIR`` moves it; a cache
 directory set through JAX's own ``JAX_COMPILATION_CACHE_DIR`` is left alone.
 
-``MKL_CBWR`` defaults to ``AUTO`` (bitwise-reproducible PARDISO) unless already set.
+``MKL_CBWR`` defaults to ``AUTO`` (bitwise-reproducible PARDISO) unless already set, and
+OpenBLAS (numpy/scipy) runs on one thread unless ``OPENBLAS_NUM_THREADS`` is set.
 """
 import os
+import sys
 from pathlib import Path
 
 # MKL's conditional numerical reproducibility: two-threaded PARDISO otherwise gives round-off
@@ -21,6 +23,19 @@ from pathlib import Path
 # iterations; with it two runs are bitwise equal).  Read by MKL when it loads (pypardiso, later);
 # a value the user set is kept.
 os.environ.setdefault("MKL_CBWR", "AUTO")
+
+# OpenBLAS does only small host-side work here (ARPACK's vectors, dense eigenproblems of small
+# sections).  With its default of one thread per core its spinning threads take the cores from
+# XLA and PARDISO, and its threaded reductions make results depend on the core count at round-off
+# (a reduced ramp through six snaps: the end twist moved by 2e-16 relative; such a difference
+# picks the branch at a saddle).  One thread, unless the user chose otherwise.
+_OPENBLAS_PINNED = "OPENBLAS_NUM_THREADS" not in os.environ
+if _OPENBLAS_PINNED:
+    os.environ["OPENBLAS_NUM_THREADS"] = "1"     # read when numpy/scipy load OpenBLAS, below
+    if "numpy" in sys.modules or "scipy" in sys.modules:   # loaded before us: limit it in place
+        from threadpoolctl import ThreadpoolController
+
+        ThreadpoolController().select(internal_api="openblas").limit(limits=1)
 
 import jax  # noqa: E402
 
