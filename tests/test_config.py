@@ -43,8 +43,11 @@ def test_resolved_config_round_trips_through_dict():
     ("geometry.strip_aspect=0", ["geometry.strip_aspect", "> 0"]),
     ("load.ph=15", ["load.ph", "15", "<= 14"]),
     ("load.ph=-1", ["load.ph", "-1", ">= 0"]),
-    ("load.T_start_K=0", ["load.T_start_K", "> 0"]),
-    ("load.T_end_K=-5", ["load.T_end_K", "> 0"]),
+    ("load.T_start_K=0", ["load.T_start_K", ">= 273.15", "liquid water"]),
+    ("load.T_end_K=-5", ["load.T_end_K", ">= 273.15"]),
+    ("load.T_start_K=1e-300", ["load.T_start_K", "1e-300", ">= 273.15"]),     # ran for minutes before
+    ("load.T_end_K=400", ["load.T_end_K", "400", "<= 373.15", "liquid water"]),
+    ("load.T_reference_K=250", ["load.T_reference_K", "250", ">= 273.15"]),
     ("model.kind=fem2d", ["model.kind", "fem2d", "full3d"]),
     ("material.mixing=hong", ["material.mixing", "hong", "truncated"]),
     ("material.elastomer_shear_ratio=0", ["material.elastomer_shear_ratio", "> 0"]),

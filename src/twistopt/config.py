@@ -28,10 +28,18 @@ class ConfigError(ValueError):
 
 
 def _spec(default, *, lo=None, hi=None, lo_open=False, hi_open=False, choices=None,
-          optional=False, doc=""):
+          optional=False, doc="", why=""):
+    """A config field: default, allowed range or choices, and (why) the reason for the range,
+    said in the error."""
     return field(default=default, metadata=dict(lo=lo, hi=hi, lo_open=lo_open,
                                                  hi_open=hi_open, choices=choices,
-                                                 optional=optional, doc=doc))
+                                                 optional=optional, doc=doc, why=why))
+
+
+#: The bath is liquid water at atmospheric pressure: the mixing model (water as the solvent,
+#: chi(T, phi) fitted near 290-320 K) means nothing outside it.
+WATER_MIN_K, WATER_MAX_K = 273.15, 373.15
+_WATER = "the bath is liquid water"
 
 
 @dataclass(frozen=True)
@@ -79,9 +87,9 @@ class Material:
 @dataclass(frozen=True)
 class Load:
     ph: float = _spec(2.0, lo=0.0, hi=14.0)
-    T_start_K: float = _spec(290.0, lo=0.0, lo_open=True, hi=1000.0)
-    T_end_K: float = _spec(320.0, lo=0.0, lo_open=True, hi=1000.0)
-    T_reference_K: float = _spec(290.0, lo=0.0, lo_open=True, hi=1000.0,
+    T_start_K: float = _spec(290.0, lo=WATER_MIN_K, hi=WATER_MAX_K, why=_WATER)
+    T_end_K: float = _spec(320.0, lo=WATER_MIN_K, hi=WATER_MAX_K, why=_WATER)
+    T_reference_K: float = _spec(290.0, lo=WATER_MIN_K, hi=WATER_MAX_K, why=_WATER,
                                  doc="T0 of the free-swollen reference state")
     block_at_rad: float | None = _spec(None, lo=0.0, lo_open=True, hi=1e3, optional=True,
                                        doc="block the free end once its twist reaches this angle")
@@ -270,10 +278,10 @@ def _coerce(key: str, f: dataclasses.Field, value: Any):
     if meta["choices"] is not None and out not in meta["choices"]:
         raise ConfigError(f"config: {key} = {value!r} is not allowed (allowed: {_range_text(meta)})")
     lo, hi = meta["lo"], meta["hi"]
-    if lo is not None and (out < lo or (meta["lo_open"] and out == lo)):
-        raise ConfigError(f"config: {key} = {value!r} is out of range (allowed: {_range_text(meta)})")
-    if hi is not None and (out > hi or (meta["hi_open"] and out == hi)):
-        raise ConfigError(f"config: {key} = {value!r} is out of range (allowed: {_range_text(meta)})")
+    if ((lo is not None and (out < lo or (meta["lo_open"] and out == lo)))
+            or (hi is not None and (out > hi or (meta["hi_open"] and out == hi)))):
+        why = f": {meta['why']}" if meta.get("why") else ""
+        raise ConfigError(f"config: {key} = {value!r} is out of range (allowed: {_range_text(meta)}{why})")
     return out
 
 
@@ -372,8 +380,9 @@ def parse_range(text: str, key: str = "--temperatures") -> tuple[float, float, i
         start, stop, count = float(parts[0]), float(parts[1]), int(parts[2])
     except ValueError:
         raise ConfigError(f"{key}: {text!r} must be START:STOP:COUNT, e.g. 290:330:81") from None
-    if not (math.isfinite(start) and math.isfinite(stop)) or start <= 0 or stop <= 0:
-        raise ConfigError(f"{key}: {text!r} has a temperature <= 0 K (allowed: > 0)")
+    if not all(math.isfinite(t) and WATER_MIN_K <= t <= WATER_MAX_K for t in (start, stop)):
+        raise ConfigError(f"{key}: {text!r} has a temperature outside {WATER_MIN_K}..{WATER_MAX_K} K "
+                          f"(allowed: {WATER_MIN_K} .. {WATER_MAX_K} K: {_WATER})")
     if not 1 <= count <= 100000:
         raise ConfigError(f"{key}: count {count} is out of range (allowed: 1..100000)")
     return start, stop, count
