@@ -37,6 +37,10 @@ from twistopt.cli import main
     (["stress", "--random", "2", "--seed", "-3", "--out", "OUT"], ["--seed", ">= 0", "-3"]),
     (["stress", "--random", "2", "--only", "rand9", "--out", "OUT"], ["--only", "rand9", "rand0-0-red"]),
     (["stress", "--seed", "4", "--out", "OUT"], ["--seed", "4", "--random"]),
+    # calibrate's own settings (a negative --rtol used to start the 3-D ramps)
+    (["calibrate", "--rtol", "-1", "--out", "OUT"], ["--rtol", "-1", "> 0 and < 1"]),
+    (["calibrate", "--target", "nan", "--out", "OUT"], ["--target", "nan", "> 0"]),
+    (["calibrate", "--max-evaluations", "1", "--out", "OUT"], ["--max-evaluations", "1", "2 .. 100"]),
 ])
 def test_bad_input_one_line_exit_2(argv, words, capsys, tmp_path):
     out = tmp_path / "out"

@@ -19,8 +19,14 @@ PACKAGE_DATA = Path(__file__).resolve().parents[1] / "data" / "calibration.json"
 
 def run(args) -> int:
     cfg = config_from_args(args)
+    from twistopt.studies.calibration import calibrate, check_settings
+
+    try:
+        check_settings(args.target, args.rtol, args.max_evaluations,
+                       names=("--target", "--rtol", "--max-evaluations"))
+    except ValueError as err:
+        raise ConfigError(str(err)) from None
     out = prepare_output_dir(args.out)
-    from twistopt.studies.calibration import calibrate
 
     t0 = time.perf_counter()
 

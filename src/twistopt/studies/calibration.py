@@ -39,6 +39,16 @@ def max_twist(cfg, shear_ratio: float, progress: Optional[Callable] = None) -> d
                 snaps=res["snaps"], steps=len(res["history"]))
 
 
+def check_settings(target: float, rtol: float, max_evaluations: int, names=("target", "rtol", "max_evaluations")):
+    """ValueError naming the setting, its value and the allowed range; before any file or ramp."""
+    if not (math.isfinite(target) and 0 < target <= 1e3):
+        raise ValueError(f"{names[0]} = {target!r} is out of range; allowed: > 0 and <= 1000 rad")
+    if not (math.isfinite(rtol) and 0 < rtol < 1):
+        raise ValueError(f"{names[1]} = {rtol!r} is out of range; allowed: > 0 and < 1 (relative, on the twist)")
+    if not 2 <= max_evaluations <= 100:
+        raise ValueError(f"{names[2]} = {max_evaluations!r} is out of range; allowed: 2 .. 100 ramps")
+
+
 def calibrate(cfg, *, target: float = PAPER_MAX_TWIST_RAD, x0: Optional[float] = None, dx: float = 0.25,
               rtol: float = 2e-3, max_evaluations: int = 6, evaluate: Callable = None,
               on_evaluation: Optional[Callable] = None, previous=(), progress: Optional[Callable] = None) -> dict:
@@ -50,10 +60,7 @@ def calibrate(cfg, *, target: float = PAPER_MAX_TWIST_RAD, x0: Optional[float] =
     evaluation at one of their ratios is taken from them instead of re-run (marked reused).
     Returns a dict with the value, the sensitivity, every evaluation and whether it converged.
     """
-    if not target > 0:
-        raise ValueError(f"target = {target!r} is out of range; allowed: > 0 rad")
-    if not (max_evaluations >= 2):
-        raise ValueError(f"max_evaluations = {max_evaluations!r} is out of range; allowed: >= 2")
+    check_settings(target, rtol, max_evaluations)
     evaluate = evaluate or max_twist
     x0 = math.log(cfg.material.elastomer_shear_ratio) if x0 is None else float(x0)
     evals: list = []
