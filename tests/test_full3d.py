@@ -204,3 +204,16 @@ def test_a_refinement_1_path_past_the_transition_carries_the_coarse_mesh_note():
     assert coarse_mesh_note(coarse, past, resolution=mesh_resolution(2)) is None
     note = coarse_mesh_note(coarse, past)
     assert "mesh.refinement = 1" in note and "307" in note and "refinement = 2" in note
+
+
+def test_a_mesh_too_large_for_memory_is_refused_before_it_is_built():
+    """L/a = 1e9 (a = 1 pm) asked for 4e9 cells and died allocating 30 GiB; now one line that
+    names the size and the way out, before any array of the mesh exists."""
+    from twistopt.models.full3d import MAX_FULL3D_DOFS, actuator_topology
+
+    with pytest.raises(ValueError, match=r"L/a = 1e\+09\), above the allowed 500,000 .*model.kind = 'reduced'"):
+        actuator_topology(spec_from_config(load_config(overrides=["geometry.edge_um=1e-6"])))
+    with pytest.raises(ValueError, match=r"966,483 DOFs \(2,000 layers for L/a = 500\)"):
+        actuator_topology(spec_from_config(load_config(overrides=["geometry.length_mm=100"])))
+    top = actuator_topology(spec_from_config(load_config(overrides=["geometry.length_mm=50"])))  # L/a 250
+    assert 3 * top.section.nnodes * (top.section.resolution.nz + 1) <= MAX_FULL3D_DOFS

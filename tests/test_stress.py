@@ -188,6 +188,10 @@ def test_a_needle_refusal_names_the_setting_that_fixes_it():
         check_edge_ratio(X, cells, "simulate", axial_refinement=1)
     with pytest.raises(ValueError, match=r"mesh.axial_refinement = 4 \(now 3\)"):
         check_edge_ratio(X, cells, "simulate", axial_refinement=3)   # ceil(3 x 21 / 20) = 4
+    # more than the config allows: say so instead of suggesting a value it refuses (b/c = 1e-6 got 100001)
+    with pytest.raises(ValueError, match=r"it would take mesh.axial_refinement = 4 \(allowed up to 3\): make "
+                                         r"that segment thicker"):
+        check_edge_ratio(X, cells, "simulate", axial_refinement=3, max_axial_refinement=3)
     X, cells = box_mesh(1, 1, 1, (21.0, 1.0, 1.0))     # a thin in-plane segment, not the layers
     with pytest.raises(ValueError, match="cross-section segment .* mesh.refinement"):
         check_edge_ratio(X, cells, "simulate", axial_refinement=1)

@@ -39,6 +39,7 @@ def _spec(default, *, lo=None, hi=None, lo_open=False, hi_open=False, choices=No
 #: The bath is liquid water at atmospheric pressure: the mixing model (water as the solvent,
 #: chi(T, phi) fitted near 290-320 K) means nothing outside it.
 WATER_MIN_K, WATER_MAX_K = 273.15, 373.15
+MAX_AXIAL_REFINEMENT = 16
 _WATER = "the bath is liquid water"
 
 
@@ -110,7 +111,7 @@ class Mesh:
     refinement: int = _spec(2, lo=1, hi=12, doc="3-D mesh level (the calibration's mesh is 2)")
     # A trilinear layer turned by d_phi = tau h cuts the chord of the helix (radius x cos(d_phi/2)):
     # a strongly twisted rod needs thinner layers than its cross-section's element size.
-    axial_refinement: int = _spec(1, lo=1, hi=16, doc="extra factor on the 3-D axial layer count")
+    axial_refinement: int = _spec(1, lo=1, hi=MAX_AXIAL_REFINEMENT, doc="extra factor on the 3-D axial layer count")
     # The strip corners are singular lines of the bonded composite; before the transition the twist
     # converges in the cross-section's element size only (axial layers barely matter), and grading
     # towards the corners cuts its error at every level (docs/measurements.md, graded meshes).

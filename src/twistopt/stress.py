@@ -35,6 +35,7 @@ from typing import Callable, NamedTuple, Optional
 
 import numpy as np
 
+from twistopt.config import MAX_AXIAL_REFINEMENT
 from twistopt.mesh.quality import check_edge_ratio
 
 OUTCOMES = ("ok", "failed", "BAD")
@@ -372,7 +373,8 @@ def _run_full3d_once(cfg, case, cache, checks, chirality=None):
     spec.design  # validates the geometry
     s = cfg.solver
     model = _full3d_model(spec, case.resolution, cache, s.linear)
-    check_edge_ratio(model.X, model.topology.cells, "stress (full3d)", spec.axial_refinement)   # ValueError: a refusal, as simulate
+    check_edge_ratio(model.X, model.topology.cells, "stress (full3d)", spec.axial_refinement,
+                     MAX_AXIAL_REFINEMENT)   # ValueError: a refusal, as simulate
     checks.append("edge ratio")
     temps = list(case.temperatures)
     history, x0, twist0, snaps, saddles = [], None, 0.0, [], []

@@ -27,10 +27,12 @@ def edge_ratio(X, cells) -> float:
     return _worst_cell(X, cells)[0]
 
 
-def check_edge_ratio(X, cells, what: str = "mesh", axial_refinement: int | None = None) -> float:
+def check_edge_ratio(X, cells, what: str = "mesh", axial_refinement: int | None = None,
+                     max_axial_refinement: int | None = None) -> float:
     """The edge ratio, or ValueError (one line) above MAX_EDGE_RATIO that says which edges are
     too long and, where they are the axial ones (a rod axis along z), the mesh.axial_refinement
-    that brings the ratio within bounds (axial_refinement: the mesh's current factor)."""
+    that brings the ratio within bounds (axial_refinement: the mesh's current factor), or that
+    none up to max_axial_refinement does."""
     r, v = _worst_cell(X, cells)
     if not r <= MAX_EDGE_RATIO:
         e = np.linalg.norm(v, axis=-1)
@@ -38,9 +40,14 @@ def check_edge_ratio(X, cells, what: str = "mesh", axial_refinement: int | None 
         if abs(longest[2]) >= 0.9 * np.linalg.norm(longest):
             # the ratio falls in proportion to the layer height while the axial edges are the longest
             k = int(np.ceil((axial_refinement or 1) * r / MAX_EDGE_RATIO))
-            fix = (f"the axial layers are too long for its thinnest strip or face segment: set "
-                   f"mesh.axial_refinement = {k}" + ("" if axial_refinement is None else
-                                                     f" (now {axial_refinement})") + " or more")
+            if max_axial_refinement is not None and k > max_axial_refinement:
+                fix = (f"the axial layers are too long for its thinnest strip or face segment, and it would "
+                       f"take mesh.axial_refinement = {k} (allowed up to {max_axial_refinement}): make that "
+                       "segment thicker (geometry.strip_aspect, strip_fraction or offset_um)")
+            else:
+                fix = (f"the axial layers are too long for its thinnest strip or face segment: set "
+                       f"mesh.axial_refinement = {k}" + ("" if axial_refinement is None else
+                                                         f" (now {axial_refinement})") + " or more")
         else:
             fix = ("a cross-section segment is much thinner than its neighbours (a small offset or a thin "
                    "strip): raise mesh.refinement or change the design")

@@ -31,6 +31,7 @@ from twistopt.materials.gel import (BOLTZMANN, GelParams, GelState, reference_en
 from twistopt.mesh.actuator import (ELASTOMER, GEL, ActuatorTopology, SectionTopology, build_section_topology,
                                     build_topology, make_design, mesh_resolution, node_coordinates)
 from twistopt.mesh.export import cell_deformation_gradient
+from twistopt.config import MAX_AXIAL_REFINEMENT
 from twistopt.mesh.quality import check_edge_ratio
 from twistopt.models import observables as obs
 from twistopt.solve import SolveFailure, analyse, continuation, equilibrium_problem
@@ -104,12 +105,27 @@ def _topology_flags(spec: ActuatorSpec) -> dict:
                 has_free_face=spec.offset + spec.strip_fraction * spec.edge < spec.edge * (1 - 1e-12))
 
 
+#: The largest 3-D mesh built: peak memory grew ~50 kB per DOF up to 69,240 DOFs (docs/benchmarks.md,
+#: scaling), so 500,000 DOFs is ~25 GB, this machine class's memory.  Checked before any array of
+#: the mesh exists (L/a = 1e9 asked for 4e9 cells and died allocating 30 GiB).
+MAX_FULL3D_DOFS = 500_000
+
+
 def actuator_topology(spec: ActuatorSpec, resolution=None) -> ActuatorTopology:
-    """The 3-D mesh of `spec` at its refinement, axial refinement and grading (or `resolution`)."""
+    """The 3-D mesh of `spec` at its refinement, axial refinement and grading (or `resolution`);
+    ValueError (one line) if it would exceed MAX_FULL3D_DOFS."""
     flags = _topology_flags(spec)
     res = resolution if resolution is not None else mesh_resolution(
         spec.refinement, has_offset=flags["has_offset"], length_ratio=spec.length / spec.edge,
         axial=spec.axial_refinement, interface_ratio=spec.grading, interface_power=spec.grading_power)
+    section = build_section_topology(spec.polygon, res, chirality=spec.chirality, **flags)
+    nz = section.resolution.nz
+    dofs = 3 * section.nnodes * (nz + 1)
+    if dofs > MAX_FULL3D_DOFS:
+        raise ValueError(f"full3d: the mesh would have {dofs:,} DOFs ({nz:,} layers for L/a = "
+                         f"{spec.length / spec.edge:.4g}), above the allowed {MAX_FULL3D_DOFS:,} (~50 kB of memory "
+                         "each): use model.kind = 'reduced' (exact for long rods, any L), a shorter rod or a lower "
+                         "mesh.refinement / mesh.axial_refinement")
     return build_topology(spec.polygon, res, chirality=spec.chirality, **flags)
 
 
@@ -590,7 +606,8 @@ def simulate(spec: ActuatorSpec, T_start: float, T_end: float, *, block_at: Opti
     with block_at the stop is the blocking itself."""
     t0 = time.perf_counter()
     model = build_full3d(spec, linear=linear, resolution=resolution)
-    check_edge_ratio(model.X, model.topology.cells, "simulate (full3d)", spec.axial_refinement)
+    check_edge_ratio(model.X, model.topology.cells, "simulate (full3d)", spec.axial_refinement,
+                     MAX_AXIAL_REFINEMENT)
     stop = ramp_options.pop("stop_when", None)
     if block_at is not None:
         if stop is not None:
