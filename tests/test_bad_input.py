@@ -96,6 +96,14 @@ def test_unwritable_output_folder(command, tmp_path, capsys):
     assert blocker.read_text() == "x"
 
 
+@pytest.mark.parametrize("command", sorted(NEEDS_OUT & set(_commands())))
+def test_an_output_folder_that_is_a_file(command, tmp_path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    _assert_one_line_2(main(_argv(command, blocker)), capsys, ["--out", "is a file, not a folder"])
+    assert blocker.read_text() == "x"
+
+
 def test_swell_unwritable_output_folder(tmp_path, capsys):
     blocker = tmp_path / "file"
     blocker.write_text("x")

@@ -24,6 +24,8 @@ class OutputError(ValueError):
 def prepare_output_dir(path: str | Path) -> Path:
     """Create ``path`` if needed and check that it is writable."""
     out = Path(path)
+    if out.exists() and not out.is_dir():
+        raise OutputError(f"--out: {str(out)!r} is a file, not a folder (allowed: a folder, new or existing)")
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as err:
