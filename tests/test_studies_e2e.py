@@ -336,7 +336,8 @@ def test_report_re_checks_the_calibration_on_the_studies_code(length_run, tmp_pa
     cfg = json.loads(json.dumps(case["config"]))
     cfg["material"]["elastomer_shear_ratio"] = 0.9674          # the calibration's first guess, not its value
     twist = float(_csv(results / "length" / "summary.csv")[1]["max_twist_rad"])
-    cal = dict(elastomer_shear_ratio=ratio, best_evaluated_ratio=ratio, best_evaluated_twist_rad=twist,
+    # the config keeps the calibrated ratio to 4 digits: the record holds it unrounded
+    cal = dict(elastomer_shear_ratio=ratio * (1 + 3e-6), best_evaluated_ratio=ratio, best_evaluated_twist_rad=twist,
                converged=True, target_max_twist_rad=round(2.0 * twist, 6), sensitivity_rad_per_log_ratio=-6.7,
                mesh=dict(refinement=1, dofs=1, mesh_converged=False, note="test"), evaluations=[],
                config=cfg, software=dict(source="0123456789abcdef"))
@@ -347,7 +348,7 @@ def test_report_re_checks_the_calibration_on_the_studies_code(length_run, tmp_pa
     assert f"calibration.json`; code that ran its ramps: 0123456" in text
     line = next(x for x in text.splitlines() if "re-solved by the studies" in x)
     assert "`length/length_mm_1`" in line and "-50.0 % from the target" in line
-    cal["elastomer_shear_ratio"] = 1.01 * ratio                   # another modulus: not the calibration's case
+    cal["elastomer_shear_ratio"] = 1.001 * ratio                  # another modulus: not the calibration's case
     (results / "calibration" / "calibration.json").write_text(json.dumps(cal))
     assert main(["study", "report", "--results", str(results), "--out", str(tmp_path / "docs")]) == 0
     assert "re-solved by the studies" not in (tmp_path / "docs" / "reproduction.md").read_text()

@@ -404,8 +404,9 @@ def build_report(results: Path, compare: Path | None = None) -> str:
 
 def calibration_case_rows(cal: dict, studies: dict) -> list[tuple[str, dict]]:
     """The study cases that are the calibration's scene at the calibrated value: same shape ratios,
-    L/a, stimulus, mesh and material, mu_e/NkT equal to the calibrated one (a rescaled case counts:
-    same dimensionless scene). They re-solve the calibration on the studies' code."""
+    L/a, stimulus, mesh and material, mu_e/NkT the calibrated one to the 4 digits the config keeps
+    (0.8782 for 0.878198; a rescaled case counts: same dimensionless scene). They re-solve the
+    calibration on the studies' code."""
     want = cal.get("config") or {}
     value = cal["elastomer_shear_ratio"]
 
@@ -426,7 +427,7 @@ def calibration_case_rows(cal: dict, studies: dict) -> list[tuple[str, dict]]:
     for name, s in studies.items():
         for r in (s["rows"] if s else []):
             ratio = r.get("shear_ratio")
-            if (target is not None and ratio is not None and abs(ratio - value) <= 1e-9 * value
+            if (target is not None and ratio is not None and abs(ratio - value) <= 1e-4 * value
                     and scene(r.get("config") or {}) == target):
                 out.append((name, r))
     return out
