@@ -281,7 +281,12 @@ def _wall(r) -> str:
         return f"{r['runtime_s']:.0f}"
     solved = r.get("source_runtime_s")
     return (f"{solved:.0f} " if solved is not None else "") + \
-        f"(solved as {Path(src).parent.parent.name}/{Path(src).name}; rescaled here in {r['runtime_s']:.1f})"
+        f"(solved as {_solved_as(src)}; rescaled here in {r['runtime_s']:.1f})"
+
+
+def _solved_as(source: str) -> str:
+    """'study/case' of a rescaled case's source folder (.../STUDY/cases/CASE)."""
+    return f"{Path(source).parent.parent.name}/{Path(source).name}"
 
 
 def _solve_time(studies) -> tuple[float, int, int]:
@@ -446,7 +451,7 @@ def _calibration_section(cal, path: Path | None = None, studies: dict | None = N
         gap = r["max_twist_rad"] / cal["target_max_twist_rad"] - 1.0
         by = r.get("solved_by")
         L.append(f"- the calibration's scene at the calibrated value, re-solved by the studies "
-                 f"(`{name}/{r['case']}`{', rescaled from ' + r['reused_from'] if r.get('reused_from') else ''}; "
+                 f"(`{name}/{r['case']}`{', solved as ' + _solved_as(r['reused_from']) if r.get('reused_from') else ''}; "
                  f"code {by[:7] if by else 'unrecorded'}): max twist {r['max_twist_rad']:.4g} rad at "
                  f"{_f(r['T_at_max_twist_K']):.2f} K, {100 * gap:+.1f} % from the target "
                  f"{cal['target_max_twist_rad']} rad")
