@@ -29,8 +29,7 @@ os.environ.setdefault("MKL_CBWR", "AUTO")
 # XLA and PARDISO, and its threaded reductions make results depend on the core count at round-off
 # (a reduced ramp through six snaps: the end twist moved by 2e-16 relative; such a difference
 # picks the branch at a saddle).  One thread, unless the user chose otherwise.
-_OPENBLAS_PINNED = "OPENBLAS_NUM_THREADS" not in os.environ
-if _OPENBLAS_PINNED:
+if "OPENBLAS_NUM_THREADS" not in os.environ:
     os.environ["OPENBLAS_NUM_THREADS"] = "1"     # read when numpy/scipy load OpenBLAS, below
     if "numpy" in sys.modules or "scipy" in sys.modules:   # loaded before us: limit it in place
         from threadpoolctl import ThreadpoolController

@@ -382,8 +382,7 @@ def parse_range(text: str, key: str = "--temperatures") -> tuple[float, float, i
     except ValueError:
         raise ConfigError(f"{key}: {text!r} must be START:STOP:COUNT, e.g. 290:330:81") from None
     if not all(math.isfinite(t) and WATER_MIN_K <= t <= WATER_MAX_K for t in (start, stop)):
-        raise ConfigError(f"{key}: {text!r} has a temperature outside {WATER_MIN_K}..{WATER_MAX_K} K "
-                          f"(allowed: {WATER_MIN_K} .. {WATER_MAX_K} K: {_WATER})")
+        raise ConfigError(f"{key}: {text!r} has a temperature outside {WATER_MIN_K}..{WATER_MAX_K} K ({_WATER})")
     if not 1 <= count <= 100000:
         raise ConfigError(f"{key}: count {count} is out of range (allowed: 1..100000)")
     return start, stop, count

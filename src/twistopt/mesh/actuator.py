@@ -453,8 +453,12 @@ def _z_fraction(nz: int, ratio: float) -> np.ndarray:
 def build_topology(n: int, resolution: int | MeshResolution = 1, *, chirality: int = 1,
                    has_offset: bool = False, has_free_face: bool = True) -> ActuatorTopology:
     """Hex8 mesh topology of the rod: `build_section_topology` extruded in nz layers."""
-    sec = build_section_topology(n, resolution, chirality=chirality, has_offset=has_offset,
-                                 has_free_face=has_free_face)
+    return extrude_section(build_section_topology(n, resolution, chirality=chirality, has_offset=has_offset,
+                                                  has_free_face=has_free_face))
+
+
+def extrude_section(sec: SectionTopology) -> ActuatorTopology:
+    """The rod's hex8 topology: the section topology extruded in its resolution's nz layers."""
     nz, nsec, nq = sec.resolution.nz, sec.nnodes, sec.ncells
     j = np.arange(nz)
     lower = sec.quads[None, :, :] + (j * nsec)[:, None, None]            # [nz, nq, 4]

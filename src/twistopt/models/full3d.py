@@ -23,15 +23,15 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from twistopt.config import MAX_AXIAL_REFINEMENT
 from twistopt.fem import DofPartition, ElementGroup, build_system
 from twistopt.fem.kernels import group_energy
 from twistopt.materials import elastomer as elast
 from twistopt.materials.gel import (BOLTZMANN, GelParams, GelState, reference_energy,
                                     reference_stress_and_tangent_terms)
 from twistopt.mesh.actuator import (ELASTOMER, GEL, ActuatorTopology, SectionTopology, build_section_topology,
-                                    build_topology, make_design, mesh_resolution, node_coordinates)
+                                    extrude_section, make_design, mesh_resolution, node_coordinates)
 from twistopt.mesh.export import cell_deformation_gradient
-from twistopt.config import MAX_AXIAL_REFINEMENT
 from twistopt.mesh.quality import check_edge_ratio
 from twistopt.models import observables as obs
 from twistopt.solve import SolveFailure, analyse, continuation, equilibrium_problem
@@ -126,7 +126,7 @@ def actuator_topology(spec: ActuatorSpec, resolution=None) -> ActuatorTopology:
                          f"{spec.length / spec.edge:.4g}), above the allowed {MAX_FULL3D_DOFS:,} (~50 kB of memory "
                          "each): use model.kind = 'reduced' (exact for long rods, any L), a shorter rod or a lower "
                          "mesh.refinement / mesh.axial_refinement")
-    return build_topology(spec.polygon, res, chirality=spec.chirality, **flags)
+    return extrude_section(section)
 
 
 def mesh_states(spec: ActuatorSpec):

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from twistopt.io.files import write_text_atomic
+from twistopt.studies import reuse
 
 PACKAGE_CALIBRATION = Path(__file__).resolve().parents[1] / "data" / "calibration.json"
 ONSET_FRACTION = 0.1   # twist onset: first T where |twist| exceeds this fraction of its maximum
@@ -311,9 +312,14 @@ def _solved_by(studies) -> str:
             commits[r.get("reused_from") or id(r)] = r.get("solved_by")
     counts = {}
     for c in commits.values():
-        name = c[:7] + ("+dirty" if c.endswith("+dirty") else "") if c else "unrecorded"
+        name = _commit_name(c)
         counts[name] = counts.get(name, 0) + 1
     return ", ".join(f"{k} ({v})" for k, v in sorted(counts.items(), key=lambda kv: -kv[1]))
+
+
+def _commit_name(source: str | None) -> str:
+    """A result's software.source as the report prints it: short commit (+dirty), or 'unrecorded'."""
+    return source[:7] + ("+dirty" if source.endswith("+dirty") else "") if source else "unrecorded"
 
 
 def _study_tables(studies, heading="") -> list:
@@ -408,51 +414,45 @@ def build_report(results: Path, compare: Path | None = None) -> str:
 
 
 def calibration_case_rows(cal: dict, studies: dict) -> list[tuple[str, dict]]:
-    """The study cases that are the calibration's scene at the calibrated value: same shape ratios,
-    L/a, stimulus, mesh and material, mu_e/NkT the calibrated one to the 4 digits the config keeps
-    (0.8782 for 0.878198; a rescaled case counts: same dimensionless scene). They re-solve the
-    calibration on the studies' code."""
-    want = cal.get("config") or {}
+    """The study cases that are the calibration's scene (`reuse.scene_key`: the dimensionless
+    scene, so a rescaled case counts) at the calibrated mu_e/NkT, to the 4 digits the config keeps
+    (0.8782 for 0.878198). They re-solve the calibration on the studies' code."""
     value = cal["elastomer_shear_ratio"]
 
-    def scene(c):
-        g, m = c.get("geometry", {}), dict(c.get("material", {}))
-        m.pop("elastomer_shear_ratio", None)
-        a = g.get("edge_um")
-        if not a:
+    def scene(config):
+        try:
+            key = reuse.scene_key(config)
+        except (KeyError, TypeError, ValueError, ZeroDivisionError):   # a record without a full config
             return None
-        shape = (g.get("polygon"), g.get("strip_aspect"), g.get("strip_fraction"), g.get("chirality"),
-                 round(g.get("offset_um", 0.0) / a, 9), round(1e3 * g.get("length_mm", 0.0) / a, 9))
-        load = {k: c.get("load", {}).get(k) for k in ("ph", "T_start_K", "T_end_K", "T_reference_K", "block_at_rad")}
-        return (shape, sorted(m.items()), sorted(load.items()), sorted(c.get("mesh", {}).items()),
-                sorted(c.get("solver", {}).items()), c.get("model", {}).get("kind"))
+        key["material"].pop("elastomer_shear_ratio", None)          # the calibration varies it
+        return key
 
-    target = scene(want)
+    target = scene(cal.get("config") or {})
+    if target is None:
+        return []
     out = []
     for name, s in studies.items():
         for r in (s["rows"] if s else []):
             ratio = r.get("shear_ratio")
-            if (target is not None and ratio is not None and abs(ratio - value) <= 1e-4 * value
-                    and scene(r.get("config") or {}) == target):
+            key = scene(r.get("config") or {})
+            if ratio is not None and abs(ratio - value) <= 1e-4 * value and key is not None \
+                    and reuse.same_scene(key, target):
                 out.append((name, r))
     return out
 
 
-def _calibration_section(cal, path: Path | None = None, studies: dict | None = None) -> list:
+def _calibration_section(cal, path: Path, studies: dict) -> list:
     L = ["## Calibration of mu_e/NkT", ""]
     if not cal:
         return L + ["Not run.", ""]
-    solved_by = (cal.get("software") or {}).get("source")
-    if path is not None:
-        L.append(f"- read from `{path.name if path == PACKAGE_CALIBRATION else path}`"
-                 + (" (the package default: no calibration folder under the results)" if path == PACKAGE_CALIBRATION
-                    else "") + f"; code that ran its ramps: {solved_by[:7] if solved_by else 'unrecorded'}")
-    for name, r in calibration_case_rows(cal, studies or {})[:1]:
+    L.append(f"- read from `{path.name if path == PACKAGE_CALIBRATION else path}`"
+             + (" (the package default: no calibration folder under the results)" if path == PACKAGE_CALIBRATION
+                else "") + f"; code that ran its ramps: {_commit_name((cal.get('software') or {}).get('source'))}")
+    for name, r in calibration_case_rows(cal, studies)[:1]:
         gap = r["max_twist_rad"] / cal["target_max_twist_rad"] - 1.0
-        by = r.get("solved_by")
         L.append(f"- the calibration's scene at the calibrated value, re-solved by the studies "
                  f"(`{name}/{r['case']}`{', solved as ' + _solved_as(r['reused_from']) if r.get('reused_from') else ''}; "
-                 f"code {by[:7] if by else 'unrecorded'}): max twist {r['max_twist_rad']:.4g} rad at "
+                 f"code {_commit_name(r.get('solved_by'))}): max twist {r['max_twist_rad']:.4g} rad at "
                  f"{_f(r['T_at_max_twist_K']):.2f} K, {100 * gap:+.1f} % from the target "
                  f"{cal['target_max_twist_rad']} rad")
     L += [f"- value: **mu_e/NkT = {cal['elastomer_shear_ratio']:.4g}** (converged to the twist tolerance: "

@@ -49,15 +49,16 @@ def scene_key(config: dict) -> dict:
     return key
 
 
-def _same(x, y) -> bool:
+def same_scene(x, y) -> bool:
+    """Equal scene keys (`scene_key`): numbers to a relative 1e-12, the rest exactly."""
     if isinstance(x, dict) and isinstance(y, dict):
-        return x.keys() == y.keys() and all(_same(x[k], y[k]) for k in x)
+        return x.keys() == y.keys() and all(same_scene(x[k], y[k]) for k in x)
     if isinstance(x, bool) or isinstance(y, bool) or x is None or y is None or isinstance(x, str):
         return x == y
     if isinstance(x, (int, float)) and isinstance(y, (int, float)):
         return math.isclose(float(x), float(y), rel_tol=_REL, abs_tol=1e-300)
     if isinstance(x, list) and isinstance(y, list):
-        return len(x) == len(y) and all(_same(p, q) for p, q in zip(x, y))
+        return len(x) == len(y) and all(same_scene(p, q) for p, q in zip(x, y))
     return x == y
 
 
@@ -86,7 +87,7 @@ def find_source(config: dict, snapshots, case_dirs, code: str | None = None) -> 
         if code is not None and (r.get("software") or {}).get("source") != code:
             continue
         have = {float(snap["snapshot_K"]) for snap in r.get("snapshots", [])}
-        if need <= have and (case_dir / "history.csv").exists() and _same(scene_key(r["config"]), want):
+        if need <= have and (case_dir / "history.csv").exists() and same_scene(scene_key(r["config"]), want):
             return case_dir
     return None
 
