@@ -65,6 +65,10 @@ def suite(quick: bool, error_models=None):
         ("newton_work", ["benchmarks/newton_work.py", *(["--T-end", "309"] if quick else ["--trust-exact", "3"])],
          "Where a 3-D ramp's Newton iterations go", None),
         ("stress", ["-m", "twistopt", "stress", *q, "--out", "OUT"], "Numerical stress test", None),
+        # every input drawn at once (the fixed sweep moves one at a time); case i depends on (seed, i) only
+        *[(f"stress_random_{seed}", ["-m", "twistopt", "stress", "--random", "3" if quick else "12", "--seed",
+                                     str(seed), *q, "--out", "OUT"],
+           f"Numerical stress test, random designs (seed {seed})", None) for seed in (1, 2)],
         ("peer_race", ["benchmarks/peer_race.py", "--sizes", *(["8"] if quick else ["8", "16", "24", "32"])],
          "Peer race (twisted cube, others' script)", None),
         ("assembly_throughput", ["benchmarks/assembly_throughput.py", "--sizes",

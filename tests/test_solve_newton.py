@@ -209,7 +209,7 @@ def test_ramp_takes_the_curvature_snap_only_when_every_plain_snap_failed():
     opts = dict(step=0.5, min_step=0.05, max_step=0.5, force_scale=1.0, rtol=1e-10, max_newton=4,
                 snap_step=0.5, snap_iterations=1)
     with pytest.raises(SolveFailure) as info:
-        continuation.ramp(prob, solver, x0, 0.0, 5.0, **opts)
+        continuation.ramp(prob, solver, x0, 0.0, 5.0, polish_iterations=0, **opts)
     assert "negative-curvature" not in str(info.value)
     work = {}
     out = continuation.ramp(prob, solver, x0, 0.0, 5.0, curvature_step=0.1, curvature_iterations=100, work=work,
@@ -219,5 +219,70 @@ def test_ramp_takes_the_curvature_snap_only_when_every_plain_snap_failed():
     assert work["iterations"] > 0
     np.testing.assert_allclose(np.asarray(g(jnp.asarray(out.x), 5.0)), 0.0, atol=1e-9)
     with pytest.raises(SolveFailure) as info:
-        continuation.ramp(prob, solver, x0, 0.0, 5.0, curvature_step=0.1, curvature_iterations=1, **opts)
+        continuation.ramp(prob, solver, x0, 0.0, 5.0, curvature_step=0.1, curvature_iterations=1,
+                          polish_iterations=0, **opts)
     assert "energy minimisation with negative-curvature steps" in str(info.value)
+
+
+def test_ramp_polishes_the_nearest_snap_attempt_when_every_minimisation_failed():
+    """The same stalled ramp with no curvature step: the 1-iteration snaps all fail, and Newton with
+    descent-only shifts from the attempt nearest equilibrium converges; the ramp reaches its end on
+    equilibria (r = 0) and the error of a ramp without the polish names no polish."""
+    from twistopt.solve import continuation
+
+    E, g, rt = _double_well()
+    prob = equilibrium_problem(lambda x, q: E(x, q), lambda x, q: g(x, q), lambda x, q: rt(x, q),
+                               lambda lam: jnp.float64(lam))
+    solver = analyse(INDPTR, INDICES, "auto")
+    opts = dict(step=0.5, min_step=0.05, max_step=0.5, force_scale=1.0, rtol=1e-10, max_newton=4,
+                snap_step=0.5, snap_iterations=1)
+    seen = []
+    out = continuation.ramp(prob, solver, -np.ones(N), 0.0, 5.0, callback=lambda lam, x, res: seen.append(
+        float(np.linalg.norm(np.asarray(g(jnp.asarray(x), lam))))), **opts)
+    assert out.load == 5.0 and len(out.snaps) >= 1
+    assert max(seen) <= 1e-9
+    np.testing.assert_allclose(np.asarray(g(jnp.asarray(out.x), 5.0)), 0.0, atol=1e-9)
+    with pytest.raises(SolveFailure) as info:
+        continuation.ramp(prob, solver, -np.ones(N), 0.0, 5.0, polish_iterations=0, **opts)
+    assert "descent-only" not in str(info.value)
+
+
+def _soft_mode(x_c):
+    """E(x, t, z) = (x - lam)^2 / 2 + (x - lam + x_c) t^2 / 2 + t^4 / 4 + 1e9 z^2 / 2: at lam = 1 the
+    equilibrium (1, 0, 0) has t-curvature x_c (a soft stable mode for x_c > 0, a saddle for x_c < 0),
+    and every iterate that comes from x < 1 - x_c sees negative curvature in t; the stiff z sets the
+    diagonal shift floor (1e-6 max |K_ii| = 1e3), so shifted steps shorten x - lam by only 1e-3."""
+    rows, cols = np.array([0, 0, 0, 1, 1, 2]), np.array([0, 1, 2, 1, 2, 2])
+
+    def energy(v, lam):
+        x, t, z = v
+        return 0.5 * (x - lam) ** 2 + 0.5 * (x - lam + x_c) * t ** 2 + 0.25 * t ** 4 + 0.5e9 * z ** 2
+    grad, hess, E = jax.jit(jax.grad(energy)), jax.jit(jax.hessian(energy)), jax.jit(energy)
+    prob = equilibrium_problem(lambda v, q: E(v, q), lambda v, q: grad(v, q),
+                               lambda v, q: (np.asarray(grad(v, q)), np.asarray(hess(v, q))[rows, cols]),
+                               lambda lam: jnp.float64(lam))
+    return prob, analyse(np.array([0, 3, 5, 6], np.int32), cols.astype(np.int32), "auto")
+
+
+def test_polish_converges_where_pure_minimisation_creeps_and_refuses_a_saddle():
+    from twistopt.solve import continuation
+
+    prob, solver = _soft_mode(1e-6)
+    if solver.backend != "pardiso":
+        pytest.skip("needs the inertia of the factor (PARDISO)")
+    q = prob.load(1.0)
+    tangent = lambda v: prob.residual_and_tangent(v, q)                   # noqa: E731
+    creep = newton(lambda v: prob.energy(v, q), tangent, solver, np.zeros(3), rtol=1e-10, force_scale=1.0,
+                   max_iter=200, indefinite="positive")
+    assert not creep.converged and creep.residual_history[-1] > 0.5       # x moved 1e-3 of the way per step
+    attempts = [(creep.residual_history[-1], 1.0, creep.x)]
+    res, lam, note = continuation._polish(prob, solver, attempts, rtol=1e-10, force_scale=1.0, max_iter=50)
+    assert res.converged and lam == 1.0 and res.negative_eigenvalues == 0, note
+    np.testing.assert_allclose(res.x, [1.0, 0.0, 0.0], atol=1e-12)
+    prob, solver = _soft_mode(-1e-3)
+    q = prob.load(1.0)
+    for saddles in (False, True):
+        res, _, note = continuation._polish(prob, solver, attempts, rtol=1e-10, force_scale=1.0, max_iter=50,
+                                            saddles=saddles)
+        assert res.converged is saddles and res.negative_eigenvalues == 1, note
+        assert saddles or "but a saddle" in note, note

@@ -72,6 +72,10 @@ SNAP_ITERATIONS = 400
 #: as the 3-D model) with this budget.  Random designs (`twistopt stress --random 12 --seed 1`):
 #: n = 6 and 7 at pH 13.3 / 12.8 with mu_e/NkT = 8.3 / 12 stopped at 310.5 / 311.0 K after every
 #: plain snap ran out of its 400 iterations; with it both ramps reached their end temperatures.
+#: After it, `continuation.ramp` polishes the nearest attempt (descent-only shifts) and the ramp
+#: accepts a saddle there, which it leaves along its softest mode: rand2-4 (`--random 12 --seed 2`,
+#: n = 8, pH 11.9, exact) stopped at 309.43 K with the curvature attempt at |r| = 2.6e-5; with it, it
+#: reaches 330.1 K.
 CURVATURE_STEP = 1e-3
 CURVATURE_ITERATIONS = 3000
 #: The reduced model's kinematics (`Settings.kinematics`).
@@ -436,7 +440,8 @@ def solve_ramp(am: ActuatorReduced, design, material=MaterialVector(), pH=2.0, t
     snap the ramp crawled there through 356 Newton solves, 242 of them failing, 84 % of its
     run time; with the 0.01 K floor of the config it failed).  Snaps are listed in .snaps.  If
     every snap minimisation fails, a last one adds negative-curvature steps (CURVATURE_STEP,
-    CURVATURE_ITERATIONS) before the ramp gives up.
+    CURVATURE_ITERATIONS), and then the nearest attempt is polished by Newton with descent-only
+    shifts (a saddle it lands on is left as below) before the ramp gives up.
     bifurcation_seed: at every output temperature the tangent's inertia is checked; a
     converged state with negative eigenvalues (e.g. the untwisted symmetric state past the
     twisting bifurcation) is left along the softest eigenvector, its sign chosen so that
@@ -485,7 +490,7 @@ def solve_ramp(am: ActuatorReduced, design, material=MaterialVector(), pH=2.0, t
             count["seed"] = False
         return x_
 
-    def walk(x_, T_a, T_b, budget):
+    def walk(x_, T_a, T_b, budget, got):
         """continuation.ramp from (x_, T_a) to T_b, leaving saddles as they appear: a shifted
         Newton started at a saddle drifts off it slowly (|r| doubling per iteration from
         ~1e-9), so without this most steps past the twisting bifurcation failed."""
@@ -496,7 +501,8 @@ def solve_ramp(am: ActuatorReduced, design, material=MaterialVector(), pH=2.0, t
                                          force_scale=1.0, rtol=opts["rtol"], max_newton=budget,
                                          snap_step=SNAP_STEP_K, snap_iterations=SNAP_ITERATIONS,
                                          curvature_step=CURVATURE_STEP, curvature_iterations=CURVATURE_ITERATIONS,
-                                         callback=counted, newton_options=extra, work=work)
+                                         polish_saddles=True,
+                                         callback=counted, on_snap=got.append, newton_options=extra, work=work)
             except _Unstable as u:
                 x_, T_a = leave(u.lam, u.x), u.lam
 
@@ -513,8 +519,11 @@ def solve_ramp(am: ActuatorReduced, design, material=MaterialVector(), pH=2.0, t
         # fast attempt first; a segment that fails is walked again with NEWTON_OPTIONS' full budget
         for budget in sorted({opts["max_iter"], max(opts["max_iter"], NEWTON_OPTIONS["max_iter"])}):
             before, n_events, n_saddles = dict(count), len(events), len(saddles)
+            # snaps as they happen (on_snap): a snap that lands on a saddle is left at once, so it
+            # never reaches the RampResult of its walk
+            got: list = []
             try:
-                path = walk(x, T_a, T_b, budget)
+                path = walk(x, T_a, T_b, budget, got)
                 break
             except stepping.SolveFailure as err:    # the retry starts from the same state
                 failure = err
@@ -528,7 +537,7 @@ def solve_ramp(am: ActuatorReduced, design, material=MaterialVector(), pH=2.0, t
             break
         x = path.x
         snaps += [dict(T_before=sn.load_before, T_after=sn.load_after, newton_iterations=sn.iterations)
-                  for sn in path.snaps]
+                  for sn in got]
         q_b = prob.load(float(T_b))
         neg = negative_eigenvalues(am, x, q_b)
         if neg and bifurcation_seed:

@@ -9,7 +9,9 @@ lands on the lower-energy state of the next branch, records the snap, and resume
 stepping. If none of the minimisations converges and the caller gave a curvature step,
 a last one at lam + snap_step adds negative-curvature steps (Newton policy "curvature")
 with a larger budget: a minimisation that sits near a saddle of the energy creeps with
-the shifted steps alone. If that does not converge either, the original `SolveFailure`
+the shifted steps alone. If that does not converge either, Newton with descent-only shifts
+polishes the attempt that ended nearest equilibrium (a pure minimisation also creeps beside
+a minimum with a very soft mode, `_polish`). If that fails too, the original `SolveFailure`
 is re-raised with every snap attempt added to what was tried.
 """
 from __future__ import annotations
@@ -47,7 +49,8 @@ def ramp(problem: EquilibriumProblem, solver, x0, lam0: float, lam1: float, *, s
          callback: Optional[Callable] = None, on_snap: Optional[Callable] = None,
          newton_options: Optional[dict] = None, retry_unpredicted: bool = False,
          work: Optional[dict] = None, timings: Optional[dict] = None,
-         curvature_step: Optional[float] = None, curvature_iterations: int = 3000) -> RampResult:
+         curvature_step: Optional[float] = None, curvature_iterations: int = 3000,
+         polish_iterations: int = 50, polish_saddles: bool = False) -> RampResult:
     """Follow equilibria from (x0, lam0) to lam1, snapping past limit points.
 
     callback(lam, x, newton_result) after every converged state (snaps included);
@@ -58,6 +61,10 @@ def ramp(problem: EquilibriumProblem, solver, x0, lam0: float, lam1: float, *, s
     count the snaps' Newton, and keep the work of paths that ended in a snap).
     curvature_step: the first negative-curvature step [state units] of the last snap attempt
     (None: no such attempt); curvature_iterations: its Newton budget.
+    polish_iterations: when every snap minimisation fails, Newton with descent-only shifts gets this
+    many iterations from the attempt that ended nearest equilibrium (0: none); see `_polish`.
+    polish_saddles: accept a polished state with negative eigenvalues (a caller that leaves saddles
+    itself, e.g. the reduced ramp); else such a state is refused.
     """
     if not (snap_step > 0 and math.isfinite(snap_step)):
         raise ValueError(f"snap_step must be finite and > 0, got {snap_step}")
@@ -88,7 +95,7 @@ def ramp(problem: EquilibriumProblem, solver, x0, lam0: float, lam1: float, *, s
             if curvature_step is not None:
                 tries.append((1.0, dict(max_iter=curvature_iterations, indefinite="curvature",
                                         curvature_step=curvature_step)))
-            attempts = []
+            attempts, attempts_x = [], []
             for frac, how in tries:
                 lam_new = last["lam"] + sign * min(snap_step * frac, abs(lam1 - last["lam"]))
                 q = problem.load(lam_new)
@@ -96,12 +103,19 @@ def ramp(problem: EquilibriumProblem, solver, x0, lam0: float, lam1: float, *, s
                              solver, last["x"], rtol=rtol, force_scale=force_scale, **how)
                 count_newton(work, res)
                 add_timings(timings, res.timings)
+                attempts_x.append((res.residual_history[-1] if res.residual_history else math.inf, lam_new, res.x))
                 attempts.append(f"energy minimisation at load {lam_new:.6g}: {res.message}"
                                 if how["indefinite"] == "positive" else
                                 f"energy minimisation with negative-curvature steps at load {lam_new:.6g}: "
                                 f"{res.message} ({res.curvature_steps} curvature steps)")
                 if res.converged:
                     break
+            if not res.converged and polish_iterations > 0:
+                res, lam_new, note = _polish(problem, solver, attempts_x, rtol=rtol, force_scale=force_scale,
+                                             max_iter=polish_iterations, saddles=polish_saddles)
+                count_newton(work, res)
+                add_timings(timings, res.timings)
+                attempts.append(note)
             if not res.converged:
                 raise SolveFailure(
                     f"{fail} | snap from the last equilibrium at {last['lam']:.6g}: " + " | ".join(attempts),
@@ -113,3 +127,32 @@ def ramp(problem: EquilibriumProblem, solver, x0, lam0: float, lam1: float, *, s
                 on_snap(snap)
             record(lam_new, res.x, res)
     return RampResult(last["x"], last["lam"], snaps, timings)
+
+
+def _polish(problem: EquilibriumProblem, solver, attempts, *, rtol, force_scale, max_iter, saddles=False):
+    """Newton with shifts only where the step is not a descent direction ("shift"), from the snap
+    attempt that ended with the smallest residual, kept only if it lands on a stable state.
+
+    A pure minimisation (policy "positive") shifts the tangent whenever the iterate's tangent is
+    indefinite.  Beside a stable minimum with a very soft mode the iterates keep crossing into the
+    indefinite region, and every shifted step shortens the soft component: the random reduced design
+    rand2-4 (n = 8, pH 11.9, exact mixing) crept for 3,000 iterations at |r| ~ 3e-5 at 309.68 K, where
+    this polish converged in 11 iterations to a state whose lowest tangent eigenvalue is +8e-5
+    (/work/s21/exp/r24_chain.py, from the 3,000-iteration pure minimisation at 309.68 K; from the
+    ramp's curvature attempt it lands on a saddle with one negative eigenvalue, which the reduced
+    ramp leaves along its softest mode).  A state with negative eigenvalues (a saddle) is refused
+    unless `saddles` (the caller leaves saddles itself); the returned result carries the inertia of
+    K at the state.  The inertia is unknown with the scipy fallback (None), then accepted as the
+    stepping accepts its states.  Returns (NewtonResult, load, attempt note)."""
+    rn, lam, x0 = min(attempts, key=lambda a: a[0] if math.isfinite(a[0]) else math.inf)
+    q = problem.load(lam)
+    res = newton(lambda z: problem.energy(z, q), lambda z: problem.residual_and_tangent(z, q), solver, x0,
+                 rtol=rtol, force_scale=force_scale, max_iter=max_iter, indefinite="shift")
+    what = f"Newton with descent-only shifts from the nearest attempt (|r| = {rn:.3e}) at load {lam:.6g}: "
+    if not res.converged:
+        return res._replace(negative_eigenvalues=neg), lam, what + res.message
+    neg = solver.factor(np.asarray(problem.residual_and_tangent(res.x, q)[1])).negative_eigenvalues
+    if neg and not saddles:
+        return res._replace(converged=False), lam, what + f"{res.message}, but a saddle ({neg} negative eigenvalues)"
+    return res._replace(negative_eigenvalues=neg), lam, what + res.message
+
