@@ -266,3 +266,32 @@ def test_the_gauge_of_a_reduced_model_belongs_to_its_topology_not_to_its_sample_
     pins = [R.make_reduced_model(topo, sample_design=s.design).model.pinned for s in (a, b)]
     np.testing.assert_array_equal(pins[0], pins[1])
     np.testing.assert_array_equal(pins[0], R.make_reduced_model(topo).model.pinned)
+
+
+@pytest.mark.slow
+def test_a_snap_whose_minimisations_all_creep_is_polished_and_its_saddle_left(monkeypatch):
+    """The random design rand2-4 (`twistopt stress --random 12 --seed 2`: n = 8, pH 11.9, exact
+    mixing, refinement-2 section) stalls at 309.43 K; every snap minimisation, the curvature one
+    included, ends short of equilibrium (|r| = 2.6e-5 after 3,000 iterations), and the ramp
+    stopped there.  The polish (Newton with descent-only shifts from the nearest attempt)
+    converges to a saddle, which the ramp leaves along its softest mode, and it goes on twisted;
+    the snap is counted although it landed on a saddle."""
+    from twistopt import stress
+    from twistopt.config import load_config
+    from twistopt.models.full3d import section_topology, spec_from_config
+    from twistopt.solve import continuation
+
+    case = next(c for c in stress.random_cases(5, seed=2, quick=False) if c.name == "rand2-4-red")
+    spec = spec_from_config(load_config(None, list(case.overrides)))
+    polished = []
+    polish = continuation._polish
+    monkeypatch.setattr(continuation, "_polish", lambda *a, **k: polished.append(polish(*a, **k)) or polished[-1])
+    am = R.make_reduced_model(section_topology(spec), R.settings_from_spec(spec), sample_design=spec.design)
+    material = R.MaterialVector(spec.elastomer_shear_ratio, spec.params.Nv, spec.params.f, spec.params.pKa)
+    res = R.solve_ramp(am, spec.design, material, spec.ph, np.arange(290.0, 310.0 + 1e-9, 1.0),
+                       on_failure="stop")
+    assert bool(np.all(res.converged)) and res.T[-1] == 310.0, res.message
+    assert polished and polished[0][0].converged and polished[0][0].negative_eigenvalues == 1
+    assert len(res.snaps) == 1 and "1 snap(s) past limit points" in res.message
+    assert "left an unstable state" in res.message
+    assert abs(res.theta[-1]) > 1.0 and np.all(np.isfinite(res.theta))
