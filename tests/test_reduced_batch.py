@@ -106,9 +106,14 @@ def test_loop_and_vmap_batches_agree_and_respect_scale_invariance(square):
 
 def test_a_ramp_that_cannot_go_on_is_reported_not_hidden(square):
     am, f = square
-    # a snap with a budget of one Newton iteration cannot pass the collapse at ~308.6 K
-    out = B.ramp_one(am, SQUARE, temperatures=T_GRID, ramp=f, snap_iterations=1)
+    # snaps with a budget of one Newton iteration cannot pass the collapse at ~308.6 K
+    out = B.ramp_one(am, SQUARE, temperatures=T_GRID, ramp=f, snap_iterations=1, last_snap_iterations=1)
     ok = B.ramp_one(am, SQUARE, temperatures=T_GRID, ramp=f)
+    # the last attempt (the full snap step with its own budget) passes it where the ladder fails
+    rescued = B.ramp_one(am, SQUARE, temperatures=T_GRID, ramp=f, snap_iterations=1)
+    assert rescued.converged.all() and rescued.snaps.sum() >= 1
+    np.testing.assert_allclose(rescued.theta, ok.theta, rtol=0, atol=1e-9)
+    assert rescued.newton_iterations.sum() > ok.newton_iterations.sum()     # the failed short snaps ran
     assert not out.converged.all() and out.converged[0]
     k = int(np.argmin(out.converged))
     assert 305.0 < T_GRID[k] < 311.0
@@ -153,6 +158,7 @@ def test_twist_only_scene_skips_the_moments(square):
 
 @pytest.mark.parametrize("bad, msg", [(dict(step=0.0), "step must be"), (dict(min_step=2.0), "min_step <= step"),
                                       (dict(step_iterations=0), "step_iterations must be"),
+                                      (dict(last_snap_iterations=0.5), "last_snap_iterations must be"),
                                       (dict(snap_step=float("nan")), "snap_step must be")])
 def test_bad_controls_are_refused_in_one_line(bad, msg):
     with pytest.raises(ValueError, match=msg):

@@ -14,8 +14,10 @@ Method: the algorithm of `solve_ramp` (`solve.continuation.ramp`), written with 
   (`stepping.load_path`'s default: no unpredicted retry); an attempt whose Newton needs more
   than `step_iterations` fails;
 - below `min_step` a snap: energy minimisation from the last equilibrium at T + 0.25 K
-  (then 0.05, 0.01 K: `continuation.SNAP_LADDER`) with `snap_iterations` (not the host
-  ramp's last snap with negative-curvature steps: here a ramp whose snaps all fail is marked failed);
+  (then 0.05, 0.01 K: `continuation.SNAP_LADDER`) with `snap_iterations`, and last at 0.25 K
+  again with `last_snap_iterations` (the host ramp's last attempts take negative-curvature
+  steps and then polish with descent-only shifts, which this Newton takes throughout: what it
+  lacks is budget, see LAST_SNAP_ITERATIONS);
 - Newton on the energy as `solve.newton` ("shift"): the Newton step when it is a descent
   direction, else that of K + sigma I (the smallest x10 sigma that factors); Armijo
   backtracking on the energy (non-finite = inverted elements = reject, 16 eps |E| round-off
@@ -47,6 +49,10 @@ from twistopt.models import reduced as R
 from twistopt.models import reduced_diagnostics as RD
 from twistopt.solve.continuation import SNAP_LADDER
 
+#: The snap attempts' steps as fractions of snap_step: the host ramp's ladder, then the full step
+#: once more with the last snap's budget.
+SNAP_FRACTIONS = tuple(SNAP_LADDER) + (1.0,)
+
 RTOL = R.NEWTON_OPTIONS["rtol"]
 #: A residual within this factor of rtol that stopped halving for 3 iterations is converged
 #: (the round-off floor; `solve.newton`'s stagnation rule).
@@ -59,6 +65,12 @@ MAX_SEEDS = 3
 #: level-1 ramps 1.3-2x faster (145, 217, 235 DOFs) and the level-2 square (481 DOFs) 10 %
 #: slower (measured 2026-12-17; benchmarks/reduced_speed.py times both in one run).
 SINGLE_BLAS_THREAD_MAX_DOFS = 300
+#: Newton budget of the last snap attempt (the full snap step once more, after the ladder's
+#: attempts with `snap_iterations` failed).  The random design rand2-4 (`twistopt stress --random 12
+#: --seed 2`: n = 8, pH 11.9, exact mixing, refinement-2 section) stalls at 309.43 K; Newton with
+#: descent-only shifts converges at 309.68 K in 441 iterations (/work/s21/exp/r24_try.py), past the
+#: 400 of a plain snap, and the compiled ramp failed there.
+LAST_SNAP_ITERATIONS = 1500
 
 
 class BatchRamp(NamedTuple):
@@ -108,13 +120,14 @@ def _dense_tangent(data, rows, cols, n):
 class Controls(NamedTuple):
     """Step controls of a ramp, dynamic (changing them does not recompile): as
     `reduced.solve_ramp` -- step, min_step, max_step, snap_step [K]; Newton budgets per
-    step and per snap."""
+    step, per snap and for the last snap attempt."""
     step: Any = 1.0
     min_step: Any = 1e-2
     max_step: Any = 2.0
     step_iterations: Any = R.RAMP_STEP_ITERATIONS
     snap_step: Any = R.SNAP_STEP_K
     snap_iterations: Any = R.SNAP_ITERATIONS
+    last_snap_iterations: Any = LAST_SNAP_ITERATIONS
 
 
 def controls(**kw) -> Controls:
@@ -126,12 +139,13 @@ def controls(**kw) -> Controls:
             raise ValueError(f"{name} must be a finite number > 0 K, got {v}")
     if not c.min_step <= c.step <= c.max_step:
         raise ValueError(f"need min_step <= step <= max_step, got {c.min_step}, {c.step}, {c.max_step}")
-    for name in ("step_iterations", "snap_iterations"):
+    for name in ("step_iterations", "snap_iterations", "last_snap_iterations"):
         v = getattr(c, name)
         if int(v) != v or int(v) < 1:
             raise ValueError(f"{name} must be an integer >= 1, got {v}")
     return Controls(*(jnp.asarray(v, jnp.float64) for v in c[:3]), jnp.asarray(c.step_iterations, jnp.int32),
-                    jnp.asarray(c.snap_step, jnp.float64), jnp.asarray(c.snap_iterations, jnp.int32))
+                    jnp.asarray(c.snap_step, jnp.float64), jnp.asarray(c.snap_iterations, jnp.int32),
+                    jnp.asarray(c.last_snap_iterations, jnp.int32))
 
 
 def build_ramp(am: R.ActuatorReduced, temperatures, *, rtol: float = RTOL, moments: bool = True,
@@ -302,7 +316,8 @@ def build_ramp(am: R.ActuatorReduced, temperatures, *, rtol: float = RTOL, momen
         (as `stepping.load_path`), then snaps past a limit point.
         Returns (x, T, L, alive, Newton iterations, snaps, accepted steps, last ||r||)."""
         zero = jnp.zeros(n)
-        ladder = jnp.asarray(SNAP_LADDER) * c.snap_step
+        ladder = jnp.asarray(SNAP_FRACTIONS) * c.snap_step
+        budgets = jnp.stack([c.snap_iterations] * len(SNAP_LADDER) + [c.last_snap_iterations]).astype(jnp.int32)
 
         def cond(s):
             return s["alive"] & (sgn * (T_b - s["T"]) > 1e-9)
@@ -323,7 +338,8 @@ def build_ramp(am: R.ActuatorReduced, temperatures, *, rtol: float = RTOL, momen
             start = jnp.where(snapping, x,
                               jnp.where(s["start"] == 0, x_lin + corr, x_lin))
             start = jnp.where(jnp.isfinite(energy(start, qn)), start, x)
-            x1, it1, rn1, ok, L1 = minimise(start, qn, jnp.where(snapping, c.snap_iterations, c.step_iterations),
+            x1, it1, rn1, ok, L1 = minimise(start, qn, jnp.where(snapping, budgets[jnp.maximum(s["mode"] - 1, 0)],
+                                                                 c.step_iterations),
                                             s["alive"])
             h_cut = 0.5 * jnp.minimum(s["h"], sgn * (T_b - T))
             retry = ~ok & ~snapping & (s["start"] < 1)      # quadratic -> tangent, then cut
@@ -336,7 +352,7 @@ def build_ramp(am: R.ActuatorReduced, temperatures, *, rtol: float = RTOL, momen
             keep_err = ok & ~snapping            # a snap or a cut starts the predictor afresh
             return dict(
                 x=jnp.where(ok, x1, x), T=jnp.where(ok, Tn, T), h=h, L=jnp.where(ok, L1, s["L"]),
-                mode=mode, alive=s["alive"] & (mode <= len(SNAP_LADDER)),
+                mode=mode, alive=s["alive"] & (mode <= len(SNAP_FRACTIONS)),
                 start=jnp.where(retry, s["start"] + 1, jnp.where(keep_err, 0, 1)),
                 e1=jnp.where(keep_err, x1 - x_lin, jnp.where(retry, s["e1"], zero)),
                 e1_dT=jnp.where(keep_err, Tn - T, s["e1_dT"]),
@@ -491,7 +507,8 @@ def failure_message(res: BatchRamp) -> str:
             continue
         k = int(np.argmin(conv[b]))
         lines.append(f"design {b}: no equilibrium reached on the way to T = {T[b, k]:.6g} K: adaptive steps "
-                     f"failed and every snap ({', '.join(f'{f * R.SNAP_STEP_K:g}' for f in SNAP_LADDER)} K on) "
+                     f"failed and every snap ({', '.join(f'{f * R.SNAP_STEP_K:g}' for f in SNAP_LADDER)} K on, "
+                     f"then {R.SNAP_STEP_K:g} K with the last snap's budget) "
                      f"did not converge (last ||r|| = {rn[b, k]:.3e}, rtol {RTOL:g}); outputs up to "
                      f"T = {T[b, k - 1]:.6g} K are valid")
     return "\n".join(lines)
