@@ -108,10 +108,12 @@ def run_one(name, argv, folder: Path, reuse: bool) -> dict:
     folder.mkdir(parents=True, exist_ok=True)
     cmd = [PY] + [str(folder) + a[3:] if a.startswith("OUT") else a for a in argv]
     load0 = os.getloadavg()[0]
+    # the code the benchmark imports is the code at its start: a commit made while it runs is not it
+    source = source_commit(ROOT / "src" / "twistopt")
     t0 = time.perf_counter()
     proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
     rec = dict(name=name, command=" ".join(cmd[1:]), rc=proc.returncode, seconds=time.perf_counter() - t0,
-               load_start=load0, load_end=os.getloadavg()[0], source=source_commit(ROOT / "src" / "twistopt"),
+               load_start=load0, load_end=os.getloadavg()[0], source=source,
                finished=datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"))
     (folder / "stdout.txt").write_text(proc.stdout + ("\n--- stderr (tail) ---\n" + proc.stderr[-3000:]
                                                       if proc.returncode else ""))
