@@ -245,6 +245,10 @@ def test_ramp_polishes_the_nearest_snap_attempt_when_every_minimisation_failed()
     with pytest.raises(SolveFailure) as info:
         continuation.ramp(prob, solver, -np.ones(N), 0.0, 5.0, polish_iterations=0, **opts)
     assert "descent-only" not in str(info.value)
+    with pytest.raises(SolveFailure) as info:           # a polish that does not converge is listed
+        continuation.ramp(prob, solver, -np.ones(N), 0.0, 5.0, polish_iterations=1, **opts)
+    assert "Newton with descent-only shifts from the nearest attempt" in str(info.value)
+    assert "not converged after 1 iterations" in str(info.value).split("descent-only")[-1]
 
 
 def _soft_mode(x_c):

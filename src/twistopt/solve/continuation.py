@@ -150,7 +150,7 @@ def _polish(problem: EquilibriumProblem, solver, attempts, *, rtol, force_scale,
                  rtol=rtol, force_scale=force_scale, max_iter=max_iter, indefinite="shift")
     what = f"Newton with descent-only shifts from the nearest attempt (|r| = {rn:.3e}) at load {lam:.6g}: "
     if not res.converged:
-        return res._replace(negative_eigenvalues=neg), lam, what + res.message
+        return res, lam, what + res.message
     neg = solver.factor(np.asarray(problem.residual_and_tangent(res.x, q)[1])).negative_eigenvalues
     if neg and not saddles:
         return res._replace(converged=False), lam, what + f"{res.message}, but a saddle ({neg} negative eigenvalues)"
