@@ -279,7 +279,7 @@ def test_polish_converges_where_pure_minimisation_creeps_and_refuses_a_saddle():
     creep = newton(lambda v: prob.energy(v, q), tangent, solver, np.zeros(3), rtol=1e-10, force_scale=1.0,
                    max_iter=200, indefinite="positive")
     assert not creep.converged and creep.residual_history[-1] > 0.5       # x moved 1e-3 of the way per step
-    attempts = [(creep.residual_history[-1], 1.0, creep.x)]
+    attempts = [(1.0, creep)]
     res, lam, note = continuation._polish(prob, solver, attempts, rtol=1e-10, force_scale=1.0, max_iter=50)
     assert res.converged and lam == 1.0 and res.negative_eigenvalues == 0, note
     np.testing.assert_allclose(res.x, [1.0, 0.0, 0.0], atol=1e-12)

@@ -35,7 +35,7 @@ from twistopt.mesh.export import cell_deformation_gradient
 from twistopt.mesh.quality import check_edge_ratio
 from twistopt.models import observables as obs
 from twistopt.solve import SolveFailure, analyse, continuation, equilibrium_problem
-from twistopt.solve.stepping import count_newton, work_record
+from twistopt.solve.stepping import count_newton, inertia_at, work_record
 from twistopt.swelling import reference_stretch
 from twistopt.tensor import det3
 
@@ -552,8 +552,7 @@ def confirm_inertia(model: Full3D, problem, q, x, res):
     stepping's predictor refactors when its factor is superseded by this one."""
     if not res.negative_eigenvalues:
         return res
-    _, data = problem.residual_and_tangent(x, q)
-    return res._replace(negative_eigenvalues=model.solver.factor(np.asarray(data)).negative_eigenvalues)
+    return res._replace(negative_eigenvalues=inertia_at(problem, model.solver, x, q))
 
 
 def leave_saddle(model: Full3D, problem, x, T: float, *, rtol: float, max_iter: int,

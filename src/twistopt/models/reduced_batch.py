@@ -325,7 +325,8 @@ def build_ramp(am: R.ActuatorReduced, temperatures, *, rtol: float = RTOL, momen
         def body(s):
             x, T = s["x"], s["T"]
             snapping = s["mode"] > 0
-            dT = jnp.where(snapping, ladder[jnp.maximum(s["mode"] - 1, 0)], s["h"])
+            attempt = jnp.maximum(s["mode"] - 1, 0)         # which snap attempt (while snapping)
+            dT = jnp.where(snapping, ladder[attempt], s["h"])
             Tn = T + sgn * jnp.minimum(dT, sgn * (T_b - T))
             qn = R.at_temperature(q0, Tn)
             # tangent predictor K dx = -(r + dr/dT dT) with K(x)'s factor; the quadratic one adds
@@ -338,8 +339,7 @@ def build_ramp(am: R.ActuatorReduced, temperatures, *, rtol: float = RTOL, momen
             start = jnp.where(snapping, x,
                               jnp.where(s["start"] == 0, x_lin + corr, x_lin))
             start = jnp.where(jnp.isfinite(energy(start, qn)), start, x)
-            x1, it1, rn1, ok, L1 = minimise(start, qn, jnp.where(snapping, budgets[jnp.maximum(s["mode"] - 1, 0)],
-                                                                 c.step_iterations),
+            x1, it1, rn1, ok, L1 = minimise(start, qn, jnp.where(snapping, budgets[attempt], c.step_iterations),
                                             s["alive"])
             h_cut = 0.5 * jnp.minimum(s["h"], sgn * (T_b - T))
             retry = ~ok & ~snapping & (s["start"] < 1)      # quadratic -> tangent, then cut

@@ -22,7 +22,7 @@ from typing import Callable, NamedTuple, Optional
 import numpy as np
 
 from .newton import newton
-from .stepping import EquilibriumProblem, SolveFailure, add_timings, count_newton, load_path
+from .stepping import EquilibriumProblem, SolveFailure, add_timings, count_newton, inertia_at, load_path
 
 
 #: Fractions of snap_step tried in turn by a snap (the first minimisation that converges wins).
@@ -95,7 +95,7 @@ def ramp(problem: EquilibriumProblem, solver, x0, lam0: float, lam1: float, *, s
             if curvature_step is not None:
                 tries.append((1.0, dict(max_iter=curvature_iterations, indefinite="curvature",
                                         curvature_step=curvature_step)))
-            attempts, attempts_x = [], []
+            attempts, results = [], []        # what each attempt did; (load, NewtonResult) of each
             for frac, how in tries:
                 lam_new = last["lam"] + sign * min(snap_step * frac, abs(lam1 - last["lam"]))
                 q = problem.load(lam_new)
@@ -103,7 +103,7 @@ def ramp(problem: EquilibriumProblem, solver, x0, lam0: float, lam1: float, *, s
                              solver, last["x"], rtol=rtol, force_scale=force_scale, **how)
                 count_newton(work, res)
                 add_timings(timings, res.timings)
-                attempts_x.append((res.residual_history[-1] if res.residual_history else math.inf, lam_new, res.x))
+                results.append((lam_new, res))
                 attempts.append(f"energy minimisation at load {lam_new:.6g}: {res.message}"
                                 if how["indefinite"] == "positive" else
                                 f"energy minimisation with negative-curvature steps at load {lam_new:.6g}: "
@@ -111,7 +111,7 @@ def ramp(problem: EquilibriumProblem, solver, x0, lam0: float, lam1: float, *, s
                 if res.converged:
                     break
             if not res.converged and polish_iterations > 0:
-                res, lam_new, note = _polish(problem, solver, attempts_x, rtol=rtol, force_scale=force_scale,
+                res, lam_new, note = _polish(problem, solver, results, rtol=rtol, force_scale=force_scale,
                                              max_iter=polish_iterations, saddles=polish_saddles)
                 count_newton(work, res)
                 add_timings(timings, res.timings)
@@ -129,9 +129,10 @@ def ramp(problem: EquilibriumProblem, solver, x0, lam0: float, lam1: float, *, s
     return RampResult(last["x"], last["lam"], snaps, timings)
 
 
-def _polish(problem: EquilibriumProblem, solver, attempts, *, rtol, force_scale, max_iter, saddles=False):
+def _polish(problem: EquilibriumProblem, solver, results, *, rtol, force_scale, max_iter, saddles=False):
     """Newton with shifts only where the step is not a descent direction ("shift"), from the snap
-    attempt that ended with the smallest residual, kept only if it lands on a stable state.
+    attempt (results: (load, NewtonResult) of each) that ended with the smallest residual, kept only if
+    it lands on a stable state (or, with `saddles`, on any equilibrium).
 
     A pure minimisation (policy "positive") shifts the tangent whenever the iterate's tangent is
     indefinite.  Beside a stable minimum with a very soft mode the iterates keep crossing into the
@@ -144,15 +145,18 @@ def _polish(problem: EquilibriumProblem, solver, attempts, *, rtol, force_scale,
     unless `saddles` (the caller leaves saddles itself); the returned result carries the inertia of
     K at the state.  The inertia is unknown with the scipy fallback (None), then accepted as the
     stepping accepts its states.  Returns (NewtonResult, load, attempt note)."""
-    rn, lam, x0 = min(attempts, key=lambda a: a[0] if math.isfinite(a[0]) else math.inf)
+    def last_residual(r):
+        h = r.residual_history
+        return h[-1] if h and math.isfinite(h[-1]) else math.inf
+    lam, start = min(results, key=lambda item: last_residual(item[1]))
+    rn = last_residual(start)
     q = problem.load(lam)
-    res = newton(lambda z: problem.energy(z, q), lambda z: problem.residual_and_tangent(z, q), solver, x0,
+    res = newton(lambda z: problem.energy(z, q), lambda z: problem.residual_and_tangent(z, q), solver, start.x,
                  rtol=rtol, force_scale=force_scale, max_iter=max_iter, indefinite="shift")
     what = f"Newton with descent-only shifts from the nearest attempt (|r| = {rn:.3e}) at load {lam:.6g}: "
     if not res.converged:
         return res, lam, what + res.message
-    neg = solver.factor(np.asarray(problem.residual_and_tangent(res.x, q)[1])).negative_eigenvalues
+    neg = inertia_at(problem, solver, res.x, q)
     if neg and not saddles:
         return res._replace(converged=False), lam, what + f"{res.message}, but a saddle ({neg} negative eigenvalues)"
     return res._replace(negative_eigenvalues=neg), lam, what + res.message
-

@@ -94,6 +94,13 @@ class PathResult(NamedTuple):
     timings: dict
 
 
+def inertia_at(problem: EquilibriumProblem, solver, x, q) -> Optional[int]:
+    """Negative pivots of K(x) itself (None where the backend does not report them: the scipy
+    fallback).  A NewtonResult's inertia belongs to its last factor, the iterate before x."""
+    _, data = problem.residual_and_tangent(x, q)
+    return solver.factor(np.asarray(data)).negative_eigenvalues
+
+
 def add_timings(t: dict, more: dict) -> None:
     """Add the seconds of `more` to the timings dict t, key by key (in place)."""
     for k, v in more.items():
