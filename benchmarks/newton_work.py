@@ -2,6 +2,7 @@
 
     python benchmarks/newton_work.py [--level 1] [--T-end 320] [--snap-policy positive|curvature]
                                      [--predictor quadratic|tangent] [--trust-exact N] [--json FILE]
+                                     [--no-extrapolation]
 
 The benchmark problem of `error_vs_time.py` (the square, mu_e/NkT = 1, mesh_resolution(level),
 290 K -> T_end, the default step controls).  Every Newton minimisation of the ramp -- load-step
@@ -11,6 +12,8 @@ splits the ramp's work between them.  Variants, each on the same problem:
   --snap-policy curvature: the snaps and saddle pushes take negative-curvature steps from the
       start (Newton policy "curvature", first step 1e-3 a) instead of only as the last attempt;
   --predictor tangent: load steps start from the tangent predictor only (one start per attempt);
+  --no-extrapolation: the snaps and saddle pushes without their path extrapolation
+      (`full3d.cylindrical_path`, on by default since the twenty-second session);
   --trust-exact N: the first N snap / saddle minimisations are solved again with scipy's exact
       trust region (dense tangent; level 1 only is practical) from the same start, and its
       iterations and end state are compared with the ramp's line-search Newton.
@@ -42,6 +45,7 @@ def recorded(log, tag, newton, snap_policy, curvature_step, trust_exact):
             kw = dict(kw, indefinite="curvature", curvature_step=curvature_step)
         res = newton(*args, **kw)
         entry = dict(tag=tag, iterations=int(res.iterations), converged=bool(res.converged),
+                     extrapolations=int(res.extrapolations),
                      residuals=[float(h) for h in res.residual_history], message=res.message[:100])
         if tag != "step" and trust_exact and sum("trust_exact" in e for e in log) < trust_exact:
             entry["trust_exact"] = _trust_exact(*args[:4], res)
@@ -83,6 +87,8 @@ def main(argv=None):
     ap.add_argument("--predictor", choices=["quadratic", "tangent"], default="quadratic")
     ap.add_argument("--trust-exact", type=int, default=0, metavar="N")
     ap.add_argument("--json", help="write the per-minimisation record here")
+    ap.add_argument("--no-extrapolation", action="store_true",
+                    help="snaps and saddle pushes without path extrapolation")
     a = ap.parse_args(argv)
 
     import twistopt.models.full3d as F
@@ -103,7 +109,7 @@ def main(argv=None):
     try:
         t0 = time.perf_counter()
         r = F.run_ramp(model, 290.0, a.T_end, step=min(s.step_K, 2.0), max_step=2.0, min_step=s.min_step_K,
-                       rtol=s.rtol, max_newton=s.max_newton)
+                       rtol=s.rtol, max_newton=s.max_newton, extrapolate_snaps=not a.no_extrapolation)
         seconds = time.perf_counter() - t0
     finally:
         stepping.newton, continuation.newton, NEWTON.newton, continuation.load_path = saved
@@ -118,7 +124,8 @@ def main(argv=None):
         g[1] += e["iterations"]
     extra = sum(e["trust_exact"]["seconds"] for e in log if "trust_exact" in e)
     print(f"level {a.level} ({model.dofs} DOFs), 290 -> {a.T_end:g} K, snap policy {a.snap_policy}, predictor "
-          f"{a.predictor}: {seconds - extra:.1f} s (+ {extra:.1f} s of trust-exact comparisons), {r.newton_iterations} Newton iterations recorded on the path, "
+          f"{a.predictor}, path extrapolation {'off' if a.no_extrapolation else 'on'} "
+          f"({sum(e['extrapolations'] for e in log)} jumps): {seconds - extra:.1f} s (+ {extra:.1f} s of trust-exact comparisons), {r.newton_iterations} Newton iterations recorded on the path, "
           f"{total} in all; {r.message}; twist at the end {r.history[-1]['twist']:+.6f} rad")
     print("\n| minimisations | count | Newton iterations | share |\n|---|---|---|---|")
     for key, (count, its) in groups.items():

@@ -217,3 +217,30 @@ def test_a_mesh_too_large_for_memory_is_refused_before_it_is_built():
         actuator_topology(spec_from_config(load_config(overrides=["geometry.length_mm=100"])))
     top = actuator_topology(spec_from_config(load_config(overrides=["geometry.length_mm=50"])))  # L/a 250
     assert 3 * top.section.nnodes * (top.section.resolution.nz + 1) <= MAX_FULL3D_DOFS
+
+
+def test_cylindrical_path_extrapolates_a_growing_twist_exactly():
+    """Three states twisted by k z, 2 k z and 3 k z about the rod's axis: the path extrapolation of the
+    3-D snaps (`cylindrical_path`) gives the state twisted by (3 + s) k z to round-off, where a
+    straight-line (parabolic) extrapolation of the same states leaves the circles."""
+    from twistopt.models.full3d import cylindrical_path
+    from twistopt.solve.newton import quadratic_path
+
+    spec = spec_from_config(load_config(overrides=[]))
+    model = build_full3d(spec, resolution=TINY)
+    X = np.asarray(model.X)
+    free = np.asarray(model.system.partition.free)
+    k = 0.4 / float(X[:, 2].max())                    # 0.4 rad per span at the free end
+
+    def twisted(rate):
+        c, s = np.cos(rate * X[:, 2]), np.sin(rate * X[:, 2])
+        y = np.stack([c * X[:, 0] - s * X[:, 1], s * X[:, 0] + c * X[:, 1], X[:, 2]], axis=1)
+        return (y - X).ravel()[free]
+    extrapolate = cylindrical_path(model)
+    xa, xb, xc = twisted(k), twisted(2 * k), twisted(3 * k)
+    np.testing.assert_allclose(extrapolate(xa, xb, xc, 0.0), xc, atol=1e-15)
+    for s in (1.0, 4.0):
+        exact = twisted((3 + s) * k)
+        scale = np.max(np.abs(exact))
+        assert np.max(np.abs(extrapolate(xa, xb, xc, s) - exact)) <= 1e-12 * scale
+        assert np.max(np.abs(quadratic_path(xa, xb, xc, s) - exact)) >= 1e-3 * scale

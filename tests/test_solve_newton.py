@@ -290,3 +290,59 @@ def test_polish_converges_where_pure_minimisation_creeps_and_refuses_a_saddle():
                                             saddles=saddles)
         assert res.converged is saddles and res.negative_eigenvalues == 1, note
         assert saddles or "but a saddle" in note, note
+
+
+# -- path extrapolation (option `extrapolate`) ---------------------------------------------------
+# Two unknowns, a stiff circular valley (radius 1, wall stiffness k) with its minimum at angle 2.5 rad:
+# from angle 0 each full Newton step leaves the circle along its tangent and the wall shortens it, so
+# plain Newton walks the valley in short steps of almost constant direction -- what the 3-D snaps do.
+VALLEY_INDPTR = np.array([0, 2, 3], np.int32)
+VALLEY_INDICES = np.array([0, 1, 1], np.int32)
+
+
+def _valley(k=1e6, th0=2.5):
+    def energy(z):
+        r = jnp.sqrt(z[0] ** 2 + z[1] ** 2)
+        return 0.5 * k * (r - 1.0) ** 2 + (jnp.arctan2(z[1], z[0]) - th0) ** 2
+    g, h, E = jax.jit(jax.grad(energy)), jax.jit(jax.hessian(energy)), jax.jit(energy)
+    return E, lambda z: (np.asarray(g(z)), np.asarray(h(z))[[0, 0, 1], [0, 1, 1]])
+
+
+@pytest.mark.parametrize("backend", ["scipy", "auto"])
+def test_path_extrapolation_shortens_a_walk_along_a_curved_valley_to_the_same_minimum(backend):
+    from twistopt.solve.newton import quadratic_path
+
+    E, rt = _valley()
+    solver = analyse(VALLEY_INDPTR, VALLEY_INDICES, backend)
+    x0 = np.array([1.0, 0.0])
+    plain = newton(E, rt, solver, x0, rtol=1e-10, max_iter=3000, indefinite="positive")
+    fast = newton(E, rt, solver, x0, rtol=1e-10, max_iter=3000, indefinite="positive",
+                  extrapolate=quadratic_path, extrapolate_every=5)
+    assert plain.converged and fast.converged, (plain.message, fast.message)
+    assert plain.iterations > 100 and plain.extrapolations == 0          # the creep is there without it
+    # iterations include the Newton corrections of every extrapolated state tried (measured: 192 plain,
+    # 66 with scipy's factors and 110 with PARDISO's, whose round-off takes other jumps)
+    assert fast.extrapolations >= 1 and fast.iterations < 0.75 * plain.iterations, (fast.iterations, plain.iterations)
+    np.testing.assert_allclose(fast.x, [np.cos(2.5), np.sin(2.5)], atol=1e-7)
+    np.testing.assert_allclose(fast.x, plain.x, atol=1e-7)
+    assert fast.energy <= plain.energy + 1e-14
+
+
+def test_path_extrapolation_that_gives_no_finite_state_changes_nothing():
+    E, rt = _valley()
+    solver = analyse(VALLEY_INDPTR, VALLEY_INDICES, "scipy")
+    x0 = np.array([1.0, 0.0])
+    plain = newton(E, rt, solver, x0, rtol=1e-10, max_iter=3000, indefinite="positive")
+    nan = newton(E, rt, solver, x0, rtol=1e-10, max_iter=3000, indefinite="positive",
+                 extrapolate=lambda a, b, c, s: np.full_like(c, np.nan), extrapolate_every=5)
+    assert nan.converged and nan.extrapolations == 0 and nan.iterations == plain.iterations
+    np.testing.assert_array_equal(nan.x, plain.x)
+    with pytest.raises(ValueError, match="extrapolate_every"):
+        newton(E, rt, solver, x0, extrapolate=lambda a, b, c, s: c, extrapolate_every=0)
+    # an extrapolation that never helps (it restarts from the previous span) costs its corrections
+    # but leaves the walk itself as it was: same iterates, same end, not starved of its budget
+    vain = newton(E, rt, solver, x0, rtol=1e-10, max_iter=plain.iterations, indefinite="positive",
+                  extrapolate=lambda a, b, c, s: b, extrapolate_every=5)
+    assert vain.converged and vain.extrapolations == 0 and vain.iterations > plain.iterations
+    assert vain.residual_history == plain.residual_history
+    np.testing.assert_array_equal(vain.x, plain.x)

@@ -345,6 +345,33 @@ def _force_scale(model: Full3D) -> float:
     return model.spec.shear_scale() * model.spec.edge ** 2
 
 
+def cylindrical_path(model: Full3D, u_p=None) -> Callable:
+    """Path extrapolation for `newton`'s option `extrapolate` that follows rotations about the rod's
+    axis: every node's current position in cylindrical coordinates (radius, angle about z, z) is
+    extrapolated on the parabola through three states, which keeps a section that turns on a circle
+    (a straight-line extrapolation of a turning section leaves the circle, and the stiff strips pay
+    for it).  On the first seven snaps of the square a = 100 um, L/a = 10, pH 5 (refinement 1) it took
+    1,802 factorisations against 2,094 with `newton.quadratic_path` and 3,145 without extrapolation,
+    the same end states (/work/s22/exp/snapdbg4.py)."""
+    system, X = model.system, np.asarray(model.X)
+    u_p = jnp.zeros(system.partition.n_prescribed) if u_p is None else jnp.asarray(u_p)
+    free = np.asarray(system.partition.free)
+
+    def cylindrical(x):
+        y = X + np.asarray(system.displacement(jnp.asarray(x), u_p))
+        return np.hypot(y[:, 0], y[:, 1]), np.arctan2(y[:, 1], y[:, 0]), y[:, 2]
+
+    def extrapolate(xa, xb, xc, s):
+        (ra, pa, za), (rb, pb, zb), (rc, pc, zc) = cylindrical(xa), cylindrical(xb), cylindrical(xc)
+        pb = pa + np.angle(np.exp(1j * (pb - pa)))          # unwrapped: the spans turn by less than pi
+        pc = pb + np.angle(np.exp(1j * (pc - pb)))
+        r, phi, z = (c + s * (3.0 * c - 4.0 * b + a) / 2.0 + 0.5 * s * s * (c - 2.0 * b + a)
+                     for a, b, c in ((ra, rb, rc), (pa, pb, pc), (za, zb, zc)))
+        y = np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
+        return (y - X).ravel()[free]
+    return extrapolate
+
+
 def _minimise(model: Full3D, problem, q, seed, *, rtol: float, max_iter: int, work, **options):
     """Newton minimisation at load q from seed (pure minimisation unless options say otherwise),
     counted in the work record -> NewtonResult."""
@@ -389,7 +416,8 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
              stop_when: Optional[Callable[[dict], bool]] = None, snap_step: float = 0.25,
              snap_iterations: int = 1000, x0=None, twist0: float = 0.0, u_p=None,
              leave_saddles: bool = True, work: Optional[dict] = None,
-             curvature_iterations: int = 3000, moments: bool = True, settle_start: bool = False) -> RampResult:
+             curvature_iterations: int = 3000, moments: bool = True, settle_start: bool = False,
+             extrapolate_snaps: bool = True) -> RampResult:
     """Quasi-static temperature ramp T_start -> T_end from the reference state.
 
     settle_start (with x0): x0 is not an equilibrium at T_start (the blocked end turned back to
@@ -409,6 +437,8 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
     reference to a T_start elsewhere never computes them (it is not recorded).
     snap_iterations: Newton budget of one snap's energy minimisation (the square at L/a = 10,
     refinement 1, needs 730 at 308.19 K; 300 failed there).
+    extrapolate_snaps: the pure minimisations of snaps and saddle pushes extrapolate their path
+    (`cylindrical_path`; False: plain Newton, as before the twenty-second session).
     curvature_iterations: budget of the last snap attempt and of the last attempt to leave a
     saddle, with negative-curvature steps of 1e-3 a first (`continuation.ramp`, `leave_saddle`;
     0 = none).  The square a = 100 um, L/a = 10, pH 2
@@ -471,13 +501,15 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
             state["stop_x"] = np.array(x)
             raise _Stop
 
+    path = cylindrical_path(model, u_p) if extrapolate_snaps else None
     fresh = x0 is None          # a continued ramp (x0 given) has handed out its start already
     if x0 is None and abs(T_start - model.spec.T_reference) > 1e-12:
         # The mesh is the free-swollen state at T_reference: walk there first, unrecorded.
         pre = run_ramp(model, model.spec.T_reference, T_start, step=step, min_step=min_step,
                        max_step=max_step, rtol=rtol, max_newton=max_newton, snap_step=snap_step,
                        snap_iterations=snap_iterations, leave_saddles=leave_saddles, work=work,
-                       curvature_iterations=curvature_iterations, moments=False)
+                       curvature_iterations=curvature_iterations, moments=False,
+                       extrapolate_snaps=extrapolate_snaps)
         x0, twist0 = pre.x_free, pre.history[-1]["twist"]
     x = np.zeros(part.n_free) if x0 is None else np.asarray(x0, dtype=np.float64)
     settled = None
@@ -507,14 +539,14 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
                                              on_snap=lambda sn: state.update(snapping=True), work=work,
                                              timings=timings,
                                              curvature_step=1e-3 * model.spec.edge if curvature_iterations else None,
-                                             curvature_iterations=curvature_iterations)
+                                             curvature_iterations=curvature_iterations, snap_extrapolate=path)
                 break
             except _Unstable as un:
                 # the path crossed a bifurcation: leave the saddle along its softest mode to the
                 # lower-energy side (a state with negative eigenvalues is not one a slow heating
                 # experiment sees, and a shifted Newton drifts off it only slowly)
                 res = leave_saddle(model, problem, un.x, un.T, rtol=rtol, max_iter=snap_iterations, work=work,
-                                   curvature_iterations=curvature_iterations)
+                                   curvature_iterations=curvature_iterations, extrapolate=path)
                 if res is None or res.negative_eigenvalues:      # do not seed again: follow it as before
                     state["seed"] = False
                 left.append(un.T if res is not None else None)
@@ -556,7 +588,8 @@ def confirm_inertia(model: Full3D, problem, q, x, res):
 
 
 def leave_saddle(model: Full3D, problem, x, T: float, *, rtol: float, max_iter: int,
-                 work: Optional[dict] = None, curvature_iterations: int = 0):
+                 work: Optional[dict] = None, curvature_iterations: int = 0,
+                 extrapolate: Optional[Callable] = None):
     """Leave the saddle x at T along the eigenvector of the tangent's lowest (negative)
     eigenvalue: push both ways (amplitude 1e-3 a, then 1e-4 a where it inverts an element or
     does not converge), minimise each with Newton in pure-minimisation mode, and return the
@@ -565,7 +598,8 @@ def leave_saddle(model: Full3D, problem, x, T: float, *, rtol: float, max_iter: 
     last minimisation from the first finite push takes negative-curvature steps (Newton policy "curvature",
     first step 1e-3 a) with that budget: near a saddle the shifted steps creep (the square
     a = 100 um, L/a = 10, pH 2 at 307.34 K: every push failed after 1000 iterations).
-    work: Newton work record (`stepping.count_newton`)."""
+    work: Newton work record (`stepping.count_newton`); extrapolate: the pushes' path extrapolation
+    (`cylindrical_path`, None: none)."""
     from twistopt.solve.linear import lowest_eigenpair, symmetric_matrix
 
     q = problem.load(float(T))
@@ -582,7 +616,7 @@ def leave_saddle(model: Full3D, problem, x, T: float, *, rtol: float, max_iter: 
             seed = np.asarray(x) + sign * scale * amp * v
             if not np.isfinite(float(energy(seed))):
                 continue
-            res = _minimise(model, problem, q, seed, rtol=rtol, max_iter=max_iter, work=work)
+            res = _minimise(model, problem, q, seed, rtol=rtol, max_iter=max_iter, work=work, extrapolate=extrapolate)
             if res.converged:
                 if best is None or res.energy < best.energy:
                     best = res

@@ -12,7 +12,9 @@ with a larger budget: a minimisation that sits near a saddle of the energy creep
 the shifted steps alone. If that does not converge either, Newton with descent-only shifts
 polishes the attempt that ended nearest equilibrium (a pure minimisation also creeps beside
 a minimum with a very soft mode, `_polish`). If that fails too, the original `SolveFailure`
-is re-raised with every snap attempt added to what was tried.
+is re-raised with every snap attempt added to what was tried.  A caller may give the snaps'
+pure minimisations a path extrapolation (`newton`'s option ``extrapolate``; the 3-D model's
+follows rotations about the rod's axis).
 """
 from __future__ import annotations
 
@@ -50,7 +52,8 @@ def ramp(problem: EquilibriumProblem, solver, x0, lam0: float, lam1: float, *, s
          newton_options: Optional[dict] = None, retry_unpredicted: bool = False,
          work: Optional[dict] = None, timings: Optional[dict] = None,
          curvature_step: Optional[float] = None, curvature_iterations: int = 3000,
-         polish_iterations: int = 50, polish_saddles: bool = False) -> RampResult:
+         polish_iterations: int = 50, polish_saddles: bool = False,
+         snap_extrapolate: Optional[Callable] = None) -> RampResult:
     """Follow equilibria from (x0, lam0) to lam1, snapping past limit points.
 
     callback(lam, x, newton_result) after every converged state (snaps included);
@@ -65,6 +68,8 @@ def ramp(problem: EquilibriumProblem, solver, x0, lam0: float, lam1: float, *, s
     many iterations from the attempt that ended nearest equilibrium (0: none); see `_polish`.
     polish_saddles: accept a polished state with negative eigenvalues (a caller that leaves saddles
     itself, e.g. the reduced ramp); else such a state is refused.
+    snap_extrapolate: path extrapolation of the snaps' pure minimisations (`newton`'s option
+    `extrapolate`; None: none).
     """
     if not (snap_step > 0 and math.isfinite(snap_step)):
         raise ValueError(f"snap_step must be finite and > 0, got {snap_step}")
@@ -91,7 +96,8 @@ def ramp(problem: EquilibriumProblem, solver, x0, lam0: float, lam1: float, *, s
             # converge there, try closer to the last equilibrium (snap_step / 5, / 25) before
             # giving up: a short snap lands in a nearer basin.  Last, if the caller gave a
             # curvature step, the full snap_step once more with negative-curvature steps.
-            tries = [(frac, dict(max_iter=snap_iterations, indefinite="positive")) for frac in SNAP_LADDER]
+            tries = [(frac, dict(max_iter=snap_iterations, indefinite="positive", extrapolate=snap_extrapolate))
+                     for frac in SNAP_LADDER]
             if curvature_step is not None:
                 tries.append((1.0, dict(max_iter=curvature_iterations, indefinite="curvature",
                                         curvature_step=curvature_step)))

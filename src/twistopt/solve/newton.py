@@ -16,6 +16,10 @@ near a saddle the shifted step moves along the unstable modes only by
 crept for 1000 iterations at |r| ~ 1e-7 with 2 negative pivots), so each
 indefinite iteration also tries x + t d along a direction of negative curvature
 d (a few inverse iterations with the shifted factor) and keeps the lower energy.
+Option ``extrapolate`` lengthens long minimisations that walk a curved valley in short
+steps of nearly constant direction (the 3-D snaps): from time to time the path through
+recent iterates is extrapolated, each extrapolated state corrected by a few Newton
+iterations and the lowest corrected energy kept if it is below the current one.
 Failures are returned as values (converged=False, message, history), never
 raised and never NaN.  The last factor is returned so that callers (load
 stepping predictors, adjoints) can reuse it; it belongs to the last
@@ -32,6 +36,15 @@ INDEFINITE_POLICIES = ("shift", "positive", "curvature", "none")
 #: Inverse iterations with the shifted factor that turn the shifted step into a direction of
 #: negative curvature of the unshifted tangent (policy "curvature").
 CURVATURE_ITERATIONS = 5
+#: Path extrapolation (option `extrapolate`): iterations between the iterates the path is fitted
+#: through, Newton corrections of each extrapolated state, the cosine two successive spans must
+#: exceed, and the largest jump (in spans).  Tuned on the snaps of the square a = 100 um, L/a = 10,
+#: pH 5 (refinement 1): every = 20 and 2 corrections took 1,802 factorisations for its first seven
+#: snaps against 3,145 without (39 % less time), every = 10 and 3 corrections 1,954.
+EXTRAPOLATE_EVERY = 20
+EXTRAPOLATE_CORRECTIONS = 2
+EXTRAPOLATE_COSINE = 0.99
+EXTRAPOLATE_MAX_SPANS = 512
 
 
 class NewtonResult(NamedTuple):
@@ -44,6 +57,8 @@ class NewtonResult(NamedTuple):
     factor: last factor (or None); factor_at_x: True if factor is K(x);
     shifted_steps: steps that used the diagonal-shift fallback;
     curvature_steps: steps taken along a direction of negative curvature (policy "curvature");
+    extrapolations: path-extrapolation jumps taken (option `extrapolate`; their Newton corrections
+    are counted in iterations);
     timings: seconds spent in "residual", "assembly" (residual and tangent),
     "factor", "solve", "energy".
     """
@@ -59,6 +74,7 @@ class NewtonResult(NamedTuple):
     shifted_steps: int = 0
     timings: dict = {}
     curvature_steps: int = 0
+    extrapolations: int = 0
 
 
 def _timed(timings, key, fn, *args):
@@ -73,7 +89,9 @@ def newton(energy: Callable, residual_and_tangent: Callable, solver, x0, *,
            rtol: float = 1e-8, atol: float = 0.0, force_scale: Optional[float] = None,
            max_iter: int = 30, max_backtracks: int = 30, armijo: float = 1e-4,
            indefinite: str = "shift", max_shifts: int = 12, stagnation: float = 10.0,
-           curvature_step: Optional[float] = None) -> NewtonResult:
+           curvature_step: Optional[float] = None, extrapolate: Optional[Callable] = None,
+           extrapolate_every: int = EXTRAPOLATE_EVERY,
+           extrapolate_corrections: int = EXTRAPOLATE_CORRECTIONS, _measure_last: bool = True) -> NewtonResult:
     """Minimise energy(x) from x0 by Newton's method.
 
     solver: an analysed linear solver (solve.linear.analyse) for K's pattern.
@@ -92,6 +110,17 @@ def newton(energy: Callable, residual_and_tangent: Callable, solver, x0, *,
         message says so: on large meshes the assembled residual has a round-off floor of
         ~eps x (sum of |element forces|), which a tight rtol can sit just below (measured:
         |r| stuck at 3.0e-10 against a tolerance of 1.6e-10, 2,940 DOFs).  1 disables it.
+    extrapolate: path extrapolation for long minimisations (None: off), extrapolate(xa, xb, xc, s) ->
+        the state s spacings beyond xc on a path through xa, xb, xc (`quadratic_path`, or a model's
+        rotation-aware one).  Every `extrapolate_every` iterations, if the last two such spans of
+        iterates point the same way (cosine > EXTRAPOLATE_COSINE), the states s = 2, 4, 8, ... spans
+        ahead are each corrected by `extrapolate_corrections` Newton iterations (same policy) while
+        the corrected energy keeps falling, and the lowest is taken if it is below E(x): a descent
+        method still, only with longer steps (see `_jump`).  After a search in vain the spans
+        double (up to 8 x).  The corrections count in the result's iterations but not against
+        max_iter (a search must not starve a minimisation that converges without it: saddle pushes
+        of the square at L/a = 10, pH 2, that converge in ~930 plain iterations ran out of 1,000
+        when they did); `extrapolations` counts the jumps taken.
     """
     if indefinite not in INDEFINITE_POLICIES:
         raise ValueError(f"indefinite must be one of {INDEFINITE_POLICIES}, got {indefinite!r}")
@@ -108,10 +137,16 @@ def newton(energy: Callable, residual_and_tangent: Callable, solver, x0, *,
     hist: list = []
     factor, neg, shifted, curved = None, None, 0, 0
     last_sigma = 0.0          # the last shift that gave a descent step (warm start of the next)
+    if extrapolate is not None and not (extrapolate_every >= 1 and extrapolate_corrections >= 1):
+        raise ValueError(f"extrapolate_every and extrapolate_corrections must be >= 1, got "
+                         f"{extrapolate_every}, {extrapolate_corrections}")
+    path: list = []           # iterates `span` iterations apart since the last search
+    span, since = extrapolate_every, 0
+    extra, jumps = 0, 0       # Newton iterations spent correcting extrapolated states; jumps taken
 
     def result(converged, msg, at_x=False):
-        return NewtonResult(x, converged, len(hist) - 1 if hist else 0, hist, E, neg, msg,
-                            factor, at_x, shifted, timings, curved)
+        return NewtonResult(x, converged, (len(hist) - 1 if hist else 0) + extra, hist, E, neg, msg,
+                            factor, at_x, shifted, timings, curved, jumps)
 
     if not np.isfinite(E):
         return result(False, f"initial state has non-finite energy {E} (inverted elements?)")
@@ -122,6 +157,8 @@ def newton(energy: Callable, residual_and_tangent: Callable, solver, x0, *,
         rt = float(np.linalg.norm(np.asarray(rt)))
         return np.isfinite(rt) and rt <= 0.5 * rn
     for it in range(max_iter + 1):
+        if it == max_iter and not _measure_last:     # a correction: only the last iterate's energy is wanted
+            return result(False, f"{max_iter} correction iterations")._replace(iterations=it)
         data = None
         if residual is not None:
             r = _timed(timings, "residual", lambda: np.asarray(residual(x)))
@@ -136,9 +173,9 @@ def newton(energy: Callable, residual_and_tangent: Callable, solver, x0, *,
             scale = rn
         tol = max(rtol * scale, atol)
         if rn <= tol:
-            return result(True, f"converged in {it} iterations: |r| = {rn:.3e} <= {tol:.3e}")
+            return result(True, f"converged in {it + extra} iterations: |r| = {rn:.3e} <= {tol:.3e}")
         if it >= 3 and rn <= stagnation * tol and rn > 0.5 * min(hist[-4:-1]):
-            return result(True, f"converged at the round-off floor in {it} iterations: |r| = {rn:.3e} "
+            return result(True, f"converged at the round-off floor in {it + extra} iterations: |r| = {rn:.3e} "
                                 f"stagnated within {rn / tol:.2f} x the tolerance {tol:.3e}")
         if it == max_iter:
             break
@@ -212,8 +249,67 @@ def newton(energy: Callable, residual_and_tangent: Callable, solver, x0, *,
                                      f"after {max_backtracks} backtracks along the shifted step or a "
                                      f"direction of negative curvature (E = {E:.6e})")
         x, E = xt, Et
+        since += 1
+        if extrapolate is not None and since % span == 0:
+            path.append(x.copy())
+            if len(path) >= 3:
+                def correct(z, n):
+                    res = _newton(energy, residual_and_tangent, solver, z, residual=residual, rtol=rtol, atol=atol,
+                                 force_scale=scale, max_iter=n, max_backtracks=max_backtracks, armijo=armijo,
+                                 indefinite=indefinite, max_shifts=max_shifts, stagnation=stagnation,
+                                 curvature_step=curvature_step, _measure_last=False)
+                    for key, v in res.timings.items():
+                        timings[key] = timings.get(key, 0.0) + v
+                    return res
+                best, used = _jump(extrapolate, path[-3:], E, extrapolate_corrections, correct)
+                extra += used
+                if best is not None:
+                    x, E, jumps = np.array(best.x), float(best.energy), jumps + 1
+                    factor, neg = best.factor, best.negative_eigenvalues
+                    path, span, since = [x.copy()], extrapolate_every, 0
+                elif used:          # searched in vain: wait twice as long before the next search
+                    path, span, since = [x.copy()], min(2 * span, 8 * extrapolate_every), 0
     return result(False, f"not converged after {max_iter} iterations: |r| = {hist[-1]:.3e} > "
                          f"{max(rtol * scale, atol):.3e}")
+
+
+_newton = newton      # the corrections' own reference: a caller that wraps `newton` (benchmarks) records
+                      # each minimisation once, with its corrections inside it
+
+
+def quadratic_path(xa, xb, xc, s):
+    """The state s spacings beyond xc on the parabola through xa, xb, xc (equally spaced)."""
+    return xc + s * (3.0 * xc - 4.0 * xb + xa) / 2.0 + 0.5 * s * s * (xc - 2.0 * xb + xa)
+
+
+def _jump(extrapolate, spans, E, corrections, correct):
+    """Path extrapolation of a long minimisation from the iterates `spans` (the last is the current
+    one, energy E): (the corrected NewtonResult of lowest energy below E or None, the Newton
+    iterations spent).  Nothing is tried where the last two spans do not point the same way.
+
+    Measured on the snaps of the square at L/a = 10 (pH 5, refinement 1; /work/s22/exp/snapdbg4.py):
+    the tangent is positive definite throughout, almost every step is a full Newton step whose
+    energy drop matches the quadratic model, yet the iterates move with a nearly constant direction
+    and step length along a gently curved valley (successive 10-iteration spans at cosine 0.997 to
+    0.9999) for hundreds of iterations.  An extrapolated state leaves the valley floor, so it is
+    judged after a few Newton corrections, which bring it back (judged uncorrected, no jump of even
+    one span lowered the energy)."""
+    xa, xb, xc = spans
+    d1, d0 = xb - xa, xc - xb
+    n1, n0 = float(np.linalg.norm(d1)), float(np.linalg.norm(d0))
+    if not (n1 > 0 and n0 > 0 and float(d1 @ d0) > EXTRAPOLATE_COSINE * n1 * n0):
+        return None, 0
+    best, used, s = None, 0, 2.0
+    while s <= EXTRAPOLATE_MAX_SPANS:
+        trial = np.asarray(extrapolate(xa, xb, xc, s), dtype=np.float64)
+        if not np.all(np.isfinite(trial)):
+            break
+        res = correct(trial, corrections)
+        used += res.iterations
+        if not (np.isfinite(res.energy) and res.energy < (E if best is None else best.energy)):
+            break
+        best, s = res, 2.0 * s
+    return best, used
 
 
 def _curvature_step(energy, solver, factor, data, r, dx, x, E, step, max_tries):
