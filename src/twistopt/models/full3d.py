@@ -351,8 +351,8 @@ def cylindrical_path(model: Full3D, u_p=None) -> Callable:
     extrapolated on the parabola through three states, which keeps a section that turns on a circle
     (a straight-line extrapolation of a turning section leaves the circle, and the stiff strips pay
     for it).  On the first seven snaps of the square a = 100 um, L/a = 10, pH 5 (refinement 1) it took
-    1,802 factorisations against 2,094 with `newton.quadratic_path` and 3,145 without extrapolation,
-    the same end states (/work/s22/exp/snapdbg4.py)."""
+    1,802 Newton iterations (every 20, 2 corrections), `newton.quadratic_path` 2,118 (every 20, 3
+    corrections) and no extrapolation 3,145, to the same end states (/work/s22/exp/snapdbg4.py)."""
     system, X = model.system, np.asarray(model.X)
     u_p = jnp.zeros(system.partition.n_prescribed) if u_p is None else jnp.asarray(u_p)
     free = np.asarray(system.partition.free)

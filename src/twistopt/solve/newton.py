@@ -39,8 +39,9 @@ CURVATURE_ITERATIONS = 5
 #: Path extrapolation (option `extrapolate`): iterations between the iterates the path is fitted
 #: through, Newton corrections of each extrapolated state, the cosine two successive spans must
 #: exceed, and the largest jump (in spans).  Tuned on the snaps of the square a = 100 um, L/a = 10,
-#: pH 5 (refinement 1): every = 20 and 2 corrections took 1,802 factorisations for its first seven
-#: snaps against 3,145 without (39 % less time), every = 10 and 3 corrections 1,954.
+#: pH 5 (refinement 1), its first seven snaps with `full3d.cylindrical_path`: every = 20 and 2
+#: corrections took 1,802 Newton iterations (corrections included) against 3,145 without
+#: (39.4 s against 64.8 s), every = 10 and 3 corrections 1,834 (41.8 s).
 EXTRAPOLATE_EVERY = 20
 EXTRAPOLATE_CORRECTIONS = 2
 EXTRAPOLATE_COSINE = 0.99
