@@ -353,6 +353,8 @@ def cylindrical_path(model: Full3D, u_p=None) -> Callable:
     for it).  On the first seven snaps of the square a = 100 um, L/a = 10, pH 5 (refinement 1) it took
     1,802 Newton iterations (every 20, 2 corrections), `newton.quadratic_path` 2,118 (every 20, 3
     corrections) and no extrapolation 3,145, to the same end states (/work/s22/exp/snapdbg4.py)."""
+    from twistopt.solve.newton import quadratic_path
+
     system, X = model.system, np.asarray(model.X)
     u_p = jnp.zeros(system.partition.n_prescribed) if u_p is None else jnp.asarray(u_p)
     free = np.asarray(system.partition.free)
@@ -365,8 +367,7 @@ def cylindrical_path(model: Full3D, u_p=None) -> Callable:
         (ra, pa, za), (rb, pb, zb), (rc, pc, zc) = cylindrical(xa), cylindrical(xb), cylindrical(xc)
         pb = pa + np.angle(np.exp(1j * (pb - pa)))          # unwrapped: the spans turn by less than pi
         pc = pb + np.angle(np.exp(1j * (pc - pb)))
-        r, phi, z = (c + s * (3.0 * c - 4.0 * b + a) / 2.0 + 0.5 * s * s * (c - 2.0 * b + a)
-                     for a, b, c in ((ra, rb, rc), (pa, pb, pc), (za, zb, zc)))
+        r, phi, z = (quadratic_path(a, b, c, s) for a, b, c in ((ra, rb, rc), (pa, pb, pc), (za, zb, zc)))
         y = np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
         return (y - X).ravel()[free]
     return extrapolate

@@ -153,6 +153,15 @@ def newton(energy: Callable, residual_and_tangent: Callable, solver, x0, *,
         return result(False, f"initial state has non-finite energy {E} (inverted elements?)")
     scale = None if force_scale is None else float(force_scale)
 
+    def correct(z, n):        # n Newton iterations from an extrapolated state z (option extrapolate)
+        res = _newton(energy, residual_and_tangent, solver, z, residual=residual, rtol=rtol, atol=atol,
+                      force_scale=scale, max_iter=n, max_backtracks=max_backtracks, armijo=armijo,
+                      indefinite=indefinite, max_shifts=max_shifts, stagnation=stagnation,
+                      curvature_step=curvature_step, _measure_last=False)
+        for key, v in res.timings.items():
+            timings[key] = timings.get(key, 0.0) + v
+        return res
+
     def _halves_residual(xt, rn):
         rt = (residual(xt) if residual is not None else residual_and_tangent(xt)[0])
         rt = float(np.linalg.norm(np.asarray(rt)))
@@ -254,14 +263,6 @@ def newton(energy: Callable, residual_and_tangent: Callable, solver, x0, *,
         if extrapolate is not None and since % span == 0:
             path.append(x.copy())
             if len(path) >= 3:
-                def correct(z, n):
-                    res = _newton(energy, residual_and_tangent, solver, z, residual=residual, rtol=rtol, atol=atol,
-                                 force_scale=scale, max_iter=n, max_backtracks=max_backtracks, armijo=armijo,
-                                 indefinite=indefinite, max_shifts=max_shifts, stagnation=stagnation,
-                                 curvature_step=curvature_step, _measure_last=False)
-                    for key, v in res.timings.items():
-                        timings[key] = timings.get(key, 0.0) + v
-                    return res
                 best, used = _jump(extrapolate, path[-3:], E, extrapolate_corrections, correct)
                 extra += used
                 if best is not None:
