@@ -244,3 +244,27 @@ def test_cylindrical_path_extrapolates_a_growing_twist_exactly():
         scale = np.max(np.abs(exact))
         assert np.max(np.abs(extrapolate(xa, xb, xc, s) - exact)) <= 1e-12 * scale
         assert np.max(np.abs(quadratic_path(xa, xb, xc, s) - exact)) >= 1e-3 * scale
+
+
+def test_nested_start_from_a_coarse_mesh_settles_on_the_fine_ramp(paper_square):
+    """Mesh sequencing: the coarse equilibrium at 300 K, prolonged onto a finer mesh of the same
+    rod and settled there, is the equilibrium the fine mesh's own ramp reaches."""
+    from twistopt.models.full3d import prolong
+    coarse, res = paper_square
+    fine = build_full3d(coarse.spec, resolution=MeshResolution(m_free=3, m_strip=3, m_gap=0, m_thick=3, nz=6))
+    direct = run_ramp(fine, 290.0, 300.0, step=2.5, max_step=5.0)
+    x0 = prolong(coarse, res.u, fine)
+    nested = run_ramp(fine, 300.0, 300.0, x0=x0, settle_start=True, twist0=res.history[-1]["twist"])
+    assert nested.converged and direct.converged
+    assert nested.history[-1]["twist"] == pytest.approx(direct.history[-1]["twist"], rel=1e-6)
+    assert nested.history[-1]["twist"] != pytest.approx(res.history[-1]["twist"], rel=1e-4)  # a different mesh
+    assert nested.newton_iterations < direct.newton_iterations
+
+    other = build_full3d(dataclasses.replace(coarse.spec, edge=1.2 * coarse.spec.edge), resolution=TINY)
+    with pytest.raises(ValueError, match="not the same rod"):
+        prolong(coarse, res.u, other)
+    with pytest.raises(ValueError, match="u_coarse must have"):
+        prolong(coarse, np.asarray(res.u)[:-1], fine)
+    blocked = build_full3d(coarse.spec, resolution=TINY, blocked=True)
+    with pytest.raises(ValueError, match="blocked"):
+        prolong(coarse, res.u, blocked)

@@ -35,7 +35,7 @@ from twistopt.mesh.export import cell_deformation_gradient
 from twistopt.mesh.quality import check_edge_ratio
 from twistopt.models import observables as obs
 from twistopt.solve import SolveFailure, analyse, continuation, equilibrium_problem
-from twistopt.solve.stepping import count_newton, inertia_at, work_record
+from twistopt.solve.stepping import add_timings, count_newton, inertia_at, work_record
 from twistopt.swelling import reference_stretch
 from twistopt.tensor import det3
 
@@ -373,6 +373,29 @@ def cylindrical_path(model: Full3D, u_p=None) -> Callable:
     return extrapolate
 
 
+def prolong(coarse: Full3D, u_coarse, fine: Full3D) -> np.ndarray:
+    """The free DOFs of `fine` [n_free] interpolated from the displacement u_coarse [nn, 3] of
+    another mesh of the same rod (`mesh.transfer`: the coarse elements' shape functions), a start
+    for `run_ramp(fine, T, T, x0=..., settle_start=True)` (nested iteration: on the square before
+    the transition it leaves Newton a few iterations where a ramp takes tens).  ValueError if the
+    two models are not the same rod (design or length) or a model holds its free end."""
+    from twistopt.mesh.transfer import rod_interpolation
+
+    a, b = coarse.spec, fine.spec
+    same = (a.polygon, a.chirality, a.edge, a.strip_aspect, a.strip_fraction, a.offset, a.length) == \
+           (b.polygon, b.chirality, b.edge, b.strip_aspect, b.strip_fraction, b.offset, b.length)
+    if not same:
+        raise ValueError("prolong: the coarse and the fine model are not the same rod (polygon, chirality, a, b/c, "
+                         "c/a, offset, L must agree)")
+    if coarse.blocked or fine.blocked:
+        raise ValueError("prolong: a blocked-end model prescribes its free end; allowed: free-end models only")
+    u = np.asarray(u_coarse, dtype=np.float64).reshape(-1, 3)
+    if u.shape[0] != coarse.topology.nnodes:
+        raise ValueError(f"u_coarse must have {coarse.topology.nnodes} nodes, got {u.shape[0]}")
+    interp = rod_interpolation(coarse.topology, coarse.X, fine.topology, fine.X)
+    return interp.apply(u).ravel()[np.asarray(fine.system.partition.free)]
+
+
 def _minimise(model: Full3D, problem, q, seed, *, rtol: float, max_iter: int, work, **options):
     """Newton minimisation at load q from seed (pure minimisation unless options say otherwise),
     counted in the work record -> NewtonResult."""
@@ -384,11 +407,11 @@ def _minimise(model: Full3D, problem, q, seed, *, rtol: float, max_iter: int, wo
     return res
 
 
-def _settle(model: Full3D, problem, x, T: float, *, rtol: float, max_iter: int, work):
+def _settle(model: Full3D, problem, x, T: float, *, rtol: float, max_iter: int, work, indefinite: str = "positive"):
     """Minimise at T from x (not an equilibrium) -> NewtonResult; SolveFailure if it does not converge."""
     q = problem.load(T)
     res = _minimise(model, problem, q, x, rtol=rtol, max_iter=max_iter, work=work,
-                    residual=lambda z: problem.residual(z, q))
+                    residual=lambda z: problem.residual(z, q), indefinite=indefinite)
     if not res.converged:
         raise SolveFailure(f"settling the start at T = {T:.6g} K: Newton (pure minimisation, {max_iter} "
                            f"iterations) did not converge: {res.message}", load=T, step=0.0,
@@ -418,11 +441,15 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
              snap_iterations: int = 1000, x0=None, twist0: float = 0.0, u_p=None,
              leave_saddles: bool = True, work: Optional[dict] = None,
              curvature_iterations: int = 3000, moments: bool = True, settle_start: bool = False,
-             extrapolate_snaps: bool = True) -> RampResult:
+             settle_indefinite: str = "positive", extrapolate_snaps: bool = True) -> RampResult:
     """Quasi-static temperature ramp T_start -> T_end from the reference state.
 
     settle_start (with x0): x0 is not an equilibrium at T_start (the blocked end turned back to
-    its blocking angle); minimise from it at T_start first, the start recorded is that state.
+    its blocking angle, or a coarser mesh's state carried over by `prolong`); minimise from it at
+    T_start first, the start recorded is that state.  settle_indefinite: the Newton policy of that
+    minimisation (`solve.newton`); a prolonged start is strongly indefinite (the elastomer's
+    incompressibility at the finer mesh), and "shift" took 317 iterations at 300.5 K from level 1
+    to 2 where the default "positive" took 8.
 
     work: the Newton work record (`stepping.count_newton`) to add to (None: a new one); the
     result's .work is it.  On a SolveFailure it holds the work done up to the failure.
@@ -515,7 +542,9 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
     x = np.zeros(part.n_free) if x0 is None else np.asarray(x0, dtype=np.float64)
     settled = None
     if settle_start and x0 is not None:
-        settled = _settle(model, problem, x, T_start, rtol=rtol, max_iter=snap_iterations, work=work)
+        settled = _settle(model, problem, x, T_start, rtol=rtol, max_iter=snap_iterations, work=work,
+                          indefinite=settle_indefinite)
+        add_timings(timings, settled.timings)
         x = np.array(settled.x)
     state["twist"] = twist0
     u0 = system.displacement(jnp.asarray(x), u_p)
