@@ -16,6 +16,11 @@ Richardson line is no extrapolation; measured: it gave rate 0.5 where fixed grad
 --grading-power P: `mesh.grading_power` = P on every level (the fixed map t = s**P, corner elements
 ~ h**P: one family over the levels).  --nz NZ fixes the axial layer count
 (a section-only ladder: before the transition the axial layers barely change the twist).
+--nested: mesh sequencing on the uniform meshes -- the first level ramps 290 -> T_end, every
+finer level starts from the previous level's state at T_end carried onto it (`full3d.prolong`) and
+only settles there (before the limit point the state at T_end is unique, so it is the state the
+level's own ramp reaches); its recorded time is cumulative (all levels up to it: its value needs
+them), and its displacement is kept beside its json (DIR/<setting>.u.npy) so a rerun reuses it.
 Writes DIR/<setting>.json per level (history, DOFs, wall time incl. compilation) and prints the
 Richardson table (observed rate from the three finest levels) of the twist at each --at
 temperature and at T_end.
@@ -40,14 +45,16 @@ def grading_of(level, grading, per_level):
     return per_level * level if per_level else grading
 
 
-def run(level, T_end, grading=1.0, nz=None, power=1.0, one_step=False):
-    """One ladder run; one_step: the whole ramp as one temperature step (step = max_step =
-    T_end - 290 K; the stepper still cuts it if Newton fails): before the limit point the path
-    is smooth and its end state unique, so the step control changes the cost, not the state."""
+def run(level, T_end, grading=1.0, nz=None, power=1.0, one_step=False, nested_from=None):
+    """One ladder run -> (row, model, displacement [nn, 3]); one_step: the whole ramp as one
+    temperature step (step = max_step = T_end - 290 K; the stepper still cuts it if Newton fails):
+    before the limit point the path is smooth and its end state unique, so the step control changes
+    the cost, not the state.  nested_from = (coarse model, its displacement at T_end, its twist,
+    its cumulative seconds): settle at T_end from that state carried onto this mesh instead."""
     from error_vs_time import _spec        # the same pinned problem (mu_e/NkT = 1) as the whole-ramp ladder
     from twistopt.config import Solver
     from twistopt.mesh.actuator import mesh_resolution
-    from twistopt.models.full3d import build_full3d, run_ramp
+    from twistopt.models.full3d import build_full3d, prolong, run_ramp
 
     spec = _spec(quick=False)
     s = Solver()
@@ -57,15 +64,24 @@ def run(level, T_end, grading=1.0, nz=None, power=1.0, one_step=False):
     t0 = time.perf_counter()
     model = build_full3d(spec, resolution=res)
     step, max_step = (T_end - 290.0, T_end - 290.0) if one_step else (s.step_K, s.max_step_K)
-    r = run_ramp(model, 290.0, T_end, step=step, max_step=max_step, min_step=s.min_step_K, rtol=s.rtol,
-                 max_newton=s.max_newton)
+    if nested_from is None:
+        r = run_ramp(model, 290.0, T_end, step=step, max_step=max_step, min_step=s.min_step_K, rtol=s.rtol,
+                     max_newton=s.max_newton)
+        before = 0.0
+    else:
+        coarse, u_coarse, twist_coarse, before = nested_from
+        r = run_ramp(model, T_end, T_end, x0=prolong(coarse, u_coarse, model), settle_start=True,
+                     twist0=twist_coarse, rtol=s.rtol, max_newton=s.max_newton)
+    own = time.perf_counter() - t0
     T = [h["T"] for h in r.history]
     tw = [h["twist"] for h in r.history]
     sm = [h["strip_moment"] for h in r.history]
-    return dict(level=level, grading=grading, grading_power=power, nz=res.nz, one_step=one_step, steps=len(T) - 1,
-                dofs=model.dofs, elements=model.elements,
-                seconds=time.perf_counter() - t0, newton=r.newton_iterations, snaps=len(r.snaps), T=T, twist=tw,
-                strip_moment=sm, load_average=os.getloadavg()[0])
+    row = dict(level=level, grading=grading, grading_power=power, nz=res.nz, one_step=one_step,
+               nested=nested_from is not None, steps=len(T) - 1, dofs=model.dofs, elements=model.elements,
+               seconds=before + own, level_seconds=own, newton=r.work["iterations"], snaps=len(r.snaps), T=T,
+               twist=tw, strip_moment=sm, negative_eigenvalues=r.history[-1]["negative_eigenvalues"],
+               load_average=os.getloadavg()[0])
+    return row, model, np.asarray(r.u)
 
 
 def main(argv=None):
@@ -80,6 +96,8 @@ def main(argv=None):
     ap.add_argument("--nz", type=int, default=None, help="axial layers on every level (default: 10 l)")
     ap.add_argument("--one-step", action="store_true",
                     help="the ramp as one temperature step (default: the solver settings of `twistopt simulate`)")
+    ap.add_argument("--nested", action="store_true",
+                    help="mesh sequencing: each level after the first settles from the previous one's state")
     ap.add_argument("--out", default="benchmarks/out/pre_transition")
     ap.add_argument("--md", default=None, help="also write the tables as markdown to this file")
     a = ap.parse_args(argv)
@@ -88,17 +106,39 @@ def main(argv=None):
     family = (f"grading {a.grading_per_level:g} l" if a.grading_per_level else
               f"grading power {a.grading_power:g}" if a.grading_power != 1.0 else
               "uniform" if a.grading == 1.0 else f"grading {a.grading:g}") + \
-        (f", nz = {a.nz}" if a.nz is not None else ", nz = 10 l") + (", one step" if a.one_step else "")
+        (f", nz = {a.nz}" if a.nz is not None else ", nz = 10 l") + (", one step" if a.one_step else "") + \
+        (", nested" if a.nested else "")
+    if a.nested and (a.one_step or a.grading != 1.0 or a.grading_per_level or a.grading_power != 1.0
+                     or a.levels != sorted(set(a.levels))):
+        raise SystemExit("--nested: uniform meshes, the ramp's own step control, levels increasing")
     rows, md = [], []
+    prev = None                 # nested: (model, displacement, twist, cumulative seconds) of the last level
     for lv in a.levels:
         gr = grading_of(lv, a.grading, a.grading_per_level)
         pw = f"_p{a.grading_power:g}" if a.grading_power != 1.0 else ""
         f = out / (f"l{lv}_g{gr:g}{pw}_nz{a.nz if a.nz is not None else 10 * lv}_T{a.T_end:g}"
-                   f"{'_onestep' if a.one_step else ''}.json")
-        if f.exists():
+                   f"{'_onestep' if a.one_step else ''}{'_nested' if a.nested else ''}.json")
+        fu = f.with_suffix(".u.npy")
+        if f.exists() and (not a.nested or fu.exists()):
             rows.append(json.loads(f.read_text()))
+            if a.nested:
+                from error_vs_time import _spec
+                from twistopt.mesh.actuator import mesh_resolution
+                from twistopt.models.full3d import build_full3d
+                res = mesh_resolution(lv) if a.nz is None else mesh_resolution(lv)._replace(nz=a.nz)
+                prev = (build_full3d(_spec(quick=False), resolution=res), np.load(fu), rows[-1]["twist"][-1],
+                        rows[-1]["seconds"])
         else:
-            rows.append(run(lv, a.T_end, gr, a.nz, a.grading_power, a.one_step))
+            row, model, u = run(lv, a.T_end, gr, a.nz, a.grading_power, a.one_step,
+                                nested_from=prev if a.nested else None)
+            row["cumulative"] = a.nested        # seconds include the coarser levels this one started from
+            rows.append(row)
+            if a.nested:
+                prev = (model, u, row["twist"][-1], row["seconds"])
+                tmp = fu.with_name(fu.name + ".tmp")
+                with open(tmp, "wb") as fh:
+                    np.save(fh, u)
+                tmp.replace(fu)
             tmp = f.with_suffix(".tmp")
             tmp.write_text(json.dumps(rows[-1]))
             tmp.replace(f)
@@ -114,10 +154,11 @@ def main(argv=None):
            f"{f' --grading-per-level {a.grading_per_level:g}' if a.grading_per_level else ''}"
            f"{f' --grading {a.grading:g}' if a.grading != 1.0 else ''}"
            f"{f' --grading-power {a.grading_power:g}' if a.grading_power != 1.0 else ''}{f' --nz {a.nz}' if a.nz else ''}"
-           f"{' --one-step' if a.one_step else ''}`; "
+           f"{' --one-step' if a.one_step else ''}{' --nested' if a.nested else ''}`; "
            f"mesh family: {family}): the paper's square, mu_e/NkT = 1, 290 -> {a.T_end:g} K, solver settings of "
-           f"`twistopt simulate`{' but one temperature step' if a.one_step else ''}; wall time includes compilation; 1-min load average at the end of each run in the "
-           f"last column.", "",
+           f"`twistopt simulate`{' but one temperature step' if a.one_step else ''}"
+           f"{'; each level after the first settled from the previous one (time: cumulative)' if a.nested else ''}"
+           f"; wall time includes compilation; 1-min load average at the end of each run in the last column.", "",
            "| level | grading | power | nz | DOFs | elements | time [s] | Newton | " + " | ".join(cols) + " | load |",
            "|" + "---|" * (9 + len(cols))]
     for r in rows:

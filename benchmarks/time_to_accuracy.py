@@ -3,12 +3,16 @@
     python benchmarks/time_to_accuracy.py --family NAME=DIR [--family NAME=DIR ...] --T T
         [--reference NAME] [--md FILE]
     python benchmarks/time_to_accuracy.py --run OUT [--levels-uniform 1 2 3 4] [--levels-graded 2 3 4]
-        [--grading 3] [--levels-power 2 3 4] [--power 2] [--levels-onestep 2 3 4] [--T 300.5] [--md FILE]
+        [--grading 3] [--levels-power 2 3 4] [--power 2] [--levels-onestep 2 3 4] [--levels-nested 1 2 3 4]
+        [--T 300.5] [--md FILE]
 
 --run OUT first runs (or reuses) the four ladders `pre_transition_ladder.py` would, ending at T:
 uniform meshes in OUT/uniform, `mesh.grading` = G in OUT/graded, `mesh.grading_power` = P in
-OUT/power, and the uniform meshes again with the ramp as one temperature step (`--one-step`:
-the step control; before the limit point the end state is unique) in OUT/onestep; it takes the
+OUT/power, the uniform meshes again with the ramp as one temperature step (`--one-step`:
+the step control; before the limit point the end state is unique) in OUT/onestep, and the uniform
+meshes by mesh sequencing (`--nested`: each level after the first settles at T from the previous
+level's state; its run time is cumulative, so a nested triple costs its finest level's time, not
+the sum) in OUT/nested; it takes the
 power-graded family as the reference (its meshes are one family, so its extrapolation is the
 one Richardson's assumptions fit best).
 
@@ -19,7 +23,8 @@ the three finest levels of the family --reference (default: the family with the 
 the other families' own extrapolations are printed beside it as the independent check.
 Rows: every single mesh (its run time, its error), and every three consecutive levels of a
 family extrapolated together (the sum of their run times, the error of the extrapolated value).
-Run times are those the ladder recorded (wall time including compilation, one run each).
+Run times are those the ladder recorded (wall time including compilation, one run each; a
+nested level's includes the coarser levels it started from).
 """
 from __future__ import annotations
 
@@ -52,6 +57,8 @@ def main(argv=None):
     ap.add_argument("--power", type=float, default=2.0, help="mesh.grading_power of the power family")
     ap.add_argument("--levels-onestep", type=int, nargs="+", default=[2, 3, 4],
                     help="uniform meshes with the ramp as one temperature step (a step-control family)")
+    ap.add_argument("--levels-nested", type=int, nargs="+", default=[1, 2, 3, 4],
+                    help="uniform meshes, each level after the first settled from the previous one (mesh sequencing)")
     ap.add_argument("--md", default=None)
     a = ap.parse_args(argv)
     if a.run:
@@ -64,8 +71,11 @@ def main(argv=None):
                      f"{a.power:g}", "--out", str(out / "power")])
         ladder.main(["--levels", *map(str, a.levels_onestep), "--T-end", f"{a.T:g}", "--one-step",
                      "--out", str(out / "onestep")])
+        ladder.main(["--levels", *map(str, a.levels_nested), "--T-end", f"{a.T:g}", "--nested",
+                     "--out", str(out / "nested")])
         a.family += [f"uniform={out / 'uniform'}", f"graded {a.grading:g}={out / 'graded'}",
-                     f"power {a.power:g}={out / 'power'}", f"uniform, one step={out / 'onestep'}"]
+                     f"power {a.power:g}={out / 'power'}", f"uniform, one step={out / 'onestep'}",
+                     f"uniform, nested={out / 'nested'}"]
         a.reference = a.reference or f"power {a.power:g}"
     if not a.family:
         raise SystemExit("give --family NAME=DIR (one or more) or --run OUT")
@@ -99,7 +109,9 @@ def main(argv=None):
             entries.append(dict(family=name, levels="extrapolated " + "/".join(str(r["level"]) for r in trip)
                                 + (" (the reference)" if is_ref else ""),
                                 kind="reference" if is_ref else "extrapolated", dofs=trip[-1]["dofs"],
-                                seconds=sum(r["seconds"] for r in trip), value=E["value"],
+                                # a nested level's time already holds the coarser levels it started from
+                                seconds=(trip[-1]["seconds"] if trip[-1].get("cumulative")
+                                         else sum(r["seconds"] for r in trip)), value=E["value"],
                                 rate=f"{E['rate']:.2f}{' assumed' if E['rate_assumed'] else ''}"))
     entries.sort(key=lambda e: e["seconds"])
     for e in entries:
