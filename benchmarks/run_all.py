@@ -51,13 +51,16 @@ def suite(quick: bool, error_models=None):
                                                "1", "--reuse"])], "Run time against error", "error_vs_time.md"),
         # the pre-transition twist at 300.5 K: single meshes and three-level extrapolations, uniform
         # against mesh.grading = 3 and mesh.grading_power = 2, and uniform meshes with the ramp as one
-        # temperature step (full: uniform l = 1..4, graded, power and one-step l = 2..4; quick: l = 1..3 each)
+        # temperature step, and uniform meshes by mesh sequencing (each level settled from the last;
+        # full: uniform and nested l = 1..4, graded, power and one-step l = 2..4; quick: l = 1..3 each)
         ("time_to_accuracy", ["benchmarks/time_to_accuracy.py", "--run", "OUT", "--T", "300.5", "--md",
                               "OUT/time_to_accuracy.md",
                               *(["--levels-uniform", "1", "2", "3", "--levels-graded", "1", "2", "3",
-                                 "--levels-power", "1", "2", "3", "--levels-onestep", "1", "2", "3"]
+                                 "--levels-power", "1", "2", "3", "--levels-onestep", "1", "2", "3",
+                                 "--levels-nested", "1", "2", "3"]
                                 if quick else [])],
-         "Run time against error before the transition: uniform, graded and power-graded meshes, one-step ramps",
+         "Run time against error before the transition: uniform, graded and power-graded meshes, one-step and "
+         "nested ramps",
          "time_to_accuracy.md"),
         ("scaling", ["benchmarks/scaling.py", *q, "--out", "OUT"], "Scaling against DOFs", "scaling.md"),
         ("peer_skfem", ["benchmarks/peer_skfem.py", *q, "--json", "OUT/peer_skfem.json"],
