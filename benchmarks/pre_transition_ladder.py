@@ -84,6 +84,14 @@ def run(level, T_end, grading=1.0, nz=None, power=1.0, one_step=False, nested_fr
     return row, model, np.asarray(r.u)
 
 
+def twist_at(row, T):
+    """The row's twist interpolated at T; nan where its path does not reach T (a nested level holds
+    its end state only)."""
+    if not row["T"][0] - 1e-9 <= T <= row["T"][-1] + 1e-9:
+        return float("nan")
+    return float(np.interp(T, row["T"], row["twist"]))
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--levels", type=int, nargs="+", default=[1, 2, 3])
@@ -143,7 +151,7 @@ def main(argv=None):
             tmp.write_text(json.dumps(rows[-1]))
             tmp.replace(f)
         r = rows[-1]
-        at = ", ".join(f"twist({t:g} K) = {np.interp(t, r['T'], r['twist']):.6e}" for t in a.at)
+        at = ", ".join(f"twist({t:g} K) = {twist_at(r, t):.6e}" for t in a.at)
         print(f"level {lv} (grading {gr:g}, power {r.get('grading_power', 1.0):g}, nz {r['nz']}): {r['dofs']} DOFs, {r['seconds']:.1f} s, "
               f"{r['newton']} Newton, {r['snaps']} snaps, {at}, twist({a.T_end:g} K) = {r['twist'][-1]:.6e}",
               flush=True)
@@ -162,7 +170,7 @@ def main(argv=None):
            "| level | grading | power | nz | DOFs | elements | time [s] | Newton | " + " | ".join(cols) + " | load |",
            "|" + "---|" * (9 + len(cols))]
     for r in rows:
-        vals = [f"{np.interp(t, r['T'], r['twist']):.6e}" for t in a.at] + [f"{r['twist'][-1]:.6e}",
+        vals = [f"{twist_at(r, t):.6e}" for t in a.at] + [f"{r['twist'][-1]:.6e}",
                                                                           f"{r['strip_moment'][-1]:.4e}"]
         md.append(f"| {r['level']} | {r['grading']:g} | {r.get('grading_power', 1.0):g} | {r['nz']} | {r['dofs']} | {r['elements']} | "
                   f"{r['seconds']:.1f} | {r['newton']} | " + " | ".join(vals) + f" | {r['load_average']:.1f} |")
@@ -170,10 +178,12 @@ def main(argv=None):
     if len(rows) >= 3:
         fine = rows[-3:]
         h = [1.0 / r["level"] for r in fine]
-        series = [(f"twist at {t:g} K", [np.interp(t, r["T"], r["twist"]) for r in rows]) for t in a.at]
+        series = [(f"twist at {t:g} K", [twist_at(r, t) for r in rows]) for t in a.at]
         series += [(f"twist at {a.T_end:g} K", [r["twist"][-1] for r in rows]),
                    (f"strip moment at {a.T_end:g} K", [r["strip_moment"][-1] for r in rows])]
         for name, q in series:
+            if not np.all(np.isfinite(q[-3:])):
+                continue                # a nested level's path holds only its end state
             R = richardson(q[-3:], h)
             errs = ", ".join(f"l{r['level']} {abs(v - R['value']) / abs(R['value']):.1%}" for r, v in zip(rows, q))
             line = (f"{name}: extrapolated from levels {', '.join(str(r['level']) for r in fine)} "
