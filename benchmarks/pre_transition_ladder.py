@@ -45,38 +45,48 @@ def grading_of(level, grading, per_level):
     return per_level * level if per_level else grading
 
 
+def build_model(level, grading=1.0, nz=None, power=1.0):
+    """The ladder's 3-D model of one level."""
+    from error_vs_time import _spec        # the same pinned problem (mu_e/NkT = 1) as the whole-ramp ladder
+    from twistopt.mesh.actuator import mesh_resolution
+    from twistopt.models.full3d import build_full3d
+
+    res = mesh_resolution(level, interface_ratio=grading, interface_power=power)
+    if nz is not None:
+        res = res._replace(nz=nz)
+    return build_full3d(_spec(quick=False), resolution=res)
+
+
 def run(level, T_end, grading=1.0, nz=None, power=1.0, one_step=False, nested_from=None):
     """One ladder run -> (row, model, displacement [nn, 3]); one_step: the whole ramp as one
     temperature step (step = max_step = T_end - 290 K; the stepper still cuts it if Newton fails):
     before the limit point the path is smooth and its end state unique, so the step control changes
-    the cost, not the state.  nested_from = (coarse model, its displacement at T_end, its twist,
-    its cumulative seconds): settle at T_end from that state carried onto this mesh instead."""
-    from error_vs_time import _spec        # the same pinned problem (mu_e/NkT = 1) as the whole-ramp ladder
+    the cost, not the state.  nested_from = (coarse level, its model or None (rebuilt, untimed), its
+    displacement at T_end, its twist, its cumulative seconds): settle at T_end from that state carried
+    onto this mesh instead."""
     from twistopt.config import Solver
-    from twistopt.mesh.actuator import mesh_resolution
-    from twistopt.models.full3d import build_full3d, prolong, run_ramp
+    from twistopt.models.full3d import prolong, run_ramp
 
-    spec = _spec(quick=False)
     s = Solver()
-    res = mesh_resolution(level, interface_ratio=grading, interface_power=power)
-    if nz is not None:
-        res = res._replace(nz=nz)
+    if nested_from is not None:
+        coarse_level, coarse, u_coarse, twist_coarse, before = nested_from
+        if coarse is None:                  # a reused level: its model was not kept
+            coarse = build_model(coarse_level, grading, nz, power)
     t0 = time.perf_counter()
-    model = build_full3d(spec, resolution=res)
+    model = build_model(level, grading, nz, power)
     step, max_step = (T_end - 290.0, T_end - 290.0) if one_step else (s.step_K, s.max_step_K)
     if nested_from is None:
         r = run_ramp(model, 290.0, T_end, step=step, max_step=max_step, min_step=s.min_step_K, rtol=s.rtol,
                      max_newton=s.max_newton)
         before = 0.0
     else:
-        coarse, u_coarse, twist_coarse, before = nested_from
         r = run_ramp(model, T_end, T_end, x0=prolong(coarse, u_coarse, model), settle_start=True,
                      twist0=twist_coarse, rtol=s.rtol, max_newton=s.max_newton)
     own = time.perf_counter() - t0
     T = [h["T"] for h in r.history]
     tw = [h["twist"] for h in r.history]
     sm = [h["strip_moment"] for h in r.history]
-    row = dict(level=level, grading=grading, grading_power=power, nz=res.nz, one_step=one_step,
+    row = dict(level=level, grading=grading, grading_power=power, nz=model.topology.section.resolution.nz, one_step=one_step,
                nested=nested_from is not None, steps=len(T) - 1, dofs=model.dofs, elements=model.elements,
                seconds=before + own, level_seconds=own, newton=r.work["iterations"], snaps=len(r.snaps), T=T,
                twist=tw, strip_moment=sm, negative_eigenvalues=r.history[-1]["negative_eigenvalues"],
@@ -120,7 +130,7 @@ def main(argv=None):
                      or a.levels != sorted(set(a.levels))):
         raise SystemExit("--nested: uniform meshes, the ramp's own step control, levels increasing")
     rows, md = [], []
-    prev = None                 # nested: (model, displacement, twist, cumulative seconds) of the last level
+    prev = None                 # nested: the last level's `run(nested_from=...)` tuple
     for lv in a.levels:
         gr = grading_of(lv, a.grading, a.grading_per_level)
         pw = f"_p{a.grading_power:g}" if a.grading_power != 1.0 else ""
@@ -129,20 +139,15 @@ def main(argv=None):
         fu = f.with_suffix(".u.npy")
         if f.exists() and (not a.nested or fu.exists()):
             rows.append(json.loads(f.read_text()))
-            if a.nested:
-                from error_vs_time import _spec
-                from twistopt.mesh.actuator import mesh_resolution
-                from twistopt.models.full3d import build_full3d
-                res = mesh_resolution(lv) if a.nz is None else mesh_resolution(lv)._replace(nz=a.nz)
-                prev = (build_full3d(_spec(quick=False), resolution=res), np.load(fu), rows[-1]["twist"][-1],
-                        rows[-1]["seconds"])
+            if a.nested:                    # its model is built only if the next level runs
+                prev = (lv, None, np.load(fu), rows[-1]["twist"][-1], rows[-1]["seconds"])
         else:
             row, model, u = run(lv, a.T_end, gr, a.nz, a.grading_power, a.one_step,
                                 nested_from=prev if a.nested else None)
             row["cumulative"] = a.nested        # seconds include the coarser levels this one started from
             rows.append(row)
             if a.nested:
-                prev = (model, u, row["twist"][-1], row["seconds"])
+                prev = (lv, model, u, row["twist"][-1], row["seconds"])
                 tmp = fu.with_name(fu.name + ".tmp")
                 with open(tmp, "wb") as fh:
                     np.save(fh, u)
