@@ -13,9 +13,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-#: Reference corners of the bilinear quad (a cyclic node order; every cyclic order of a quad's
-#: corners gives the same bilinear interpolant).
-_CORNERS = np.array([[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]])
+from twistopt.fem import quad4
 
 
 class Interpolation(NamedTuple):
@@ -28,14 +26,6 @@ class Interpolation(NamedTuple):
         f = np.asarray(field, dtype=np.float64)
         w = self.weights.reshape(self.weights.shape + (1,) * (f.ndim - 1))
         return np.sum(w * f[self.nodes], axis=1)
-
-
-def _bilinear(corners, xi):
-    """Shape functions [..., 4] and their derivatives [..., 4, 2] at xi [..., 2]."""
-    s = 1.0 + _CORNERS * xi[..., None, :]                  # [..., 4, 2]
-    N = 0.25 * s[..., 0] * s[..., 1]
-    dN = 0.25 * np.stack([_CORNERS[:, 0] * s[..., 1], _CORNERS[:, 1] * s[..., 0]], axis=-1)
-    return N, dN
 
 
 def locate_in_quads(xy, quads, points, *, tol: float = 1e-7):
@@ -58,14 +48,14 @@ def locate_in_quads(xy, quads, points, *, tol: float = 1e-7):
     xi = np.zeros((pi.size, 2))
     with np.errstate(all="ignore"):
         for _ in range(30):
-            N, dN = _bilinear(c, xi)
+            N, dN = quad4.shape_values(xi), quad4.shape_gradients(xi)
             r = np.einsum("ka,kai->ki", N, c) - p
             J = np.einsum("kai,kaj->kij", c, dN)            # dx_i / dxi_j
             det = J[:, 0, 0] * J[:, 1, 1] - J[:, 0, 1] * J[:, 1, 0]
             step = np.stack([J[:, 1, 1] * r[:, 0] - J[:, 0, 1] * r[:, 1],
                              -J[:, 1, 0] * r[:, 0] + J[:, 0, 0] * r[:, 1]], axis=-1) / det[:, None]
             xi = np.clip(xi - step, -4.0, 4.0)               # a quad beside the point must not run off
-        N, _ = _bilinear(c, xi)
+        N = quad4.shape_values(xi)
         miss = np.linalg.norm(np.einsum("ka,kai->ki", N, c) - p, axis=-1)
         outside = np.max(np.abs(xi), axis=-1) - 1.0
         # a clipped inversion can end beside the point: count only those that hit it
@@ -78,7 +68,7 @@ def locate_in_quads(xy, quads, points, *, tol: float = 1e-7):
                          f"{best[i]:.3g} in local coordinates, allowed {tol:g}): the meshes are not of one section")
     win = np.flatnonzero(outside == best[pi])
     win = win[np.unique(pi[win], return_index=True)[1]]     # one winning pair per point, in point order
-    weights = _bilinear(c[win], np.clip(xi[win], -1.0, 1.0))[0]
+    weights = quad4.shape_values(np.clip(xi[win], -1.0, 1.0))
     return qi[win], weights
 
 

@@ -27,6 +27,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from twistopt.fem import hex8, quad4
+
 __all__ = ["wrap_angle", "section_node_areas", "end_rotation", "layer_rotations", "unwrap", "unwrap_angles", "twist_rate",
            "volume_ratio", "section_volume_ratio", "max_hencky", "polygon_penetration",
            "Interpenetration", "strip_interpenetration"]
@@ -128,22 +130,10 @@ def twist_rate(section_angles, z, middle: tuple[float, float] = (0.25, 0.75)) ->
 
 # ----------------------------------------------------------------------------- volume
 
-_HEX = np.array([[-1, -1, -1], [1, -1, -1], [1, 1, -1], [-1, 1, -1],
-                 [-1, -1, 1], [1, -1, 1], [1, 1, 1], [-1, 1, 1]], dtype=np.float64)
-_QUAD = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]], dtype=np.float64)
-
-
-def _hex_dN(points):          # [nq, 8, 3] reference gradients of the trilinear shape functions
-    f = 1.0 + points[:, None, :] * _HEX[None]
-    return np.stack([_HEX[None, :, 0] * f[..., 1] * f[..., 2], _HEX[None, :, 1] * f[..., 0] * f[..., 2],
-                     _HEX[None, :, 2] * f[..., 0] * f[..., 1]], axis=-1) / 8.0
-
-
-_HEX_DN_GAUSS = _hex_dN(_HEX / np.sqrt(3.0))
-_QG = _QUAD / np.sqrt(3.0)
-_QUAD_N = np.prod(1.0 + _QG[:, None, :] * _QUAD[None], axis=-1) / 4.0                # [4, 4]
-_QUAD_DN = np.stack([_QUAD[None, :, 0] * (1 + _QG[:, None, 1] * _QUAD[None, :, 1]),
-                     _QUAD[None, :, 1] * (1 + _QG[:, None, 0] * _QUAD[None, :, 0])], axis=-1) / 4.0
+# reference elements (hex8: VTK node order; quad4: counter-clockwise), at their Gauss points
+_HEX_DN_GAUSS = hex8.reference_gradients(hex8.GAUSS_POINTS)                          # [8, 8, 3]
+_QUAD_N = quad4.N_GAUSS                                                              # [4, 4]
+_QUAD_DN = quad4.DN_GAUSS                                                            # [4, 4, 2]
 
 
 def _hex_volumes(X, cells):

@@ -27,16 +27,15 @@ import numpy as np
 import jax
 import jax.numpy as jnp
 
+from twistopt.fem import quad4
 from twistopt.tensor import cofactor3, det3, det3_hessian
 
-#: Reference quad corners (counter-clockwise) [4, 2], 2x2 Gauss points and weights.
-QUAD_CORNERS = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]], dtype=np.float64)
-QUAD_GAUSS = QUAD_CORNERS / np.sqrt(3.0)
-QUAD_WEIGHTS = np.ones(4, dtype=np.float64)
-_N_GAUSS = np.prod(1.0 + QUAD_GAUSS[:, None, :] * QUAD_CORNERS[None], axis=-1) / 4.0  # [q, a]
-_DN_GAUSS = np.stack([QUAD_CORNERS[None, :, 0] * (1.0 + QUAD_GAUSS[:, None, 1] * QUAD_CORNERS[None, :, 1]),
-                      QUAD_CORNERS[None, :, 1] * (1.0 + QUAD_GAUSS[:, None, 0] * QUAD_CORNERS[None, :, 0])],
-                     axis=-1) / 4.0                                                  # [q, a, j]
+#: Reference quad corners (counter-clockwise) [4, 2], 2x2 Gauss points and weights (`fem.quad4`).
+QUAD_CORNERS = quad4.CORNERS
+QUAD_GAUSS = quad4.GAUSS_POINTS
+QUAD_WEIGHTS = quad4.GAUSS_WEIGHTS
+_N_GAUSS = quad4.N_GAUSS                                                             # [q, a]
+_DN_GAUSS = quad4.DN_GAUSS                                                           # [q, a, j]
 _EZ = np.array([0.0, 0.0, 1.0])
 
 
@@ -95,10 +94,7 @@ def quad_geometry(X, cells):
 def quad_jacobians_numpy(X, cells) -> np.ndarray:
     """det J [ne, 8] at the 4 Gauss points and the 4 corners (numpy, set-up checks)."""
     X, cells = np.asarray(X, dtype=np.float64), np.asarray(cells)
-    pts = np.concatenate([QUAD_GAUSS, QUAD_CORNERS])
-    dN = np.stack([QUAD_CORNERS[None, :, 0] * (1.0 + pts[:, None, 1] * QUAD_CORNERS[None, :, 1]),
-                   QUAD_CORNERS[None, :, 1] * (1.0 + pts[:, None, 0] * QUAD_CORNERS[None, :, 0])],
-                  axis=-1) / 4.0
+    dN = quad4.shape_gradients(np.concatenate([QUAD_GAUSS, QUAD_CORNERS]))     # [8, 4, 2]
     jac = np.einsum("qaj,eai->eqij", dN, X[cells])
     return jac[..., 0, 0] * jac[..., 1, 1] - jac[..., 0, 1] * jac[..., 1, 0]
 
