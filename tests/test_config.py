@@ -59,6 +59,7 @@ def test_resolved_config_round_trips_through_dict():
     ("mesh.grading=0.5", ["mesh.grading", "0.5", ">= 1"]),
     ("design.section_grading=25", ["design.section_grading", "25", "<= 20"]),
     ("mesh.grading_power=5", ["mesh.grading_power", "5", "<= 4"]),
+    ("mesh.axial_grading=0.5", ["mesh.axial_grading", "0.5", ">= 1"]),
 ])
 def test_bad_values_are_rejected_with_key_value_and_range(override, words):
     with pytest.raises(ConfigError) as err:

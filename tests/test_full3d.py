@@ -173,6 +173,25 @@ def test_pre_transition_twist_is_a_free_end_effect():
     assert abs(rate["2.0"]) * 2e-3 < 0.15 * abs(twist["2.0"])
 
 
+def test_axial_grading_refines_both_ends_of_the_3d_mesh_only():
+    """mesh.axial_grading = r: geometric layers over each half, r times thinner at the clamped
+    and at the free face than at mid-length; the section and the layer count are unchanged."""
+    from twistopt.models.full3d import actuator_topology, section_topology
+
+    uniform = spec_from_config(load_config(overrides=["mesh.refinement=1"]))
+    graded = spec_from_config(load_config(overrides=["mesh.refinement=1", "mesh.axial_grading=6"]))
+    assert graded.axial_grading == 6.0
+    top_u, top_g = actuator_topology(uniform), actuator_topology(graded)
+    assert top_g.nz == top_u.nz and top_g.section.nnodes == top_u.section.nnodes
+    np.testing.assert_allclose(np.diff(top_u.z_fraction), 1.0 / top_u.nz, rtol=1e-12)
+    dz, half = np.diff(top_g.z_fraction), top_g.nz // 2
+    assert top_g.z_fraction[half] == 0.5
+    for part in (dz[:half], dz[half:][::-1]):             # each half, from its end face inwards
+        assert part.max() / part.min() == pytest.approx(6.0, rel=1e-12)
+        assert np.all(np.diff(part) > 0)
+    np.testing.assert_array_equal(section_topology(graded).quads, section_topology(uniform).quads)
+
+
 def test_a_twist_only_ramp_skips_the_moments_and_walks_the_same_path(paper_square):
     """moments=False (a twist-only scene) changes no observable but the moments; a ramp that starts
     away from the reference walks there first (without moments) and continues the same path."""

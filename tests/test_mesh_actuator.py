@@ -165,7 +165,7 @@ def test_mirror_mesh_is_the_reflection():
 
 
 def test_extrusion_of_the_section_and_node_sets():
-    res = MeshResolution(2, 2, 2, 2, 6, z_ratio=4.0)
+    res = MeshResolution(2, 2, 2, 2, 6, z_ratio=4.0, z_free_ratio=2.5)
     top = build_topology(4, res)
     sec = build_section_topology(4, res)
     assert top.section == sec and hash(top.section) == hash(sec)
@@ -180,6 +180,9 @@ def test_extrusion_of_the_section_and_node_sets():
     dz = np.diff(top.z_fraction)
     assert dz[: top.nz // 2].max() / dz[: top.nz // 2].min() == pytest.approx(4.0, rel=1e-12)
     assert np.all(np.diff(dz[: top.nz // 2]) > 0)         # finest at the clamp
+    upper = dz[top.nz // 2:]
+    assert upper.max() / upper.min() == pytest.approx(2.5, rel=1e-12)
+    assert np.all(np.diff(upper) < 0)                       # finest at the free face
     np.testing.assert_array_equal(top.cells[:sec.ncells, :4], sec.quads)
     np.testing.assert_array_equal(top.cells[:, 4:], top.cells[:, :4] + sec.nnodes)
     assert top.layer.max() == top.nz - 1 and np.all(np.bincount(top.layer) == sec.ncells)
@@ -269,6 +272,7 @@ def test_bad_design_raises_valueerror_naming_parameter(bad):
     ((4, MeshResolution(1, 2, 2, 2, 4)), {}, "even"),
     ((4, MeshResolution(2, 2, 2, 0, 4)), {}, "m_thick"),
     ((4, MeshResolution(2, 2, 2, 2, 4, interface_ratio=0.5)), {}, "interface_ratio"),
+    ((4, MeshResolution(2, 2, 2, 2, 4, z_free_ratio=0.9)), {}, "z_free_ratio"),
 ])
 def test_bad_topology_raises_valueerror(args, kwargs, match):
     with pytest.raises(ValueError, match=match):

@@ -71,7 +71,10 @@ class MeshResolution(NamedTuple):
     section).  interface_ratio (>= 1): largest/smallest element size, smallest
     at the core-strip interface (core radial edges, strip thickness) and at the
     strip corners (along the face).  z_ratio (>= 1): same along z over the
-    clamped half, smallest at z = 0; the half z in [L/2, L] is uniform.
+    clamped half, smallest at z = 0; z_free_ratio (>= 1): same over the free
+    half, smallest at z = L (1: uniform).  Past the transition both ends carry
+    boundary layers (the clamped face keeps its swollen section, the free face
+    meets the singular strip-core edges; docs/measurements.md).
     interface_power (>= 1): the same places graded by the fixed power map of
     `graded_spacing` instead (element sizes ~ h**power at the corners, so the
     corner elements shrink faster than h); > 1 needs interface_ratio = 1.
@@ -84,11 +87,12 @@ class MeshResolution(NamedTuple):
     interface_ratio: float = 1.0
     z_ratio: float = 1.0
     interface_power: float = 1.0
+    z_free_ratio: float = 1.0
 
 
 def mesh_resolution(level: int, *, has_offset: bool = False, interface_ratio: float = 1.0,
                     z_ratio: float = 1.0, length_ratio: Optional[float] = None,
-                    axial: int = 1, interface_power: float = 1.0) -> MeshResolution:
+                    axial: int = 1, interface_power: float = 1.0, z_free_ratio: float = 1.0) -> MeshResolution:
     """Counts of refinement level ``level`` (1, 2, 3, ...).
 
     | level l | m_free               | m_strip | m_thick | m_gap        | nz    |
@@ -126,7 +130,7 @@ def mesh_resolution(level: int, *, has_offset: bool = False, interface_ratio: fl
     return MeshResolution(m_free=2 * lv + (m_gap if has_offset else 0), m_strip=2 * lv, m_gap=m_gap,
                           m_thick=2 * lv, nz=nz,
                           interface_ratio=float(interface_ratio), z_ratio=float(z_ratio),
-                          interface_power=float(interface_power))
+                          interface_power=float(interface_power), z_free_ratio=float(z_free_ratio))
 
 
 # ----------------------------------------------------------------------------- validation
@@ -210,7 +214,7 @@ def _validate_resolution(res: MeshResolution, has_offset: bool, has_free_face: b
     if (m_free + m_strip + m_gap) % 2:
         raise ValueError(f"resolution: m_free + m_strip + m_gap = {m_free} + {m_strip} + {m_gap} must be even "
                          "(each face is split at its middle node between two core blocks)")
-    for name in ("interface_ratio", "z_ratio", "interface_power"):
+    for name in ("interface_ratio", "z_ratio", "interface_power", "z_free_ratio"):
         r = float(getattr(res, name))
         if not (1.0 <= r < math.inf):
             raise ValueError(f"resolution.{name} = {r!r} must be in [1, inf)")
@@ -218,7 +222,8 @@ def _validate_resolution(res: MeshResolution, has_offset: bool, has_free_face: b
         raise ValueError(f"resolution: interface_ratio = {res.interface_ratio!r} and interface_power = "
                          f"{res.interface_power!r}: choose one section grading (the other must be 1)")
     return MeshResolution(m_free, m_strip, m_gap, m_thick, nz,
-                          float(res.interface_ratio), float(res.z_ratio), float(res.interface_power))
+                          float(res.interface_ratio), float(res.z_ratio), float(res.interface_power),
+                          float(res.z_free_ratio))
 
 
 # ----------------------------------------------------------------------------- topology
@@ -443,10 +448,10 @@ def build_section_topology(n: int, resolution: int | MeshResolution = 1, *, chir
                            has_free_face=bool(has_free_face), **arrays)
 
 
-def _z_fraction(nz: int, ratio: float) -> np.ndarray:
+def _z_fraction(nz: int, ratio: float, free_ratio: float) -> np.ndarray:
     half = nz // 2
     lower = 0.5 * graded_spacing(half, ratio, "start")
-    upper = 0.5 + 0.5 * graded_spacing(half, 1.0)
+    upper = 0.5 + 0.5 * graded_spacing(half, free_ratio, "end")
     return np.concatenate([lower, upper[1:]])
 
 
@@ -467,7 +472,7 @@ def extrude_section(sec: SectionTopology) -> ActuatorTopology:
     strip_index = np.tile(sec.strip_index, nz)
     layer = np.repeat(j, nq)
     arrays = dict(cells=cells, phase=phase, strip_index=strip_index, layer=layer,
-                  z_fraction=_z_fraction(nz, sec.resolution.z_ratio),
+                  z_fraction=_z_fraction(nz, sec.resolution.z_ratio, sec.resolution.z_free_ratio),
                   clamped=np.arange(nsec), free_end=np.arange(nsec) + nz * nsec,
                   mid_section=np.arange(nsec) + (nz // 2) * nsec)
     for a in arrays.values():

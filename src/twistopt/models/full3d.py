@@ -64,6 +64,7 @@ class ActuatorSpec:
     elastomer_bulk_ratio: float
     refinement: int
     axial_refinement: int = 1      # extra factor on the axial layer count (layers a/(2 l k))
+    axial_grading: float = 1.0     # largest / smallest axial layer per half, smallest at both ends
     grading: float = 1.0           # section grading towards the strip corners (MeshResolution.interface_ratio)
     grading_power: float = 1.0     # or by the power map (MeshResolution.interface_power)
     gradient_length: float = 0.0   # gel gradient regularisation [m] (reduced model only)
@@ -94,8 +95,8 @@ def spec_from_config(cfg) -> ActuatorSpec:
         chirality=g.chirality, params=gel_params(cfg), mixing=m.mixing, ph=ld.ph,
         T_reference=ld.T_reference_K, elastomer_shear_ratio=m.elastomer_shear_ratio,
         elastomer_bulk_ratio=m.elastomer_bulk_ratio, refinement=cfg.mesh.refinement,
-        axial_refinement=cfg.mesh.axial_refinement, grading=cfg.mesh.grading,
-        grading_power=cfg.mesh.grading_power,
+        axial_refinement=cfg.mesh.axial_refinement, axial_grading=cfg.mesh.axial_grading,
+        grading=cfg.mesh.grading, grading_power=cfg.mesh.grading_power,
         gradient_length=m.gradient_length_um * 1e-6, gradient_penalty=m.gradient_penalty,
         reduced_kinematics=cfg.model.reduced_kinematics)
 
@@ -112,12 +113,13 @@ MAX_FULL3D_DOFS = 500_000
 
 
 def actuator_topology(spec: ActuatorSpec, resolution=None) -> ActuatorTopology:
-    """The 3-D mesh of `spec` at its refinement, axial refinement and grading (or `resolution`);
+    """The 3-D mesh of `spec` at its refinement, axial refinement and gradings (or `resolution`);
     ValueError (one line) if it would exceed MAX_FULL3D_DOFS."""
     flags = _topology_flags(spec)
     res = resolution if resolution is not None else mesh_resolution(
         spec.refinement, has_offset=flags["has_offset"], length_ratio=spec.length / spec.edge,
-        axial=spec.axial_refinement, interface_ratio=spec.grading, interface_power=spec.grading_power)
+        axial=spec.axial_refinement, interface_ratio=spec.grading, interface_power=spec.grading_power,
+        z_ratio=spec.axial_grading, z_free_ratio=spec.axial_grading)
     section = build_section_topology(spec.polygon, res, chirality=spec.chirality, **flags)
     nz = section.resolution.nz
     dofs = 3 * section.nnodes * (nz + 1)
