@@ -62,6 +62,12 @@ def suite(quick: bool, error_models=None):
          "Run time against error before the transition: uniform, graded and power-graded meshes, one-step and "
          "nested ramps",
          "time_to_accuracy.md"),
+        # past the transition: the twist against the axial layers, uniform and graded towards both ends
+        # (full: level 2 at 320 K, nz 40..320, mesh.axial_grading 1 and 8; quick: level 1 at 300 K)
+        ("axial_ladder", ["benchmarks/axial_ladder.py", "--out", "OUT", "--md", "OUT/axial_ladder.md",
+                          *(["--level", "1", "--T", "300", "--nz", "10", "20", "40", "--gradings", "1", "4"] if quick
+                            else ["--level", "2", "--T", "320", "--nz", "40", "80", "160", "320", "--gradings", "1", "8"])],
+         "Run time against error past the transition: axial layers, uniform and graded", "axial_ladder.md"),
         ("scaling", ["benchmarks/scaling.py", *q, "--out", "OUT"], "Scaling against DOFs", "scaling.md"),
         ("peer_skfem", ["benchmarks/peer_skfem.py", *q, "--json", "OUT/peer_skfem.json"],
          "Peer comparison: scikit-fem (hand-written tangent, spsolve) vs twistopt", None),
