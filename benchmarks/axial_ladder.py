@@ -13,10 +13,11 @@ thinner at the clamped and the free face than at mid-length.
 
 Each row: DOFs, the end layers' size, Newton iterations, its own seconds and the cumulative seconds
 of its family (the ramp included; wall time with compilation), the twist and the total potential
-energy (which falls with every refinement of one family's nested meshes, and orders the families:
-lower is closer to the exact minimiser in the energy norm).  Per family, the Richardson extrapolation
-in h = 1/nz from its three finest rows (observed rate); each row's error is taken against the
-extrapolated twist of the family whose finest row has the lowest energy.  States are kept in DIR
+energy (lower is closer to the exact minimiser in the energy norm).  Per family, the Richardson
+extrapolation in h = 1/nz from its three finest rows (observed rate); each row's error is taken
+against the extrapolation with the smallest error bar (|extrapolated - finest row|): past the
+transition the graded family's twist oscillates about its limit as nz grows (measured: 80 / 160 / 320
+gave rate 0.34), so its own extrapolation is no reference although its energy is the lowest.  States are kept in DIR
 (<name>.u.npy beside <name>.json), so a rerun reuses them.
 """
 from __future__ import annotations
@@ -150,15 +151,15 @@ def main(argv=None):
         families[g] = rows
     ext = {g: richardson([r["twist"] for r in rows], [1.0 / r["nz"] for r in rows])
            for g, rows in families.items() if len(rows) >= 3}
-    best = min(families, key=lambda g: families[g][-1]["energy"])
-    ref = ext[best]["value"] if best in ext else None
+    best = min(ext, key=lambda g: ext[g]["error_bar"]) if ext else None
+    ref = ext[best]["value"] if ext else None
     md = [f"Axial ladder past the transition (`benchmarks/axial_ladder.py --level {a.level} --T {a.T:g} --nz "
           f"{' '.join(map(str, a.nz))} --gradings {' '.join(f'{g:g}' for g in a.gradings)}`): the paper's square, "
           f"mu_e/NkT = 1, pH 2; one ramp 290 -> {a.T:g} K on level {a.level} (nz {start[0]['nz']}, "
           f"{start[0]['seconds']:.1f} s, twist {start[0]['twist']:.6f} rad) picks the branch, each row settles "
           "from the row above it (the first from the ramp); cumulative time includes the ramp; wall time "
-          "with compilation." + (f" Errors against the grading-{best:g} extrapolation {ref:.6f} rad (the "
-                                 "family whose finest row has the lowest energy)." if ref is not None else ""), "",
+          "with compilation." + (f" Errors against the grading-{best:g} extrapolation {ref:.6f} rad (the one "
+                                 "with the smallest error bar)." if ref is not None else ""), "",
           "| axial grading | nz | DOFs | end layers | Newton | time [s] | cumulative [s] | twist [rad] | "
           "error | energy [J] |", "|" + "---|" * 10]
     for g, rows in families.items():

@@ -115,7 +115,8 @@ class Mesh:
     # Past the transition the clamped face keeps its swollen section while the rod shrinks: a
     # boundary layer (and a singular edge where the strip-core interface meets the clamp) that
     # uniform layers resolve slowly; the free face meets the singular strip edges too.  At 320 K
-    # 8 gave the energy of about twice as many uniform layers (docs/measurements.md, 2026-12-24).
+    # (level 2) 8 gave the energy of ~2x and the end twist of ~6x as many uniform layers
+    # (docs/measurements.md, 2026-12-24).
     axial_grading: float = _spec(1.0, lo=1.0, hi=50.0, doc="largest / smallest 3-D axial layer over each half "
                                                           "of the rod, smallest at the clamped and at the free face")
     # The strip corners are singular lines of the bonded composite; before the transition the twist

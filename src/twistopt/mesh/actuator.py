@@ -72,9 +72,9 @@ class MeshResolution(NamedTuple):
     at the core-strip interface (core radial edges, strip thickness) and at the
     strip corners (along the face).  z_ratio (>= 1): same along z over the
     clamped half, smallest at z = 0; z_free_ratio (>= 1): same over the free
-    half, smallest at z = L (1: uniform).  Past the transition both ends carry
-    boundary layers (the clamped face keeps its swollen section, the free face
-    meets the singular strip-core edges; docs/measurements.md).
+    half, smallest at z = L (1: uniform).  Past the transition the end layers
+    carry most of the axial error, mostly at the clamp (its face keeps the
+    swollen section while the rod shrinks; docs/measurements.md, 2026-12-24).
     interface_power (>= 1): the same places graded by the fixed power map of
     `graded_spacing` instead (element sizes ~ h**power at the corners, so the
     corner elements shrink faster than h); > 1 needs interface_ratio = 1.
