@@ -134,7 +134,24 @@ def test_3d_symmetry_break_warning():
     assert T == 309.25 and spread == pytest.approx(0.5) and n == 4
     (msg,) = path_warnings(broken)
     assert msg.startswith("the state broke the section's 4-fold symmetry at T = 309.25 K (strip moments spread "
-                          "50 % of the largest)")
+                          "50 % of the largest); the state at 309.25 K keeps 2-fold symmetry")
+    lopsided = broken + [dict(T=320.0, twist=0.03, end_deflection=1.07e-6,
+                              strip_moments=np.array([1.35e-9, 2.73e-9, 0.97e-9, 2.62e-9]))]
+    assert "the state at 320 K keeps no rotational symmetry (end face deflected 1.07 um)" in path_warnings(lopsided)[0]
+
+
+@pytest.mark.parametrize("moments,order", [
+    ([2.0, 2.0, 2.0, 2.0], 4), ([4.9, 0.66, 4.9, 0.66], 2), ([1.35, 2.73, 0.97, 2.62], 1),
+    ([1.0, 2.0, 1.0, 2.0, 1.0, 2.0], 3), ([1.0, 2.0, 3.0, 1.0, 2.0, 3.0], 2), ([1.0, 2.0, 3.0], 1),
+    ([5.0, 5.0, 5.0], 3), ([1.0, 1.0 + 1e-9, 1.0, 1.0 - 1e-9], 4), ([1.0, 1.0 + 1e-3, 1.0, 1.0 + 1e-3], 2),
+])
+def test_symmetry_order_of_strip_moments(moments, order):
+    """The largest rotation (strip i -> i + n/k) that maps the moments onto themselves; the
+    3-D states of docs/measurements.md (2026-12-24): level 3 (2-fold) and level 2 (none)."""
+    from twistopt.models.full3d import symmetry_order
+
+    assert symmetry_order(np.array(moments)) == order
+    assert symmetry_order(-np.array(moments)) == order           # the sign of the twist does not matter
 
 
 def _values(cases, key):

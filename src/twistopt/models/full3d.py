@@ -759,6 +759,21 @@ def symmetry_break(history: list) -> Optional[tuple]:
     return None
 
 
+def symmetry_order(strip_moments, rel: float = SYMMETRY_SPREAD) -> int:
+    """The rotational symmetry a state kept, read off its n strip moments: the largest k dividing n
+    whose rotation by 2 pi / k (strip i -> i + n/k) maps the moments onto themselves to `rel` of the
+    largest (n: the section's full symmetry; 1: none).  Past the transition the paper's square
+    reaches states that keep 2-fold symmetry (strips 1, 3 alike and 2, 4 alike; the end face's
+    centroid stays on the axis) and states that keep none (all four differ, the end deflects by
+    ~1 um), depending on the mesh (docs/measurements.md, 2026-12-24)."""
+    m = np.asarray(strip_moments, dtype=float)
+    n, scale = m.size, float(np.max(np.abs(m))) if m.size else 0.0
+    for k in range(n, 1, -1):
+        if n % k == 0 and np.max(np.abs(m - np.roll(m, n // k))) <= rel * scale:
+            return k
+    return 1
+
+
 def path_warnings(history: list) -> list:
     """Signs that the computed path may depend on the mesh (NUMERICS.md 2): a twist that
     reverses its initial direction, gel that coexists swollen and collapsed, or a state that
@@ -783,6 +798,11 @@ def path_warnings(history: list) -> list:
         from twistopt.models.reduced_diagnostics import symmetry_break_note
 
         T, spread, n = broken
-        out.append(symmetry_break_note(n, T, moment_spread=spread) + ": which state past the transition a ramp "
-                   "reaches depends on the mesh here; compare refinements (docs/measurements.md)")
+        last = history[-1]
+        k = symmetry_order(last.get("strip_moments", ()))
+        kept = (f"the state at {last['T']:.6g} K keeps {k}-fold symmetry" if k > 1 else
+                f"the state at {last['T']:.6g} K keeps no rotational symmetry"
+                + (f" (end face deflected {1e6 * last['end_deflection']:.3g} um)" if "end_deflection" in last else ""))
+        out.append(symmetry_break_note(n, T, moment_spread=spread) + f"; {kept}: which state past the transition a "
+                   "ramp reaches depends on the mesh here; compare refinements and their symmetry (docs/measurements.md)")
     return out
