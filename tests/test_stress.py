@@ -124,7 +124,7 @@ def test_strip_moments_may_differ_only_past_an_instability():
 
 
 def test_3d_symmetry_break_warning():
-    from twistopt.models.full3d import path_warnings, symmetry_break
+    from twistopt.models.full3d import path_warnings, symmetry_break, symmetry_order
 
     calm = [dict(T=290.0, twist=0.0, strip_moments=np.array([1e-20, -3e-20, 2e-20, 0.0])),   # round-off
             dict(T=300.0, twist=0.01, strip_moments=np.full(4, 1e-10))]
@@ -138,6 +138,10 @@ def test_3d_symmetry_break_warning():
     lopsided = broken + [dict(T=320.0, twist=0.03, end_deflection=1.07e-6,
                               strip_moments=np.array([1.35e-9, 2.73e-9, 0.97e-9, 2.62e-9]))]
     assert "the state at 320 K keeps no rotational symmetry (end face deflected 1.07 um)" in path_warnings(lopsided)[0]
+    quiet = broken + [dict(T=320.0, twist=0.03, strip_moments=np.zeros(0))]      # a twist-only last step
+    assert "keeps" not in path_warnings(quiet)[0]
+    with pytest.raises(ValueError, match="strip_moments"):
+        symmetry_order(np.zeros(0))
 
 
 @pytest.mark.parametrize("moments,order", [

@@ -112,9 +112,9 @@ class Mesh:
     # A trilinear layer turned by d_phi = tau h cuts the chord of the helix (radius x cos(d_phi/2)):
     # a strongly twisted rod needs thinner layers than its cross-section's element size.
     axial_refinement: int = _spec(1, lo=1, hi=MAX_AXIAL_REFINEMENT, doc="extra factor on the 3-D axial layer count")
-    # Past the transition the clamped face keeps its swollen section while the rod shrinks: a
-    # boundary layer (and a singular edge where the strip-core interface meets the clamp) that
-    # uniform layers resolve slowly; the free face meets the singular strip edges too.  At 320 K
+    # Past the transition the clamped face keeps its swollen section while the rod shrinks: an
+    # end layer (with a singular edge where the strip-core interface meets the clamp) that
+    # uniform layers resolve slowly; grading the free end adds a little.  At 320 K
     # (level 2) 8 gave the energy of ~2x and the end twist of ~6x as many uniform layers
     # (docs/measurements.md, 2026-12-24).
     axial_grading: float = _spec(1.0, lo=1.0, hi=50.0, doc="largest / smallest 3-D axial layer over each half "

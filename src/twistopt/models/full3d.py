@@ -767,7 +767,9 @@ def symmetry_order(strip_moments, rel: float = SYMMETRY_SPREAD) -> int:
     centroid stays on the axis) and states that keep none (all four differ, the end deflects by
     ~1 um), depending on the mesh (docs/measurements.md, 2026-12-24)."""
     m = np.asarray(strip_moments, dtype=float)
-    n, scale = m.size, float(np.max(np.abs(m))) if m.size else 0.0
+    if m.ndim != 1 or m.size < 1:
+        raise ValueError(f"symmetry_order: strip_moments must be one moment per strip, got shape {m.shape}")
+    n, scale = m.size, float(np.max(np.abs(m)))
     for k in range(n, 1, -1):
         if n % k == 0 and np.max(np.abs(m - np.roll(m, n // k))) <= rel * scale:
             return k
@@ -799,10 +801,12 @@ def path_warnings(history: list) -> list:
 
         T, spread, n = broken
         last = history[-1]
-        k = symmetry_order(last.get("strip_moments", ()))
-        kept = (f"the state at {last['T']:.6g} K keeps {k}-fold symmetry" if k > 1 else
-                f"the state at {last['T']:.6g} K keeps no rotational symmetry"
-                + (f" (end face deflected {1e6 * last['end_deflection']:.3g} um)" if "end_deflection" in last else ""))
-        out.append(symmetry_break_note(n, T, moment_spread=spread) + f"; {kept}: which state past the transition a "
+        kept = ""
+        if np.size(last.get("strip_moments", ())) == n:
+            k = symmetry_order(last["strip_moments"])
+            kept = (f"; the state at {last['T']:.6g} K keeps {k}-fold symmetry" if k > 1 else
+                    f"; the state at {last['T']:.6g} K keeps no rotational symmetry"
+                    + (f" (end face deflected {1e6 * last['end_deflection']:.3g} um)" if "end_deflection" in last else ""))
+        out.append(symmetry_break_note(n, T, moment_spread=spread) + f"{kept}: which state past the transition a "
                    "ramp reaches depends on the mesh here; compare refinements and their symmetry (docs/measurements.md)")
     return out
