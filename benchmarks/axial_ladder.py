@@ -26,6 +26,7 @@ import os
 os.environ.setdefault("TWISTOPT_COMPILATION_CACHE", "off")   # reported times include compilation
 
 import argparse
+import io
 import json
 import time
 from pathlib import Path
@@ -33,16 +34,13 @@ from pathlib import Path
 import numpy as np
 
 import twistopt  # noqa: F401  (float64)
+from pre_transition_ladder import build_model as ladder_model    # the same pinned problem and mesh family
 from twistopt.convergence import richardson
+from twistopt.io.files import write_bytes_atomic, write_json_atomic
 
 
 def build_model(level, nz=None, grading=1.0):
-    from error_vs_time import _spec        # the pinned problem of the whole-ramp ladder
-    from twistopt.mesh.actuator import mesh_resolution
-    from twistopt.models.full3d import build_full3d
-
-    res = mesh_resolution(level, z_ratio=grading, z_free_ratio=grading)
-    return build_full3d(_spec(quick=False), resolution=res if nz is None else res._replace(nz=nz))
+    return ladder_model(level, nz=nz, axial_grading=grading)
 
 
 def energy(model, u_free, T):
@@ -54,25 +52,23 @@ def energy(model, u_free, T):
 
 
 def _save(path: Path, row: dict, u) -> None:
-    """The state, then its json (atomically: a json present means its state is complete)."""
-    tmp = path.with_name(path.name + ".u.npy.tmp")
-    with open(tmp, "wb") as fh:
-        np.save(fh, np.asarray(u))
-    tmp.replace(path.with_name(path.name + ".u.npy"))
-    tmp = path.with_name(path.name + ".json.tmp")
-    tmp.write_text(json.dumps(row))
-    tmp.replace(path.with_name(path.name + ".json"))
+    """The state, then its json (each atomically: a json present means its state is complete)."""
+    buf = io.BytesIO()
+    np.save(buf, np.asarray(u))
+    write_bytes_atomic(path.with_name(path.name + ".u.npy"), buf.getvalue())
+    write_json_atomic(path.with_name(path.name + ".json"), row)
 
 
 def _load(path: Path):
+    """(row, u, None) of a saved row (its model is not kept), or None."""
     js, us = path.with_name(path.name + ".json"), path.with_name(path.name + ".u.npy")
     if js.exists() and us.exists():
-        return json.loads(js.read_text()), np.load(us)
+        return json.loads(js.read_text()), np.load(us), None
     return None
 
 
 def ramp(level, T, out: Path):
-    """The branch-picking ramp 290 -> T on the level's default mesh -> (row, u)."""
+    """The branch-picking ramp 290 -> T on the level's default mesh -> (row, u, model)."""
     from twistopt.config import Solver
     from twistopt.models.full3d import run_ramp
 
@@ -91,11 +87,12 @@ def ramp(level, T, out: Path):
                seconds=time.perf_counter() - t0, newton=r.work["iterations"], snaps=len(r.snaps),
                twist=r.history[-1]["twist"], energy=energy(model, r.x_free, T))
     _save(name, row, r.u)
-    return row, np.asarray(r.u)
+    return row, np.asarray(r.u), model
 
 
 def settle(level, T, nz, grading, source, out: Path):
-    """One row: settle at T on (level, nz, grading) from source = (its row, its u)."""
+    """One row: settle at T on (level, nz, grading) from source = (its row, its u, its model or
+    None) -> (row, u, model)."""
     from twistopt.config import Solver
     from twistopt.models.full3d import prolong, run_ramp
 
@@ -103,8 +100,9 @@ def settle(level, T, nz, grading, source, out: Path):
     got = _load(name)
     if got is not None:
         return got
-    src_row, u_src = source
-    coarse = build_model(level, src_row["nz"], src_row["grading"])      # untimed: the source's mesh
+    src_row, u_src, coarse = source
+    if coarse is None:                      # a reused row: its mesh is rebuilt, untimed
+        coarse = build_model(level, src_row["nz"], src_row["grading"])
     s = Solver()
     t0 = time.perf_counter()
     model = build_model(level, nz, grading)
@@ -120,7 +118,7 @@ def settle(level, T, nz, grading, source, out: Path):
                end_layers=[float(dz[0]), float(dz[-1])], twist=r.history[-1]["twist"],
                negative_eigenvalues=r.history[-1]["negative_eigenvalues"], energy=energy(model, r.x_free, T))
     _save(name, row, r.u)
-    return row, np.asarray(r.u)
+    return row, np.asarray(r.u), model
 
 
 def main(argv=None):

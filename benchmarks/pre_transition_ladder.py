@@ -45,13 +45,14 @@ def grading_of(level, grading, per_level):
     return per_level * level if per_level else grading
 
 
-def build_model(level, grading=1.0, nz=None, power=1.0):
-    """The ladder's 3-D model of one level."""
+def build_model(level, grading=1.0, nz=None, power=1.0, axial_grading=1.0):
+    """The ladder's 3-D model of one level (axial_grading: `mesh.axial_grading`, for axial_ladder.py)."""
     from error_vs_time import _spec        # the same pinned problem (mu_e/NkT = 1) as the whole-ramp ladder
     from twistopt.mesh.actuator import mesh_resolution
     from twistopt.models.full3d import build_full3d
 
-    res = mesh_resolution(level, interface_ratio=grading, interface_power=power)
+    res = mesh_resolution(level, interface_ratio=grading, interface_power=power, z_ratio=axial_grading,
+                          z_free_ratio=axial_grading)
     if nz is not None:
         res = res._replace(nz=nz)
     return build_full3d(_spec(quick=False), resolution=res)
