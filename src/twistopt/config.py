@@ -104,6 +104,12 @@ class Model:
     # a free rod's uniform state also where the state broke every rotational symmetry.
     reduced_kinematics: str = _spec("twist", choices=("twist", "helical"),
                                     doc="the reduced model's kinematics (model.kind = reduced / auto)")
+    # Before the transition every state keeps the section's n-fold symmetry; past it the states
+    # break it at a mesh-dependent temperature (docs/measurements.md).  k > 1 solves the 3-D model
+    # on the k-fold symmetric states only (fem.cyclic): k times fewer unknowns, one well-defined
+    # branch past the break, whose stability in the whole rod the result reports.
+    symmetry: int = _spec(1, lo=1, hi=8, doc="3-D model: solve on the states with this rotational symmetry "
+                                            "(a divisor of geometry.polygon; 1: none imposed)")
 
 
 @dataclass(frozen=True)
@@ -313,6 +319,13 @@ def _check_consistency(cfg: Config) -> None:
     if s.min_step_K > s.max_step_K:
         raise ConfigError(f"config: solver.min_step_K = {s.min_step_K!r} is out of range "
                           f"(allowed: <= solver.max_step_K = {s.max_step_K:g})")
+    if cfg.model.symmetry > 1 and cfg.model.kind == "reduced":
+        raise ConfigError(f"config: model.symmetry = {cfg.model.symmetry!r} is out of range (allowed: 1 with "
+                          "model.kind = 'reduced'; the symmetry is imposed on the 3-D model)")
+    if g.polygon % cfg.model.symmetry:
+        raise ConfigError(f"config: model.symmetry = {cfg.model.symmetry!r} is out of range (allowed: a divisor "
+                          f"of geometry.polygon = {g.polygon}: "
+                          f"{', '.join(str(k) for k in range(1, g.polygon + 1) if g.polygon % k == 0)})")
     if ld.T_end_K == ld.T_start_K:
         raise ConfigError(f"config: load.T_end_K = {ld.T_end_K!r} must differ from load.T_start_K")
     for ratio_key, ratio, power_key, power in (

@@ -20,11 +20,12 @@ HISTORY_COLUMNS = ("T", "twist", "twist_rate", "strip_moment", "core_moment", "s
                    "reaction_moment", "axial_stretch", "core_volume_ratio", "max_hencky",
                    "gel_J_min", "gel_J_max", "end_deflection", "bending_reaction", "centreline_radius",
                    "bending_curvature",
-                   "newton_iterations", "negative_eigenvalues")
+                   "newton_iterations", "negative_eigenvalues", "whole_rod_negative_eigenvalues")
 CSV_NAMES = ("temperature_K", "twist_rad", "twist_rate_rad_per_m", "strip_moment_Nm", "core_moment_Nm",
              "section_moment_Nm", "reaction_moment_Nm", "axial_stretch", "core_volume_ratio",
              "max_hencky_strain", "gel_J_min", "gel_J_max", "end_deflection_m", "bending_reaction_Nm",
-             "centreline_radius_m", "bending_curvature_per_m", "newton_iterations", "negative_eigenvalues")
+             "centreline_radius_m", "bending_curvature_per_m", "newton_iterations", "negative_eigenvalues",
+             "whole_rod_negative_eigenvalues")
 
 
 def _signed_max(values):
@@ -219,7 +220,7 @@ def run(args) -> int:
         raise ConfigError("--gradient needs the free 3-D model (model.kind = 'full3d', no load.block_at_rad)")
     if choice.kind == "reduced" and cfg.load.block_at_rad is not None:
         raise ConfigError("config: load.block_at_rad needs model.kind = 'full3d' (the reduced model has no ends)")
-    from twistopt.models.full3d import simulate, spec_from_config
+    from twistopt.models.full3d import simulate, spec_from_config, unconstrained
     from twistopt.solve import SolveFailure
 
     spec = spec_from_config(cfg)
@@ -263,6 +264,10 @@ def run(args) -> int:
                        converged=True, message=res["message"], snaps=res["snaps"],
                        blocked_at=res["blocked_at"],
                        extra=dict(model_choice=choice.reason, warnings=res["warnings"],
+                                  # model.symmetry = k > 1: dofs counts the unknowns of the k-fold symmetric
+                                  # states, whole_rod_dofs the rod's; the history's
+                                  # whole_rod_negative_eigenvalues is each state's stability in the whole rod
+                                  symmetry=spec.symmetry, whole_rod_dofs=unconstrained(model).dofs,
                                   # every Newton solve, failed attempts included (newton_iterations
                                   # counts the recorded steps' only)
                                   newton_work=res["newton_work"]))

@@ -47,6 +47,14 @@ class FESystem:
     def nnodes(self) -> int:
         return self.partition.nnodes
 
+    def free_values(self, u) -> np.ndarray:
+        """u_f [n_free] of a full displacement u [nnodes, 3] (the inverse of `displacement`)."""
+        return np.asarray(u, dtype=np.float64).reshape(-1)[self.partition.free]
+
+    def prescribed_values(self, u) -> np.ndarray:
+        """u_p [n_prescribed] of a full displacement u [nnodes, 3]."""
+        return np.asarray(u, dtype=np.float64).reshape(-1)[self.partition.prescribed]
+
     def displacement(self, u_f, u_p):
         """Full displacement [nnodes, 3] (m)."""
         return self._fns["scatter"](self.arrays, u_f, u_p)

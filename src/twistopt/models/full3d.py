@@ -15,6 +15,7 @@ mid-length section from the half z > L/2 onto the half z < L/2 (N m).
 """
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass, field
 from typing import Callable, NamedTuple, Optional
@@ -26,6 +27,7 @@ import numpy as np
 from twistopt.config import MAX_AXIAL_REFINEMENT
 from twistopt.fem import DofPartition, ElementGroup, build_system
 from twistopt.fem.kernels import group_energy
+from twistopt.fem.cyclic import symmetric_system
 from twistopt.materials import elastomer as elast
 from twistopt.materials.gel import (BOLTZMANN, GelParams, GelState, reference_energy,
                                     reference_stress_and_tangent_terms)
@@ -70,6 +72,7 @@ class ActuatorSpec:
     gradient_length: float = 0.0   # gel gradient regularisation [m] (reduced model only)
     gradient_penalty: float = 20.0
     reduced_kinematics: str = "twist"   # the reduced model's kinematics ("twist" or "helical")
+    symmetry: int = 1              # 3-D: solve on the k-fold symmetric states only (fem.cyclic)
 
     @property
     def design(self):
@@ -98,7 +101,7 @@ def spec_from_config(cfg) -> ActuatorSpec:
         axial_refinement=cfg.mesh.axial_refinement, axial_grading=cfg.mesh.axial_grading,
         grading=cfg.mesh.grading, grading_power=cfg.mesh.grading_power,
         gradient_length=m.gradient_length_um * 1e-6, gradient_penalty=m.gradient_penalty,
-        reduced_kinematics=cfg.model.reduced_kinematics)
+        reduced_kinematics=cfg.model.reduced_kinematics, symmetry=cfg.model.symmetry)
 
 
 def _topology_flags(spec: ActuatorSpec) -> dict:
@@ -161,6 +164,7 @@ class Full3D:
     lam0: float                       # free-swelling stretch of the reference state
     _fns: dict = field(repr=False)
     blocked: bool = False             # free end held fixed too (reaction moment reported)
+    whole_rod_solver: object = None   # with spec.symmetry > 1: the analysed solver of the whole rod's K_ff
 
     @property
     def dofs(self) -> int:
@@ -209,10 +213,38 @@ def build_full3d(spec: ActuatorSpec, *, linear: str = "auto", resolution=None,
         mask[np.asarray(topology.free_end)] = True
     groups = _groups(topology, spec.mixing)
     system = build_system(groups, DofPartition(mask), X)
+    whole = None
+    if spec.symmetry > 1:
+        if spec.polygon % spec.symmetry:
+            raise ValueError(f"model.symmetry = {spec.symmetry}: allowed: a divisor of the polygon count {spec.polygon}")
+        whole = analyse(system.ff.indptr, system.ff.indices, linear)
+        system = symmetric_system(system, np.asarray(X), spec.symmetry)
     solver = analyse(system.ff.indptr, system.ff.indices, linear)
     lam0 = float(reference_stretch(spec.T_reference, spec.ph, spec.params, spec.mixing))
     fns = _observable_functions(topology, groups, spec.length)
-    return Full3D(spec, topology, X, system, solver, lam0, fns, blocked)
+    return Full3D(spec, topology, X, system, solver, lam0, fns, blocked, whole)
+
+
+def unconstrained(model: Full3D) -> Full3D:
+    """The same rod with no symmetry imposed (the whole rod's system and solver, shared; `model`
+    itself where none is imposed).  A symmetric equilibrium is one of the whole rod too, so its
+    design gradients are the whole rod's adjoint's (`full3d_gradient`)."""
+    if model.whole_rod_solver is None:
+        return model
+    return dataclasses.replace(model, spec=dataclasses.replace(model.spec, symmetry=1), system=model.system.base,
+                               solver=model.whole_rod_solver, whole_rod_solver=None)
+
+
+def whole_rod_inertia(model: Full3D, x, u_p, q) -> Optional[int]:
+    """Negative eigenvalues of the whole rod's tangent K_ff at the state x of a model solved on
+    k-fold symmetric states (None for a model without imposed symmetry, or where the
+    factorisation gives no inertia): > 0 where the symmetric equilibrium is a saddle of the
+    unconstrained rod, which would leave it along a symmetry-breaking mode."""
+    if model.whole_rod_solver is None:
+        return None
+    base = model.system.base
+    data = base.tangent(jnp.asarray(model.system.reduction.expand(x)), u_p, model.X, q)
+    return model.whole_rod_solver.factor(np.asarray(data)).negative_eigenvalues
 
 
 def _observable_functions(topology: ActuatorTopology, groups, length: float):
@@ -359,7 +391,6 @@ def cylindrical_path(model: Full3D, u_p=None) -> Callable:
 
     system, X = model.system, np.asarray(model.X)
     u_p = jnp.zeros(system.partition.n_prescribed) if u_p is None else jnp.asarray(u_p)
-    free = np.asarray(system.partition.free)
 
     def cylindrical(x):
         y = X + np.asarray(system.displacement(jnp.asarray(x), u_p))
@@ -371,7 +402,7 @@ def cylindrical_path(model: Full3D, u_p=None) -> Callable:
         pc = pb + np.angle(np.exp(1j * (pc - pb)))
         r, phi, z = (quadratic_path(a, b, c, s) for a, b, c in ((ra, rb, rc), (pa, pb, pc), (za, zb, zc)))
         y = np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
-        return (y - X).ravel()[free]
+        return system.free_values(y - X)
     return extrapolate
 
 
@@ -395,7 +426,7 @@ def prolong(coarse: Full3D, u_coarse, fine: Full3D) -> np.ndarray:
     if u.shape[0] != coarse.topology.nnodes:
         raise ValueError(f"u_coarse must have {coarse.topology.nnodes} nodes, got {u.shape[0]}")
     interp = rod_interpolation(coarse.topology, coarse.X, fine.topology, fine.X)
-    return interp.apply(u).ravel()[np.asarray(fine.system.partition.free)]
+    return fine.system.free_values(interp.apply(u))
 
 
 def _minimise(model: Full3D, problem, q, seed, *, rtol: float, max_iter: int, work, **options):
@@ -517,6 +548,8 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
         o.update(T=float(T), newton_iterations=int(res.iterations),
                  negative_eigenvalues=res.negative_eigenvalues,
                  residual=float(res.residual_history[-1]) if res.residual_history else 0.0)
+        if model.whole_rod_solver is not None:
+            o["whole_rod_negative_eigenvalues"] = whole_rod_inertia(model, x, u_p, load(T))
         if state.pop("snapping", False):
             snaps.append(dict(T_before=history[-1]["T"], T_after=o["T"], twist_before=history[-1]["twist"],
                               twist_after=o["twist"], newton_iterations=o["newton_iterations"]))
@@ -555,6 +588,8 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
     if settled is not None:
         o0.update(newton_iterations=int(settled.iterations), negative_eigenvalues=settled.negative_eigenvalues,
                   residual=float(settled.residual_history[-1]) if settled.residual_history else 0.0)
+    if model.whole_rod_solver is not None:
+        o0["whole_rod_negative_eigenvalues"] = whole_rod_inertia(model, x, u_p, load(T_start))
     history.append(o0)
     if on_step is not None and fresh:
         on_step(T_start, u0, o0)
@@ -690,12 +725,12 @@ def simulate(spec: ActuatorSpec, T_start: float, T_end: float, *, block_at: Opti
         target = float(np.copysign(block_at, free_twist))
         blocked_at = dict(T=history[-1]["T"], twist=target, free_twist=free_twist)
         bmodel = build_full3d(spec, linear=linear, resolution=resolution, blocked=True)
-        part = bmodel.system.partition
         overshoot = abs(free_twist - target) > 1e-12 * max(1.0, abs(target))
-        u_flat = (turned_end(model, first.u, target - free_twist) if overshoot else np.asarray(first.u)).reshape(-1)
+        u_held = turned_end(model, first.u, target - free_twist) if overshoot else np.asarray(first.u)
         try:
             second = run_ramp(bmodel, history[-1]["T"], T_end, progress=progress, on_step=on_step,
-                              x0=u_flat[part.free], twist0=target, u_p=u_flat[part.prescribed],
+                              x0=bmodel.system.free_values(u_held), twist0=target,
+                              u_p=bmodel.system.prescribed_values(u_held),
                               work=work, settle_start=overshoot, **ramp_options)
         except SolveFailure as fail:  # the free part of the path belongs to it too
             fail.path = history + (fail.path or [])[1:]
@@ -795,6 +830,14 @@ def path_warnings(history: list) -> list:
         i = int(np.argmax(ratio))
         out.append(f"gel volume ratio spans a factor {max(ratio):.2f} at T = {history[i]['T']:.4f} K: swollen and "
                    "collapsed gel coexist; check the J field and refine (NUMERICS.md 2)")
+    unstable = [h for h in history if h.get("whole_rod_negative_eigenvalues")]
+    if unstable:
+        first, last = unstable[0], history[-1]
+        end = last.get("whole_rod_negative_eigenvalues")
+        out.append(f"the states of the imposed rotational symmetry (model.symmetry) are unstable in the whole rod from "
+                   f"T = {first['T']:.6g} K ({first['whole_rod_negative_eigenvalues']} negative tangent eigenvalue(s) "
+                   f"there, {end if end is not None else 'unknown'} at {last['T']:.6g} K): an unconstrained rod leaves "
+                   "this branch along a symmetry-breaking mode (model.symmetry = 1 follows it)")
     broken = symmetry_break(history)
     if broken:
         from twistopt.models.reduced_diagnostics import symmetry_break_note

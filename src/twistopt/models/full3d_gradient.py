@@ -163,6 +163,9 @@ def sensitivities(model, u, T: float, twist_unwrapped: float, d=None, m=None,
     """
     import time
 
+    from twistopt.models.full3d import unconstrained
+
+    model = unconstrained(model)
     d = design_vector(model.spec) if d is None else jnp.asarray(d, jnp.float64)
     m = material_vector(model.spec) if m is None else jnp.asarray(m, jnp.float64)
     system = model.system
@@ -247,8 +250,12 @@ def equilibrium(model, T: float, warm_u, *, rtol: float = 1e-10, max_iter: int =
 
     warm_u [nnodes, 3]: a converged state on the wanted branch (Newton starts there);
     the prescribed DOFs are taken from it.  Forward: host Newton; backward: one adjoint
-    solve with the factor of K(u*).  Raises RuntimeError if Newton fails.
+    solve with the factor of K(u*).  Raises RuntimeError if Newton fails.  A model solved on
+    symmetric states is differentiated as the whole rod (`full3d.unconstrained`).
     """
+    from twistopt.models.full3d import unconstrained
+
+    model = unconstrained(model)
     system = model.system
     x0, u_p = _split(warm_u, system.partition)
     force = model.spec.shear_scale() * model.spec.edge ** 2

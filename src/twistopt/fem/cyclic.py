@@ -1,0 +1,251 @@
+"""Cyclic symmetry: a system restricted to the states invariant under k-fold rotation about z.
+
+The pinwheel actuator's mesh, clamp and loads map onto themselves under a turn by 2 pi / k for
+every k dividing n.  A state u with u(R x) = R u(x) (R the turn) is then an equilibrium of the
+whole rod as soon as the energy is stationary among such states (symmetric criticality: the
+residual of a symmetric state is symmetric, and its projection on the symmetric states vanishes
+only if it does).  Writing those states as u_f = P z, with z the displacements of one
+representative node per orbit of the turn (only u_z on the axis, whose u_x, u_y the symmetry pins
+to 0), the energy E(P z) has gradient P^T r and Hessian P^T K P: the same Newton machinery on k
+times fewer unknowns, and one well-defined branch of states past a symmetry-breaking bifurcation
+(whose stability within the symmetric states is the reduced tangent's inertia, and in the whole
+rod the full tangent's).
+
+`cyclic_reduction` builds P and the linear map from the stored upper triangle of K_ff to that of
+P^T K P once per topology; `SymmetricSystem` wraps an `fem.FESystem` with the same methods on z.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.spatial import cKDTree
+
+#: Two nodes are the same point when they are closer than this fraction of the mesh's extent.
+MATCH_TOL = 1e-9
+
+
+def turn(k: int) -> np.ndarray:
+    """The rotation by 2 pi / k about z [3, 3], with round-off entries set to exact zeros."""
+    a = 2.0 * np.pi / k
+    R = np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]])
+    R[np.abs(R) < 1e-14] = 0.0
+    return R
+
+
+def node_turn_map(X, k: int) -> np.ndarray:
+    """perm [nnodes]: X[perm[i]] = R X[i] for the turn R by 2 pi / k; ValueError if the nodes do
+    not map onto themselves (the mesh is not k-fold symmetric about the z axis)."""
+    X = np.asarray(X, dtype=np.float64)
+    extent = float(np.ptp(X, axis=0).max())
+    dist, perm = cKDTree(X).query(X @ turn(k).T)
+    if dist.max() > MATCH_TOL * extent or np.unique(perm).size != perm.size:
+        raise ValueError(f"symmetry = {k}: the mesh does not map onto itself under a turn by 360/{k} degrees "
+                         f"about z (largest mismatch {dist.max() / extent:.2e} of its extent); allowed: divisors "
+                         "of the polygon count")
+    return perm
+
+
+class ReducedPartition(NamedTuple):
+    """What callers read off a partition: sizes only (the unknowns are not a subset of the DOFs)."""
+    n_free: int
+    n_prescribed: int
+    nnodes: int
+
+
+class ReducedPattern(NamedTuple):
+    indptr: np.ndarray
+    indices: np.ndarray
+    nnz: int
+
+
+@dataclass(frozen=True, eq=False)
+class CyclicReduction:
+    """u_f = P z for the k-fold symmetric states; `tangent_map` @ K_ff data = P^T K P data."""
+    k: int
+    P: sp.csr_matrix                 # [n_free, m]
+    weights: np.ndarray              # diag(P^T P) [m]: the orbit size of each unknown
+    pattern: ReducedPattern          # upper-triangle CSR of P^T K P
+    tangent_map: sp.csr_matrix       # [pattern.nnz, ff.nnz]
+
+    @property
+    def m(self) -> int:
+        return int(self.P.shape[1])
+
+    def expand(self, z) -> np.ndarray:
+        return self.P @ np.asarray(z, dtype=np.float64)
+
+    def project(self, r) -> np.ndarray:
+        """P^T r: the gradient of E(P z) from the gradient r of E(u_f)."""
+        return self.P.T @ np.asarray(r, dtype=np.float64)
+
+    def restrict(self, u_f) -> np.ndarray:
+        """The z whose P z is nearest u_f (exact for a symmetric u_f): P^T u_f / orbit size."""
+        return self.project(u_f) / self.weights
+
+    def asymmetry(self, u_f) -> float:
+        """|u_f - P restrict(u_f)| / |u_f|: 0 for a k-fold symmetric state."""
+        u_f = np.asarray(u_f, dtype=np.float64)
+        norm = float(np.linalg.norm(u_f))
+        return 0.0 if norm == 0.0 else float(np.linalg.norm(u_f - self.expand(self.restrict(u_f)))) / norm
+
+
+def cyclic_reduction(X, mask, ff_indptr, ff_indices, k: int) -> CyclicReduction:
+    """The k-fold reduction of the free DOFs of a [nnodes, 3] field with prescribed-DOF mask `mask`
+    (True = prescribed; flat DOF 3 node + i, free DOFs in increasing flat order, as
+    `fem.DofPartition`), and of the upper-triangle CSR pattern (ff_indptr, ff_indices) of K_ff.
+
+    Prescribed values are the caller's: they must be k-fold symmetric themselves (zero on the
+    axis' x, y).  ValueError if k < 1, the mesh is not k-fold symmetric, or the mask differs
+    between the nodes of one orbit (or between x and y where the turn mixes them)."""
+    if int(k) != k or k < 1:
+        raise ValueError(f"symmetry = {k}: allowed: an integer >= 1 dividing the polygon count")
+    k = int(k)
+    mask = np.asarray(mask, dtype=bool)
+    nn = mask.shape[0]
+    free_number = np.full(3 * nn, -1, np.int64)
+    free = np.flatnonzero(~mask.ravel())
+    free_number[free] = np.arange(free.size)
+    perm = node_turn_map(X, k) if k > 1 else np.arange(nn)
+    R = turn(k)
+    mixes = k > 2                       # the turn mixes x and y (k = 2 only flips them)
+    rows, cols, vals, weights = [], [], [], []
+    seen = np.zeros(nn, bool)
+    m = 0
+    for rep in range(nn):
+        if seen[rep]:
+            continue
+        orbit = [rep]
+        while perm[orbit[-1]] != rep:
+            orbit.append(int(perm[orbit[-1]]))
+            if len(orbit) > k:
+                raise ValueError(f"symmetry = {k}: node {rep}'s orbit under the turn does not close after {k} turns")
+        seen[orbit] = True
+        if len(orbit) not in (1, k):
+            raise ValueError(f"symmetry = {k}: node {rep} has an orbit of {len(orbit)} nodes (allowed: 1 or {k})")
+        if any((mask[o] != mask[rep]).any() for o in orbit) or (mixes and mask[rep, 0] != mask[rep, 1]):
+            raise ValueError(f"symmetry = {k}: the prescribed DOFs of node {rep} and its turned images differ")
+        comps = [2] if (len(orbit) == 1 and k > 1) else [0, 1, 2]
+        for d in comps:
+            if mask[rep, d]:
+                continue
+            Rs = np.eye(3)
+            for node in orbit:
+                for c in range(3):
+                    if Rs[c, d] != 0.0:
+                        rows.append(free_number[3 * node + c])
+                        cols.append(m)
+                        vals.append(Rs[c, d])
+                Rs = R @ Rs
+                Rs[np.abs(Rs) < 1e-14] = 0.0
+            weights.append(float(len(orbit)))
+            m += 1
+    rows, cols = np.asarray(rows, np.int64), np.asarray(cols, np.int64)
+    if (rows < 0).any():
+        raise ValueError(f"symmetry = {k}: a free unknown maps onto a prescribed DOF")
+    P = sp.csr_matrix((np.asarray(vals), (rows, cols)), shape=(free.size, m))
+    pattern, tmap = _reduced_tangent_map(P, np.asarray(ff_indptr), np.asarray(ff_indices))
+    return CyclicReduction(k, P, np.asarray(weights), pattern, tmap)
+
+
+def _reduced_tangent_map(P: sp.csr_matrix, indptr, indices):
+    """(pattern, S): the upper-triangle CSR pattern of P^T K P and the sparse S with
+    data(P^T K P) = S @ data(K), K given by its upper triangle (indptr, indices)."""
+    n = indptr.size - 1
+    i = np.repeat(np.arange(n), np.diff(indptr))     # row of every stored entry (i <= j)
+    j = np.asarray(indices, np.int64)
+    e = np.arange(j.size)
+    # every product P_ia P_jb of one stored entry: (entry, a, b, coefficient)
+    Pc = P.tocsr()
+    counts = np.diff(Pc.indptr)
+    ei = np.repeat(e, counts[i])                      # entries repeated for each nonzero of row i
+    start_i = np.repeat(Pc.indptr[i], counts[i])
+    off_i = np.arange(ei.size) - np.repeat(np.cumsum(counts[i]) - counts[i], counts[i])
+    a, ca = Pc.indices[start_i + off_i], Pc.data[start_i + off_i]
+    jj = j[ei]
+    eb = np.repeat(np.arange(ei.size), counts[jj])
+    start_j = np.repeat(Pc.indptr[jj], counts[jj])
+    off_j = np.arange(eb.size) - np.repeat(np.cumsum(counts[jj]) - counts[jj], counts[jj])
+    b, cb = Pc.indices[start_j + off_j], Pc.data[start_j + off_j]
+    ent, a, coef = ei[eb], a[eb], ca[eb] * cb
+    offdiag = i[ent] != j[ent]
+    # K_ij gives P_ia K_ij P_jb to (a, b); K_ji = K_ij (i != j) gives it to (b, a): keep the upper one
+    tr = np.concatenate([a[a <= b], b[offdiag & (b <= a)]])
+    tc = np.concatenate([b[a <= b], a[offdiag & (b <= a)]])
+    te = np.concatenate([ent[a <= b], ent[offdiag & (b <= a)]])
+    tv = np.concatenate([coef[a <= b], coef[offdiag & (b <= a)]])
+    m = P.shape[1]
+    key = tr * m + tc
+    uniq, target = np.unique(key, return_inverse=True)
+    rr, cc = uniq // m, uniq % m
+    indptr_r = np.concatenate([[0], np.cumsum(np.bincount(rr, minlength=m))]).astype(np.int32)
+    S = sp.csr_matrix((tv, (target, te)), shape=(uniq.size, j.size))
+    S.sum_duplicates()
+    return ReducedPattern(indptr_r, cc.astype(np.int32), int(uniq.size)), S
+
+
+@dataclass(frozen=True, eq=False)
+class SymmetricSystem:
+    """An `fem.FESystem` restricted to k-fold symmetric states: the same methods, with the
+    unknowns z (`CyclicReduction`) in place of u_f.  Prescribed values u_p as the base system's."""
+    base: object
+    reduction: CyclicReduction
+
+    @property
+    def partition(self) -> ReducedPartition:
+        p = self.base.partition
+        return ReducedPartition(self.reduction.m, p.n_prescribed, p.nnodes)
+
+    @property
+    def ff(self) -> ReducedPattern:
+        return self.reduction.pattern
+
+    @property
+    def nnodes(self) -> int:
+        return self.base.nnodes
+
+    def free_values(self, u) -> np.ndarray:
+        """z of a full displacement u [nnodes, 3] (its symmetric part)."""
+        return self.reduction.restrict(self.base.free_values(u))
+
+    def prescribed_values(self, u) -> np.ndarray:
+        return self.base.prescribed_values(u)
+
+    def displacement(self, z, u_p):
+        return self.base.displacement(self.reduction.expand(z), u_p)
+
+    def energy(self, z, u_p, X, mats):
+        return self.base.energy(self.reduction.expand(z), u_p, X, mats)
+
+    def total_energy(self, u, X, mats):
+        return self.base.total_energy(u, X, mats)
+
+    def full_residual(self, u, X, mats):
+        return self.base.full_residual(u, X, mats)
+
+    def residual(self, z, u_p, X, mats):
+        return self.reduction.project(self.base.residual(self.reduction.expand(z), u_p, X, mats))
+
+    def energy_gradient(self, z, u_p, X, mats):
+        return self.reduction.project(self.base.energy_gradient(self.reduction.expand(z), u_p, X, mats))
+
+    def linearised_residual(self, z, u_p, X, mats, dmats):
+        return self.reduction.project(self.base.linearised_residual(self.reduction.expand(z), u_p, X, mats, dmats))
+
+    def residual_and_tangent(self, z, u_p, X, mats):
+        r, data = self.base.residual_and_tangent(self.reduction.expand(z), u_p, X, mats)
+        return self.reduction.project(r), self.reduction.tangent_map @ np.asarray(data)
+
+    def tangent(self, z, u_p, X, mats):
+        return self.reduction.tangent_map @ np.asarray(self.base.tangent(self.reduction.expand(z), u_p, X, mats))
+
+    def compiled_counts(self) -> dict:
+        return self.base.compiled_counts()
+
+
+def symmetric_system(system, X, k: int) -> SymmetricSystem:
+    """`system` (an `fem.FESystem` on nodes X) restricted to k-fold symmetric states."""
+    red = cyclic_reduction(X, system.partition.mask, system.ff.indptr, system.ff.indices, k)
+    return SymmetricSystem(system, red)

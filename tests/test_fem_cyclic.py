@@ -1,0 +1,137 @@
+"""Cyclic symmetry (fem.cyclic, model.symmetry): the 3-D model solved on k-fold symmetric states.
+
+References: the dense product P^T K P of the whole rod's assembled tangent, central differences
+of the reduced residual, the whole rod's own residual at the symmetric equilibrium (symmetric
+criticality: it must vanish), and the unconstrained ramp, which keeps the n-fold symmetry
+before the transition."""
+import dataclasses
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from twistopt.config import ConfigError, load_config
+from twistopt.fem.cyclic import cyclic_reduction, node_turn_map, turn
+from twistopt.mesh.actuator import MeshResolution, node_coordinates
+from twistopt.models import full3d_gradient as G
+from twistopt.models.full3d import (actuator_topology, build_full3d, path_warnings, run_ramp, spec_from_config,
+                                    unconstrained)
+from twistopt.solve.linear import symmetric_matrix
+
+TINY = MeshResolution(m_free=2, m_strip=2, m_gap=2, m_thick=2, nz=4)
+
+
+def _model(k, overrides=()):
+    spec = spec_from_config(load_config(overrides=[f"model.symmetry={k}", *overrides]))
+    return build_full3d(spec, resolution=TINY)
+
+
+@pytest.mark.parametrize("n", [3, 4, 6])
+def test_the_actuator_mesh_maps_onto_itself_for_every_divisor_of_n(n):
+    spec = spec_from_config(load_config(overrides=[f"geometry.polygon={n}", "geometry.offset_um=20"]))
+    top = actuator_topology(spec, TINY)
+    X = np.asarray(node_coordinates(top, spec.design))
+    for k in (d for d in range(2, n + 1) if n % d == 0):
+        perm = node_turn_map(X, k)
+        assert np.unique(perm).size == perm.size
+        np.testing.assert_allclose(X[perm], X @ turn(k).T, atol=1e-12 * spec.edge)
+    bad = 5 if n != 5 else 4
+    with pytest.raises(ValueError, match=f"symmetry = {bad}"):
+        node_turn_map(X, bad)
+
+
+@pytest.mark.parametrize("k", [2, 4])
+def test_reduced_residual_and_tangent_are_the_projections_of_the_whole_rods(k):
+    m = _model(k)
+    red, base = m.system.reduction, m.system.base
+    assert red.m < m.system.base.partition.n_free / k + 3 * TINY.nz + 3     # k x fewer unknowns (axis nodes aside)
+    rng = np.random.default_rng(1)
+    z = 1e-6 * rng.normal(size=red.m)
+    q = m.mats(m.materials(300.0))
+    u_p = jnp.zeros(m.system.partition.n_prescribed)
+    r, data = m.system.residual_and_tangent(z, u_p, m.X, q)
+    rb, db = base.residual_and_tangent(jnp.asarray(red.expand(z)), u_p, m.X, q)
+    K = symmetric_matrix(base.ff.indptr, base.ff.indices, np.asarray(db))
+    Kz = symmetric_matrix(m.system.ff.indptr, m.system.ff.indices, data).toarray()
+    ref = (red.P.T @ K @ red.P).toarray()
+    assert np.abs(Kz - ref).max() <= 1e-12 * np.abs(ref).max()
+    np.testing.assert_allclose(r, red.P.T @ np.asarray(rb), rtol=0, atol=1e-12 * np.abs(rb).max())
+    dz = 1e-9 * rng.normal(size=red.m)
+    fd = (np.asarray(m.system.residual(z + dz, u_p, m.X, q)) - np.asarray(m.system.residual(z - dz, u_p, m.X, q))) / 2
+    assert np.linalg.norm(fd - Kz @ dz) <= 1e-6 * np.linalg.norm(Kz @ dz)
+    # expand/restrict: a symmetric state is recovered exactly, a random one is not symmetric
+    np.testing.assert_allclose(red.restrict(red.expand(z)), z, rtol=1e-14, atol=0)
+    assert red.asymmetry(red.expand(z)) < 1e-14
+    assert red.asymmetry(rng.normal(size=red.P.shape[0])) > 0.5
+
+
+@pytest.fixture(scope="module")
+def ramps():
+    out = {}
+    for k in (1, 4):
+        m = _model(k)
+        out[k] = m, run_ramp(m, 290.0, 300.0, step=2.5, max_step=5.0, rtol=1e-10)
+    return out
+
+
+def test_the_symmetric_equilibrium_is_the_whole_rods_before_the_transition(ramps):
+    (m1, r1), (m4, r4) = ramps[1], ramps[4]
+    assert m4.dofs < m1.dofs / 3.5
+    h1, h4 = r1.history[-1], r4.history[-1]
+    assert h4["twist"] == pytest.approx(h1["twist"], rel=1e-7)
+    np.testing.assert_allclose(h4["strip_moments"], h1["strip_moments"], rtol=1e-6)
+    np.testing.assert_allclose(r4.u, r1.u, rtol=0, atol=1e-7 * np.abs(r1.u).max())
+    # symmetric criticality: the whole rod's own residual vanishes at the symmetric equilibrium
+    q = m4.mats(m4.materials(300.0))
+    r = np.asarray(m4.system.full_residual(jnp.asarray(r4.u), m4.X, q)).ravel()[m1.system.partition.free]
+    force = m4.spec.shear_scale() * m4.spec.edge ** 2
+    assert np.linalg.norm(r) <= 1e-9 * force
+    # ... and it is stable in the whole rod on every recorded step
+    assert [h["whole_rod_negative_eigenvalues"] for h in r4.history] == [0] * len(r4.history)
+    assert all("whole_rod_negative_eigenvalues" not in h for h in r1.history)
+
+
+def test_a_symmetric_models_gradient_is_the_whole_rods(ramps):
+    (m1, r1), (m4, r4) = ramps[1], ramps[4]
+    assert unconstrained(m1) is m1
+    whole = unconstrained(m4)
+    assert whole.dofs == m1.dofs and whole.spec.symmetry == 1
+    h = r4.history[-1]
+    s4 = G.sensitivities(m4, r4.u, 300.0, h["twist"], names=("twist",))
+    s1 = G.sensitivities(m1, r1.u, 300.0, r1.history[-1]["twist"], names=("twist",))
+    np.testing.assert_allclose(s4.design["twist"], s1.design["twist"], rtol=1e-5, atol=1e-9 * np.abs(s1.design["twist"]).max())
+
+
+def test_unstable_symmetric_states_are_reported():
+    hist = [dict(T=300.0, twist=0.1, whole_rod_negative_eigenvalues=0),
+            dict(T=310.0, twist=0.2, whole_rod_negative_eigenvalues=2),
+            dict(T=320.0, twist=0.3, whole_rod_negative_eigenvalues=1)]
+    w = [x for x in path_warnings(hist) if "imposed rotational symmetry" in x]
+    assert len(w) == 1 and "from T = 310 K (2 negative" in w[0] and "1 at 320 K" in w[0]
+    assert not [x for x in path_warnings(hist[:1]) if "imposed" in x]
+
+
+def test_reduction_refuses_an_orbit_with_mixed_constraints():
+    m = _model(1)
+    mask = np.array(m.system.partition.mask)
+    X = np.asarray(m.X)
+    node = int(np.flatnonzero(~mask[:, 0] & (np.hypot(X[:, 0], X[:, 1]) > 1e-9))[0])
+    mask[node, 0] = True                  # one node of an orbit held in x, its turned images free
+    with pytest.raises(ValueError, match="prescribed DOFs of node"):
+        cyclic_reduction(X, mask, m.system.ff.indptr, m.system.ff.indices, 2)
+
+
+@pytest.mark.parametrize("overrides, match", [
+    (["model.symmetry=3"], "model.symmetry = 3 is out of range .*divisor of geometry.polygon = 4: 1, 2, 4"),
+    (["model.symmetry=2", "model.kind=reduced"], "model.symmetry = 2 is out of range .*model.kind = 'reduced'"),
+    (["model.symmetry=0"], "model.symmetry = 0 is out of range"),
+])
+def test_bad_symmetry_is_one_clear_line(overrides, match):
+    with pytest.raises(ConfigError, match=match):
+        load_config(overrides=overrides)
+
+
+def test_spec_symmetry_must_divide_the_polygon():
+    spec = dataclasses.replace(spec_from_config(load_config()), symmetry=3)
+    with pytest.raises(ValueError, match="model.symmetry = 3"):
+        build_full3d(spec, resolution=TINY)
