@@ -81,6 +81,9 @@ def test_the_symmetric_equilibrium_is_the_whole_rods_before_the_transition(ramps
     assert h4["twist"] == pytest.approx(h1["twist"], rel=1e-7)
     np.testing.assert_allclose(h4["strip_moments"], h1["strip_moments"], rtol=1e-6)
     np.testing.assert_allclose(r4.u, r1.u, rtol=0, atol=1e-7 * np.abs(r1.u).max())
+    # P's orthonormal columns: the same Newton steps and tests, so the same step control
+    assert [h["T"] for h in r4.history] == [h["T"] for h in r1.history]
+    assert [h["newton_iterations"] for h in r4.history] == [h["newton_iterations"] for h in r1.history]
     # symmetric criticality: the whole rod's own residual vanishes at the symmetric equilibrium
     q = m4.mats(m4.materials(300.0))
     r = np.asarray(m4.system.full_residual(jnp.asarray(r4.u), m4.X, q)).ravel()[m1.system.partition.free]
@@ -135,3 +138,30 @@ def test_spec_symmetry_must_divide_the_polygon():
     spec = dataclasses.replace(spec_from_config(load_config()), symmetry=3)
     with pytest.raises(ValueError, match="model.symmetry = 3"):
         build_full3d(spec, resolution=TINY)
+
+
+def test_released_symmetry_follows_the_whole_rods_path_past_the_bifurcation():
+    """Past ~308.3 K the tiny square's 4-fold state is a saddle of the whole rod: the symmetric
+    ramp releases it there and must then walk the unconstrained ramp's path (which leaves the
+    same saddle along the same softest mode); kept, the symmetry gives another (unstable) branch."""
+    T_end = 308.6
+    runs = {}
+    for k, release in ((1, True), (4, True), (4, False)):
+        m = _model(k, [f"model.release_symmetry={'true' if release else 'false'}"])
+        runs[k, release] = m, run_ramp(m, 290.0, T_end)
+    (m1, free), (m4, rel), (_, kept) = runs[1, True], runs[4, True], runs[4, False]
+    assert free.saddles and rel.released == pytest.approx(free.saddles[0], abs=1e-9)
+    assert "imposed 4-fold symmetry up to T = " in rel.message
+    assert rel.x_free.size == m1.dofs                         # the whole rod's state
+    h1, h4 = free.history[-1], rel.history[-1]
+    assert h4["T"] == pytest.approx(T_end) and h4["twist"] == pytest.approx(h1["twist"], rel=1e-6)
+    np.testing.assert_allclose(h4["strip_moments"], h1["strip_moments"], rtol=1e-5)
+    assert np.ptp(h4["strip_moments"]) > 0.1 * np.max(np.abs(h4["strip_moments"]))   # symmetry broken
+    # before the release the states are the symmetric ones, after it the whole rod's (no such column)
+    before = [h for h in rel.history if h["T"] < rel.released]
+    assert before and all(h["whole_rod_negative_eigenvalues"] == 0 for h in before)
+    assert all("whole_rod_negative_eigenvalues" not in h for h in rel.history if h["T"] > rel.released)
+    # kept: 4-fold to the end, unstable in the whole rod, and said so
+    assert kept.released is None and np.ptp(kept.history[-1]["strip_moments"]) < 1e-6 * abs(kept.history[-1]["strip_moment"])
+    assert kept.history[-1]["whole_rod_negative_eigenvalues"] > 0
+    assert any("imposed rotational symmetry" in w for w in path_warnings(kept.history))

@@ -268,6 +268,7 @@ def run(args) -> int:
                                   # states, whole_rod_dofs the rod's; the history's
                                   # whole_rod_negative_eigenvalues is each state's stability in the whole rod
                                   symmetry=spec.symmetry, whole_rod_dofs=unconstrained(model).dofs,
+                                  symmetry_released_at_K=res["symmetry_released_at_K"],
                                   # every Newton solve, failed attempts included (newton_iterations
                                   # counts the recorded steps' only)
                                   newton_work=res["newton_work"]))

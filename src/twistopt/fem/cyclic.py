@@ -5,11 +5,14 @@ every k dividing n.  A state u with u(R x) = R u(x) (R the turn) is then an equi
 whole rod as soon as the energy is stationary among such states (symmetric criticality: the
 residual of a symmetric state is symmetric, and its projection on the symmetric states vanishes
 only if it does).  Writing those states as u_f = P z, with z the displacements of one
-representative node per orbit of the turn (only u_z on the axis, whose u_x, u_y the symmetry pins
-to 0), the energy E(P z) has gradient P^T r and Hessian P^T K P: the same Newton machinery on k
-times fewer unknowns, and one well-defined branch of states past a symmetry-breaking bifurcation
-(whose stability within the symmetric states is the reduced tangent's inertia, and in the whole
-rod the full tangent's).
+representative node per orbit of the turn times sqrt(orbit size) (only u_z on the axis, whose
+u_x, u_y the symmetry pins to 0), the energy E(P z) has gradient P^T r and Hessian P^T K P: the
+same Newton machinery on k times fewer unknowns, and one well-defined branch of states past a
+symmetry-breaking bifurcation (whose stability within the symmetric states is the reduced
+tangent's inertia, and in the whole rod the full tangent's).  P's columns are orthonormal, so
+for symmetric states |P^T r| = |r|, |z| = |u_f| and the shifted tangent P^T (K + s I) P =
+P^T K P + s I: Newton on z takes the whole rod's Newton steps, with the same convergence tests,
+the same shifts and so the same step control, while the states are symmetric.
 
 `cyclic_reduction` builds P and the linear map from the stored upper triangle of K_ff to that of
 P^T K P once per topology; `SymmetricSystem` wraps an `fem.FESystem` with the same methods on z.
@@ -66,7 +69,7 @@ class CyclicReduction:
     """u_f = P z for the k-fold symmetric states; `tangent_map` @ K_ff data = P^T K P data."""
     k: int
     P: sp.csr_matrix                 # [n_free, m]
-    weights: np.ndarray              # diag(P^T P) [m]: the orbit size of each unknown
+    weights: np.ndarray              # diag(P^T P) [m] (ones: P has orthonormal columns)
     pattern: ReducedPattern          # upper-triangle CSR of P^T K P
     tangent_map: sp.csr_matrix       # [pattern.nnz, ff.nnz]
 
@@ -82,7 +85,7 @@ class CyclicReduction:
         return self.P.T @ np.asarray(r, dtype=np.float64)
 
     def restrict(self, u_f) -> np.ndarray:
-        """The z whose P z is nearest u_f (exact for a symmetric u_f): P^T u_f / orbit size."""
+        """The z whose P z is nearest u_f (exact for a symmetric u_f): (P^T P)^-1 P^T u_f."""
         return self.project(u_f) / self.weights
 
     def asymmetry(self, u_f) -> float:
@@ -137,10 +140,10 @@ def cyclic_reduction(X, mask, ff_indptr, ff_indices, k: int) -> CyclicReduction:
                     if Rs[c, d] != 0.0:
                         rows.append(free_number[3 * node + c])
                         cols.append(m)
-                        vals.append(Rs[c, d])
+                        vals.append(Rs[c, d] / np.sqrt(len(orbit)))
                 Rs = R @ Rs
                 Rs[np.abs(Rs) < 1e-14] = 0.0
-            weights.append(float(len(orbit)))
+            weights.append(1.0)
             m += 1
     rows, cols = np.asarray(rows, np.int64), np.asarray(cols, np.int64)
     if (rows < 0).any():

@@ -73,6 +73,7 @@ class ActuatorSpec:
     gradient_penalty: float = 20.0
     reduced_kinematics: str = "twist"   # the reduced model's kinematics ("twist" or "helical")
     symmetry: int = 1              # 3-D: solve on the k-fold symmetric states only (fem.cyclic)
+    release_symmetry: bool = True  # ... up to where they are unstable in the whole rod (run_ramp)
 
     @property
     def design(self):
@@ -101,7 +102,8 @@ def spec_from_config(cfg) -> ActuatorSpec:
         axial_refinement=cfg.mesh.axial_refinement, axial_grading=cfg.mesh.axial_grading,
         grading=cfg.mesh.grading, grading_power=cfg.mesh.grading_power,
         gradient_length=m.gradient_length_um * 1e-6, gradient_penalty=m.gradient_penalty,
-        reduced_kinematics=cfg.model.reduced_kinematics, symmetry=cfg.model.symmetry)
+        reduced_kinematics=cfg.model.reduced_kinematics, symmetry=cfg.model.symmetry,
+        release_symmetry=cfg.model.release_symmetry)
 
 
 def _topology_flags(spec: ActuatorSpec) -> dict:
@@ -372,6 +374,8 @@ class RampResult(NamedTuple):
                                # not recorded (leave_saddle's other side of a saddle), included
     saddles: list = []         # T [K] of every converged state with negative tangent eigenvalues met
                                # (left along its softest mode, or followed where that failed)
+    released: Optional[float] = None   # T [K] where an imposed symmetry was released (then x_free and u
+                                       # are the whole rod's, `unconstrained(model)`)
 
 
 def _force_scale(model: Full3D) -> float:
@@ -467,6 +471,21 @@ def turned_end(model: Full3D, u, angle: float) -> np.ndarray:
     return x - X
 
 
+def _problem(model: Full3D, u_p):
+    """The equilibrium problem of `model` with prescribed values u_p (load: T -> material data)."""
+    system, X = model.system, model.X
+
+    def load(T):
+        return model.mats(model.materials(T))
+
+    return equilibrium_problem(
+        energy=lambda x, q: system.energy(jnp.asarray(x), u_p, X, q),
+        residual=lambda x, q: system.residual(x, u_p, X, q),
+        residual_and_tangent=lambda x, q: system.residual_and_tangent(jnp.asarray(x), u_p, X, q),
+        load=load,
+        linearised_residual=lambda x, q, dq: system.linearised_residual(jnp.asarray(x), u_p, X, q, dq))
+
+
 def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, min_step: float = 2e-3,
              max_step: float = 2.0, rtol: float = 1e-8, max_newton: int = 30,
              progress: Optional[Callable[[str], None]] = None, on_step: Optional[Callable] = None,
@@ -474,7 +493,8 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
              snap_iterations: int = 1000, x0=None, twist0: float = 0.0, u_p=None,
              leave_saddles: bool = True, work: Optional[dict] = None,
              curvature_iterations: int = 3000, moments: bool = True, settle_start: bool = False,
-             settle_indefinite: str = "positive", extrapolate_snaps: bool = True) -> RampResult:
+             settle_indefinite: str = "positive", extrapolate_snaps: bool = True,
+             release_symmetry: Optional[bool] = None, _announce_start: bool = False) -> RampResult:
     """Quasi-static temperature ramp T_start -> T_end from the reference state.
 
     settle_start (with x0): x0 is not an equilibrium at T_start (the blocked end turned back to
@@ -507,7 +527,18 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
     308.19 K; with them it left the saddle and converged in about 1,400 iterations.
     A SolveFailure from the stepping propagates with its diagnostics and, in its ``path``,
     the history recorded up to the failure.
+
+    release_symmetry (a model with model.symmetry > 1): where a converged state of the imposed
+    symmetry is unstable in the whole rod (its full tangent has negative eigenvalues: a
+    symmetry-breaking bifurcation), that state is left along the whole rod's softest mode
+    (`leave_saddle`, not recorded) and the ramp goes on unconstrained (`unconstrained(model)`); the
+    result's `released` is that T and its x_free, u are the whole rod's.  The symmetry then only
+    saved work up to the bifurcation, where an unconstrained ramp would have kept it as well.
+    False: the imposed symmetry is kept to T_end (one well-defined branch; every state's stability
+    in the whole rod is recorded in its history).  None: the spec's (`model.release_symmetry`).
     """
+    if release_symmetry is None:
+        release_symmetry = model.spec.release_symmetry
     system, X = model.system, model.X
     part = system.partition
     u_p = jnp.zeros(part.n_prescribed) if u_p is None else jnp.asarray(u_p)
@@ -518,18 +549,16 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
     work = work_record() if work is None else work
     timings: dict = {}             # seconds of every Newton solve of this ramp (snaps, restarts included)
 
-    def load(T):
-        return model.mats(model.materials(T))
-
-    problem = equilibrium_problem(
-        energy=lambda x, q: system.energy(jnp.asarray(x), u_p, X, q),
-        residual=lambda x, q: system.residual(x, u_p, X, q),
-        residual_and_tangent=lambda x, q: system.residual_and_tangent(jnp.asarray(x), u_p, X, q),
-        load=load,
-        linearised_residual=lambda x, q, dq: system.linearised_residual(jnp.asarray(x), u_p, X, q, dq))
+    problem = _problem(model, u_p)
+    load = problem.load
 
     class _Stop(Exception):
         pass
+
+    class _Release(Exception):        # the imposed symmetry's state is unstable in the whole rod
+        def __init__(self, T, x_, negative):
+            super().__init__()
+            self.T, self.x, self.negative = float(T), np.array(x_), negative
 
     class _Unstable(Exception):       # a converged step is a saddle: leave it before recording it
         def __init__(self, T, x_, res):
@@ -550,6 +579,8 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
                  residual=float(res.residual_history[-1]) if res.residual_history else 0.0)
         if model.whole_rod_solver is not None:
             o["whole_rod_negative_eigenvalues"] = whole_rod_inertia(model, x, u_p, load(T))
+            if release_symmetry and o["whole_rod_negative_eigenvalues"]:
+                raise _Release(T, x, o["whole_rod_negative_eigenvalues"])
         if state.pop("snapping", False):
             snaps.append(dict(T_before=history[-1]["T"], T_after=o["T"], twist_before=history[-1]["twist"],
                               twist_after=o["twist"], newton_iterations=o["newton_iterations"]))
@@ -572,8 +603,16 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
                        max_step=max_step, rtol=rtol, max_newton=max_newton, snap_step=snap_step,
                        snap_iterations=snap_iterations, leave_saddles=leave_saddles, work=work,
                        curvature_iterations=curvature_iterations, moments=False,
-                       extrapolate_snaps=extrapolate_snaps)
+                       extrapolate_snaps=extrapolate_snaps, release_symmetry=release_symmetry)
         x0, twist0 = pre.x_free, pre.history[-1]["twist"]
+        if pre.released is not None:      # released on the way: the rest is the whole rod's
+            rest = run_ramp(unconstrained(model), T_start, T_end, step=step, min_step=min_step, max_step=max_step,
+                            rtol=rtol, max_newton=max_newton, progress=progress, on_step=on_step,
+                            stop_when=stop_when, snap_step=snap_step, snap_iterations=snap_iterations, x0=x0,
+                            twist0=twist0, u_p=u_p, leave_saddles=leave_saddles, work=work,
+                            curvature_iterations=curvature_iterations, moments=moments,
+                            extrapolate_snaps=extrapolate_snaps, _announce_start=True)
+            return rest._replace(message=f"{pre.message.split('; ', 1)[-1]}; {rest.message}", released=pre.released)
     x = np.zeros(part.n_free) if x0 is None else np.asarray(x0, dtype=np.float64)
     settled = None
     if settle_start and x0 is not None:
@@ -591,7 +630,7 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
     if model.whole_rod_solver is not None:
         o0["whole_rod_negative_eigenvalues"] = whole_rod_inertia(model, x, u_p, load(T_start))
     history.append(o0)
-    if on_step is not None and fresh:
+    if on_step is not None and (fresh or _announce_start):
         on_step(T_start, u0, o0)
     msg = "reached T_end"
     left = []
@@ -624,6 +663,12 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
         x = ramp_res.x
     except _Stop:
         x, msg = state["stop_x"], "stopped: requested end point reached"
+    except _Release as rel:
+        return _released_ramp(model, rel, u_p, history, snaps, timings, work, left, state.get("followed", []), t0, dict(
+            T_end=T_end, step=step, min_step=min_step, max_step=max_step, rtol=rtol, max_newton=max_newton,
+            progress=progress, on_step=on_step, stop_when=stop_when, snap_step=snap_step,
+            snap_iterations=snap_iterations, leave_saddles=leave_saddles, curvature_iterations=curvature_iterations,
+            moments=moments, extrapolate_snaps=extrapolate_snaps), twist=state["twist"])
     except SolveFailure as fail:      # keep the path walked (the same records as a finished ramp's)
         fail.path = history
         raise
@@ -639,6 +684,38 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
     its = int(sum(h["newton_iterations"] for h in history))
     return RampResult(history, u, np.asarray(x_final), True, msg, time.perf_counter() - t0, its,
                       timings, snaps, work, sorted(saddles))
+
+
+def _released_ramp(model: Full3D, rel, u_p, history, snaps, timings, work, left, followed, t0, options, twist):
+    """The rest of a ramp whose imposed-symmetry state `rel` (T, x, negative eigenvalues) is unstable in
+    the whole rod: leave it along the whole rod's softest mode, go on unconstrained, join the records."""
+    whole = unconstrained(model)
+    wproblem = _problem(whole, u_p)
+    x_whole = model.system.reduction.expand(rel.x)
+    path = cylindrical_path(whole, u_p) if options["extrapolate_snaps"] else None
+    res = leave_saddle(whole, wproblem, x_whole, rel.T, rtol=options["rtol"], max_iter=options["snap_iterations"],
+                       work=work, curvature_iterations=options["curvature_iterations"], extrapolate=path)
+    how = ("left along the whole rod's softest mode" if res is not None else
+           "no minimisation from it converged: followed unconstrained from the symmetric state")
+    if options["progress"] is not None:
+        options["progress"](f"T = {rel.T:8.3f} K  the imposed {model.spec.symmetry}-fold symmetric state is unstable "
+                            f"in the whole rod ({rel.negative} negative eigenvalue(s)): {how}")
+    T_end = options.pop("T_end")
+    options.pop("extrapolate_snaps")
+    rest = run_ramp(whole, rel.T, T_end, x0=x_whole if res is None else np.array(res.x), twist0=twist, u_p=u_p,
+                    work=work, settle_start=True, extrapolate_snaps=path is not None, _announce_start=True,
+                    **options)
+    add_timings(timings, rest.timings)
+    msg = (f"imposed {model.spec.symmetry}-fold symmetry up to T = {rel.T:.6g} K, where its state was unstable in "
+           f"the whole rod ({rel.negative} negative eigenvalue(s)): {how}, then unconstrained")
+    if left:
+        msg += "; " + "; ".join(f"left a saddle at T = {T_:.6g} K along its softest mode" if T_ is not None else
+                                "a saddle could not be left (followed on)" for T_ in left)
+    return rest._replace(history=history + rest.history, snaps=snaps + rest.snaps, timings=timings,
+                         runtime_s=time.perf_counter() - t0, message=f"{msg}; {rest.message}",
+                         newton_iterations=int(sum(h["newton_iterations"] for h in history)) + rest.newton_iterations,
+                         saddles=sorted([T_ for T_ in left if T_ is not None] + list(followed) + list(rest.saddles)),
+                         released=rel.T)
 
 
 def confirm_inertia(model: Full3D, problem, q, x, res):
@@ -724,9 +801,11 @@ def simulate(spec: ActuatorSpec, T_start: float, T_end: float, *, block_at: Opti
         free_twist = history[-1]["twist"]
         target = float(np.copysign(block_at, free_twist))
         blocked_at = dict(T=history[-1]["T"], twist=target, free_twist=free_twist)
-        bmodel = build_full3d(spec, linear=linear, resolution=resolution, blocked=True)
+        # a ramp that released its imposed symmetry holds the whole rod's state
+        bspec = spec if first.released is None else dataclasses.replace(spec, symmetry=1)
+        bmodel = build_full3d(bspec, linear=linear, resolution=resolution, blocked=True)
         overshoot = abs(free_twist - target) > 1e-12 * max(1.0, abs(target))
-        u_held = turned_end(model, first.u, target - free_twist) if overshoot else np.asarray(first.u)
+        u_held = turned_end(bmodel, first.u, target - free_twist) if overshoot else np.asarray(first.u)
         try:
             second = run_ramp(bmodel, history[-1]["T"], T_end, progress=progress, on_step=on_step,
                               x0=bmodel.system.free_values(u_held), twist0=target,
@@ -751,6 +830,7 @@ def simulate(spec: ActuatorSpec, T_start: float, T_end: float, *, block_at: Opti
     if note:
         warnings.append(note)
     return dict(model=model, history=history, snaps=snaps, newton_iterations=its, newton_work=work, message=message,
+                symmetry_released_at_K=first.released,
                 blocked_at=blocked_at, u=final_u, runtime_s=time.perf_counter() - t0, warnings=warnings)
 
 
