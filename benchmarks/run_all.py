@@ -68,6 +68,13 @@ def suite(quick: bool, error_models=None):
                           *(["--level", "1", "--T", "300", "--nz", "10", "20", "40", "--gradings", "1", "4"] if quick
                             else ["--level", "2", "--T", "320", "--nz", "40", "80", "160", "320", "--gradings", "1", "8"])],
          "Run time against error past the transition: axial layers, uniform and graded", "axial_ladder.md"),
+        # the 3-D ramp on imposed 4-fold symmetric states: the ladder of that branch, and (--compare) one
+        # level unconstrained, released and kept (full: levels 2-4 to 320 K; quick: level 1 to 300 K)
+        ("symmetric_ladder", ["benchmarks/symmetric_ladder.py", "--out", "OUT", "--md", "OUT/symmetric_ladder.md",
+                              *(["--levels", "1", "--T", "300", "--compare", "1"] if quick
+                                else ["--levels", "2", "3", "4", "--T", "320", "--compare", "2"])],
+         "The 3-D model on imposed symmetric states: one branch's mesh ladder, and the unconstrained rod's path",
+         "symmetric_ladder.md"),
         ("scaling", ["benchmarks/scaling.py", *q, "--out", "OUT"], "Scaling against DOFs", "scaling.md"),
         ("peer_skfem", ["benchmarks/peer_skfem.py", *q, "--json", "OUT/peer_skfem.json"],
          "Peer comparison: scikit-fem (hand-written tangent, spsolve) vs twistopt", None),

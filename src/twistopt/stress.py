@@ -131,6 +131,13 @@ def stress_cases(quick: bool = True) -> list:
         res_la = tiny[:4] + (2 * max(2, round(tiny[4] / 2 * la / 5.0)),)
         cases.append(StressCase(f"3d-L{la:g}a", "L/a", "full3d", (f"geometry.length_mm={la * 0.2}",), short,
                                 res_la))
+    # the 3-D model on imposed symmetric states (model.symmetry), released where unstable in the whole
+    # rod (full: through the transition) or kept to the end
+    for n in (3, 6):
+        cases.append(StressCase(f"3d-symmetry-n{n}", "n", "full3d", (f"geometry.polygon={n}", f"model.symmetry={n}"),
+                                ramp3, tiny))
+    cases.append(StressCase("3d-symmetry-kept", "n", "full3d", ("model.symmetry=4", "model.release_symmetry=false"),
+                            ramp3, tiny))
     # the needle mesh (L/a = 50 on tiny's 4 layers) gave a silently wrong twist: it must be refused
     cases.append(StressCase("3d-L50a-4-layers", "L/a", "full3d", ("geometry.length_mm=10.0",), short, tiny))
     if not quick:
@@ -357,7 +364,8 @@ def _full3d_model(spec, resolution, cache, linear):
 
     res = MeshResolution(*resolution) if resolution is not None else None
     topo = actuator_topology(spec, res)
-    key = ("full3d", topo.key, spec.mixing, linear)       # topo.key: n, counts (nz from L/a), grading, flags
+    # topo.key: n, counts (nz from L/a), grading, flags; the imposed symmetry changes the unknowns
+    key = ("full3d", topo.key, spec.mixing, linear, spec.symmetry)
     base = cache.get(key, lambda: build_full3d(spec, linear=linear, resolution=res))
     # same topology and compiled system; new dynamic values (design, pH, moduli)
     lam0 = float(reference_stretch(spec.T_reference, spec.ph, spec.params, spec.mixing))
@@ -365,7 +373,7 @@ def _full3d_model(spec, resolution, cache, linear):
 
 
 def _run_full3d_once(cfg, case, cache, checks, chirality=None):
-    from twistopt.models.full3d import run_ramp, spec_from_config
+    from twistopt.models.full3d import run_ramp, spec_from_config, unconstrained
 
     spec = spec_from_config(cfg)
     if chirality is not None:
@@ -385,9 +393,12 @@ def _run_full3d_once(cfg, case, cache, checks, chirality=None):
         x0, twist0 = r.x_free, r.history[-1]["twist"]
         snaps += r.snaps
         saddles += r.saddles
+        if r.released is not None:    # an imposed symmetry released at a bifurcation: the whole rod from here
+            saddles.append(r.released)
+            model = unconstrained(model)
     history[0]["snaps"] = snaps   # reported in the message: a snap is a deliberate branch change
     unstable = ([sn["T_before"] for sn in snaps] + saddles
-                + [h["T"] for h in history if h.get("negative_eigenvalues")])
+                + [h["T"] for h in history if h.get("negative_eigenvalues") or h.get("whole_rod_negative_eigenvalues")])
     history[0]["symmetry_break"] = check_history(
         history, moment_scale=_moment_scale(spec), checks=checks, instabilities=unstable,
         keys=("twist", "strip_moment", "core_moment", "section_moment", "axial_stretch", "core_volume_ratio",
