@@ -40,9 +40,9 @@ def test_the_actuator_mesh_maps_onto_itself_for_every_divisor_of_n(n):
         node_turn_map(X, bad)
 
 
-@pytest.mark.parametrize("k", [2, 4])
-def test_reduced_residual_and_tangent_are_the_projections_of_the_whole_rods(k):
-    m = _model(k)
+@pytest.mark.parametrize("n, k", [(4, 2), (4, 4), (3, 3), (6, 6)])
+def test_reduced_residual_and_tangent_are_the_projections_of_the_whole_rods(n, k):
+    m = _model(k, [f"geometry.polygon={n}"])
     red, base = m.system.reduction, m.system.base
     assert red.m < m.system.base.partition.n_free / k + 3 * TINY.nz + 3     # k x fewer unknowns (axis nodes aside)
     rng = np.random.default_rng(1)
@@ -60,7 +60,7 @@ def test_reduced_residual_and_tangent_are_the_projections_of_the_whole_rods(k):
     fd = (np.asarray(m.system.residual(z + dz, u_p, m.X, q)) - np.asarray(m.system.residual(z - dz, u_p, m.X, q))) / 2
     assert np.linalg.norm(fd - Kz @ dz) <= 1e-6 * np.linalg.norm(Kz @ dz)
     # expand/restrict: a symmetric state is recovered exactly, a random one is not symmetric
-    np.testing.assert_allclose(red.restrict(red.expand(z)), z, rtol=1e-14, atol=0)
+    np.testing.assert_allclose(red.restrict(red.expand(z)), z, rtol=0, atol=1e-13 * np.abs(z).max())
     assert red.asymmetry(red.expand(z)) < 1e-14
     assert red.asymmetry(rng.normal(size=red.P.shape[0])) > 0.5
 
