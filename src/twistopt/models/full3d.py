@@ -676,14 +676,18 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
     if state.get("alarms"):
         msg += (f"; {state['alarms']} state(s) whose last Newton factor had negative pivots are stable "
                 "(K at the state itself has none)")
-    if left:
-        msg += "; " + "; ".join(f"left a saddle at T = {T_:.6g} K along its softest mode" if T_ is not None else
-                                "a saddle could not be left (followed on)" for T_ in left)
+    msg += _saddle_note(left)
     x_final = x
     u = np.asarray(system.displacement(jnp.asarray(x_final), u_p))
     its = int(sum(h["newton_iterations"] for h in history))
     return RampResult(history, u, np.asarray(x_final), True, msg, time.perf_counter() - t0, its,
                       timings, snaps, work, sorted(saddles))
+
+
+def _saddle_note(left) -> str:
+    """The ramp message's part on the saddles met (T, or None where one could not be left)."""
+    return "".join(f"; left a saddle at T = {T_:.6g} K along its softest mode" if T_ is not None else
+                   "; a saddle could not be left (followed on)" for T_ in left)
 
 
 def _released_ramp(model: Full3D, rel, u_p, history, snaps, timings, work, left, followed, t0, options, twist):
@@ -707,10 +711,7 @@ def _released_ramp(model: Full3D, rel, u_p, history, snaps, timings, work, left,
                     **options)
     add_timings(timings, rest.timings)
     msg = (f"imposed {model.spec.symmetry}-fold symmetry up to T = {rel.T:.6g} K, where its state was unstable in "
-           f"the whole rod ({rel.negative} negative eigenvalue(s)): {how}, then unconstrained")
-    if left:
-        msg += "; " + "; ".join(f"left a saddle at T = {T_:.6g} K along its softest mode" if T_ is not None else
-                                "a saddle could not be left (followed on)" for T_ in left)
+           f"the whole rod ({rel.negative} negative eigenvalue(s)): {how}, then unconstrained") + _saddle_note(left)
     return rest._replace(history=history + rest.history, snaps=snaps + rest.snaps, timings=timings,
                          runtime_s=time.perf_counter() - t0, message=f"{msg}; {rest.message}",
                          newton_iterations=int(sum(h["newton_iterations"] for h in history)) + rest.newton_iterations,
