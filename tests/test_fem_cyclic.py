@@ -165,3 +165,20 @@ def test_released_symmetry_follows_the_whole_rods_path_past_the_bifurcation():
     assert kept.released is None and np.ptp(kept.history[-1]["strip_moments"]) < 1e-6 * abs(kept.history[-1]["strip_moment"])
     assert kept.history[-1]["whole_rod_negative_eigenvalues"] > 0
     assert any("imposed rotational symmetry" in w for w in path_warnings(kept.history))
+
+
+def test_simulate_reports_the_imposed_symmetry(tmp_path):
+    import csv
+    import json
+
+    from twistopt.cli import main
+
+    out = tmp_path / "sym"
+    code = main(["simulate", "--set", "mesh.refinement=1", "--set", "model.symmetry=4", "--set", "load.T_end_K=296",
+                 "--set", "output.plot=false", "--out", str(out)])
+    assert code == 0
+    r = json.loads((out / "result.json").read_text())
+    assert (r["symmetry"], r["dofs"], r["whole_rod_dofs"], r["symmetry_released_at_K"]) == (4, 370, 1470, None)
+    assert r["config"]["model"]["symmetry"] == 4 and r["config"]["model"]["release_symmetry"] is True
+    rows = list(csv.DictReader(open(out / "history.csv")))
+    assert rows and all(row["whole_rod_negative_eigenvalues"] == "0" for row in rows)
