@@ -40,6 +40,10 @@ from twistopt.convergence import richardson
 from twistopt.io.files import write_json_atomic
 
 
+#: The smallest observed rate of the three finest levels whose extrapolation serves as a reference.
+MIN_RATE = 0.5
+
+
 def run(level: int, k: int, release: bool, T: float, out: Path) -> dict:
     """One ramp 290 -> T on `level`'s default mesh with model.symmetry = k -> its row (reused if saved)."""
     from twistopt.config import Solver
@@ -91,12 +95,15 @@ def main(argv=None):
         print(f"level {level}: {r['unknowns']} unknowns ({r['whole_rod_dofs']} DOFs), {r['seconds']:.1f} s, twist "
               f"{r['twist']:.6f} rad, first unstable in the whole rod at {r['first_unstable_T']}", flush=True)
     ext = richardson([r["twist"] for r in rows], [1.0 / r["level"] for r in rows]) if len(rows) >= 3 else None
-    ref = ext["value"] if ext else None
+    # errors only against an extrapolation from the asymptotic range (the section's singular strip corners
+    # give rate ~1 at best; below 0.5 the levels are not converging at a rate, and no error is honest)
+    ref = ext["value"] if ext and not ext["rate_assumed"] and ext["rate"] >= MIN_RATE else None
     md = [f"Imposed {a.k}-fold symmetry kept to {a.T:g} K (`benchmarks/symmetric_ladder.py --levels "
           f"{' '.join(map(str, a.levels))} --k {a.k} --T {a.T:g}`): the paper's square, mu_e/NkT = 1, pH 2, ramp "
           f"290 -> {a.T:g} K on each level's default mesh; wall time with compilation; 'whole rod': the first T "
           "whose state has negative eigenvalues of the whole rod's tangent (a symmetry-breaking mode), and their "
-          f"number at {a.T:g} K" + (f"; errors against the extrapolation {ref:.6f} rad." if ref is not None else "."),
+          f"number at {a.T:g} K" + (f"; errors against the extrapolation {ref:.6f} rad." if ref is not None else
+                                    "; no errors: the levels are not in the asymptotic range (below)." if ext else "."),
           "", "| level | unknowns | whole-rod DOFs | time [s] | Newton | snaps | twist [rad] | error | max twist [rad] "
           "| whole rod unstable from [K] | negative at T |", "|" + "---|" * 11]
     for r in rows:
@@ -107,7 +114,8 @@ def main(argv=None):
     if ext:
         md += ["", f"- twist at {a.T:g} K extrapolated from levels {', '.join(str(r['level']) for r in rows[-3:])}: "
                    f"{ext['value']:.6f} +- {ext['error_bar']:.1e} rad, rate {ext['rate']:.2f}"
-                   f"{' (ASSUMED)' if ext['rate_assumed'] else ' (observed)'}"]
+                   f"{' (ASSUMED)' if ext['rate_assumed'] else ' (observed)'}"
+                   + ("" if ref is not None else f": below {MIN_RATE:g} or assumed, not a converging ladder")]
     if a.compare is not None:
         cmp_rows = [run(a.compare, 1, True, a.T, out), run(a.compare, a.k, True, a.T, out),
                     run(a.compare, a.k, False, a.T, out)]

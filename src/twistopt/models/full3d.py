@@ -700,7 +700,7 @@ def _released_ramp(model: Full3D, rel, u_p, history, snaps, timings, work, left,
     res = leave_saddle(whole, wproblem, x_whole, rel.T, rtol=options["rtol"], max_iter=options["snap_iterations"],
                        work=work, curvature_iterations=options["curvature_iterations"], extrapolate=path)
     how = ("left along the whole rod's softest mode" if res is not None else
-           "no minimisation from it converged: followed unconstrained from the symmetric state")
+           "no minimisation along the whole rod's softest mode converged: the ramp goes on from the symmetric state")
     if options["progress"] is not None:
         options["progress"](f"T = {rel.T:8.3f} K  the imposed {model.spec.symmetry}-fold symmetric state is unstable "
                             f"in the whole rod ({rel.negative} negative eigenvalue(s)): {how}")
@@ -711,7 +711,7 @@ def _released_ramp(model: Full3D, rel, u_p, history, snaps, timings, work, left,
                     **options)
     add_timings(timings, rest.timings)
     msg = (f"imposed {model.spec.symmetry}-fold symmetry up to T = {rel.T:.6g} K, where its state was unstable in "
-           f"the whole rod ({rel.negative} negative eigenvalue(s)): {how}, then unconstrained") + _saddle_note(left)
+           f"the whole rod ({rel.negative} negative eigenvalue(s)); unconstrained from there ({how})") + _saddle_note(left)
     return rest._replace(history=history + rest.history, snaps=snaps + rest.snaps, timings=timings,
                          runtime_s=time.perf_counter() - t0, message=f"{msg}; {rest.message}",
                          newton_iterations=int(sum(h["newton_iterations"] for h in history)) + rest.newton_iterations,
