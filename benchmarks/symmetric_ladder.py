@@ -126,7 +126,8 @@ def main(argv=None):
         for r in cmp_rows:
             how = "none" if r["k"] == 1 else (f"{r['k']}, released" if r["release"] else f"{r['k']}, kept")
             rel = "-" if r["released"] is None else f"{r['released']:.4f}"
-            md.append(f"| {how} | {r['unknowns']} | {r['seconds']:.1f} | {r['newton']} | {r['snaps']} | {rel} | "
+            unknowns = str(r["unknowns"]) if r["released"] is None else f"{r['unknowns']}, then {r['whole_rod_dofs']}"
+            md.append(f"| {how} | {unknowns} | {r['seconds']:.1f} | {r['newton']} | {r['snaps']} | {rel} | "
                       f"{r['twist']:.6f} | {r['max_twist']:.6f} | "
                       f"{' / '.join(f'{1e9 * m:+.3f}' for m in r['strip_moments'])} | {r['symmetry_kept']}-fold | "
                       f"{1e6 * r['end_deflection']:.3g} |")
