@@ -153,32 +153,29 @@ def cyclic_reduction(X, mask, ff_indptr, ff_indices, k: int) -> CyclicReduction:
     return CyclicReduction(k, P, np.asarray(weights), pattern, tmap)
 
 
+def _row_nonzeros(Pc: sp.csr_matrix, rows):
+    """Every nonzero of the rows `rows` of Pc: (t, column, value), t the position in `rows`."""
+    counts = np.diff(Pc.indptr)[rows]
+    t = np.repeat(np.arange(rows.size), counts)
+    pos = np.repeat(Pc.indptr[rows], counts) + np.arange(t.size) - np.repeat(np.cumsum(counts) - counts, counts)
+    return t, Pc.indices[pos], Pc.data[pos]
+
+
 def _reduced_tangent_map(P: sp.csr_matrix, indptr, indices):
     """(pattern, S): the upper-triangle CSR pattern of P^T K P and the sparse S with
     data(P^T K P) = S @ data(K), K given by its upper triangle (indptr, indices)."""
     n = indptr.size - 1
     i = np.repeat(np.arange(n), np.diff(indptr))     # row of every stored entry (i <= j)
     j = np.asarray(indices, np.int64)
-    e = np.arange(j.size)
     # every product P_ia P_jb of one stored entry: (entry, a, b, coefficient)
     Pc = P.tocsr()
-    counts = np.diff(Pc.indptr)
-    ei = np.repeat(e, counts[i])                      # entries repeated for each nonzero of row i
-    start_i = np.repeat(Pc.indptr[i], counts[i])
-    off_i = np.arange(ei.size) - np.repeat(np.cumsum(counts[i]) - counts[i], counts[i])
-    a, ca = Pc.indices[start_i + off_i], Pc.data[start_i + off_i]
-    jj = j[ei]
-    eb = np.repeat(np.arange(ei.size), counts[jj])
-    start_j = np.repeat(Pc.indptr[jj], counts[jj])
-    off_j = np.arange(eb.size) - np.repeat(np.cumsum(counts[jj]) - counts[jj], counts[jj])
-    b, cb = Pc.indices[start_j + off_j], Pc.data[start_j + off_j]
+    ei, a, ca = _row_nonzeros(Pc, i)
+    eb, b, cb = _row_nonzeros(Pc, j[ei])
     ent, a, coef = ei[eb], a[eb], ca[eb] * cb
-    offdiag = i[ent] != j[ent]
-    # K_ij gives P_ia K_ij P_jb to (a, b); K_ji = K_ij (i != j) gives it to (b, a): keep the upper one
-    tr = np.concatenate([a[a <= b], b[offdiag & (b <= a)]])
-    tc = np.concatenate([b[a <= b], a[offdiag & (b <= a)]])
-    te = np.concatenate([ent[a <= b], ent[offdiag & (b <= a)]])
-    tv = np.concatenate([coef[a <= b], coef[offdiag & (b <= a)]])
+    # K_ij gives P_ia K_ij P_jb to (a, b); K_ji = K_ij (i != j) gives it to (b, a): keep the upper ones
+    upper, mirrored = a <= b, (i[ent] != j[ent]) & (b <= a)
+    tr, tc = np.concatenate([a[upper], b[mirrored]]), np.concatenate([b[upper], a[mirrored]])
+    te, tv = np.concatenate([ent[upper], ent[mirrored]]), np.concatenate([coef[upper], coef[mirrored]])
     m = P.shape[1]
     key = tr * m + tc
     uniq, target = np.unique(key, return_inverse=True)
