@@ -182,3 +182,12 @@ def test_simulate_reports_the_imposed_symmetry(tmp_path):
     assert r["config"]["model"]["symmetry"] == 4 and r["config"]["model"]["release_symmetry"] is True
     rows = list(csv.DictReader(open(out / "history.csv")))
     assert rows and all(row["whole_rod_negative_eigenvalues"] == "0" for row in rows)
+
+
+def test_a_release_on_the_walk_to_T_start_hands_on_the_whole_rod():
+    m = _model(4)
+    r = run_ramp(m, 308.5, 308.6)
+    assert r.released is not None and r.released < 308.5
+    assert r.message.startswith("on the unrecorded walk to T_start: imposed 4-fold symmetry up to T = ")
+    assert r.x_free.size == unconstrained(m).dofs and r.history[0]["T"] == pytest.approx(308.5)
+    assert all("whole_rod_negative_eigenvalues" not in h for h in r.history)

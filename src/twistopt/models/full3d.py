@@ -612,7 +612,9 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
                             twist0=twist0, u_p=u_p, leave_saddles=leave_saddles, work=work,
                             curvature_iterations=curvature_iterations, moments=moments,
                             extrapolate_snaps=extrapolate_snaps, _announce_start=True)
-            return rest._replace(message=f"{pre.message.split('; ', 1)[-1]}; {rest.message}", released=pre.released)
+            walk = pre.message.replace("; reached T_end", "")
+            return rest._replace(message=f"on the unrecorded walk to T_start: {walk}; {rest.message}",
+                                 released=pre.released)
     x = np.zeros(part.n_free) if x0 is None else np.asarray(x0, dtype=np.float64)
     settled = None
     if settle_start and x0 is not None:
