@@ -595,23 +595,21 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
             state["stop_x"] = np.array(x)
             raise _Stop
 
+    # what a ramp continued from here (the walk to T_start, the whole rod after a release) runs with
+    stepping = dict(step=step, min_step=min_step, max_step=max_step, rtol=rtol, max_newton=max_newton,
+                    snap_step=snap_step, snap_iterations=snap_iterations, leave_saddles=leave_saddles,
+                    curvature_iterations=curvature_iterations, extrapolate_snaps=extrapolate_snaps)
+    scene = dict(progress=progress, on_step=on_step, stop_when=stop_when, moments=moments)
     path = cylindrical_path(model, u_p) if extrapolate_snaps else None
     fresh = x0 is None          # a continued ramp (x0 given) has handed out its start already
     if x0 is None and abs(T_start - model.spec.T_reference) > 1e-12:
         # The mesh is the free-swollen state at T_reference: walk there first, unrecorded.
-        pre = run_ramp(model, model.spec.T_reference, T_start, step=step, min_step=min_step,
-                       max_step=max_step, rtol=rtol, max_newton=max_newton, snap_step=snap_step,
-                       snap_iterations=snap_iterations, leave_saddles=leave_saddles, work=work,
-                       curvature_iterations=curvature_iterations, moments=False,
-                       extrapolate_snaps=extrapolate_snaps, release_symmetry=release_symmetry)
+        pre = run_ramp(model, model.spec.T_reference, T_start, **stepping, work=work, moments=False,
+                       release_symmetry=release_symmetry)
         x0, twist0 = pre.x_free, pre.history[-1]["twist"]
         if pre.released is not None:      # released on the way: the rest is the whole rod's
-            rest = run_ramp(unconstrained(model), T_start, T_end, step=step, min_step=min_step, max_step=max_step,
-                            rtol=rtol, max_newton=max_newton, progress=progress, on_step=on_step,
-                            stop_when=stop_when, snap_step=snap_step, snap_iterations=snap_iterations, x0=x0,
-                            twist0=twist0, u_p=u_p, leave_saddles=leave_saddles, work=work,
-                            curvature_iterations=curvature_iterations, moments=moments,
-                            extrapolate_snaps=extrapolate_snaps, _announce_start=True)
+            rest = run_ramp(unconstrained(model), T_start, T_end, **stepping, **scene, x0=x0, twist0=twist0,
+                            u_p=u_p, work=work, _announce_start=True)
             walk = pre.message.replace("; reached T_end", "")
             return rest._replace(message=f"on the unrecorded walk to T_start: {walk}; {rest.message}",
                                  released=pre.released)
@@ -666,11 +664,8 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
     except _Stop:
         x, msg = state["stop_x"], "stopped: requested end point reached"
     except _Release as rel:
-        return _released_ramp(model, rel, u_p, history, snaps, timings, work, left, state.get("followed", []), t0, dict(
-            T_end=T_end, step=step, min_step=min_step, max_step=max_step, rtol=rtol, max_newton=max_newton,
-            progress=progress, on_step=on_step, stop_when=stop_when, snap_step=snap_step,
-            snap_iterations=snap_iterations, leave_saddles=leave_saddles, curvature_iterations=curvature_iterations,
-            moments=moments, extrapolate_snaps=extrapolate_snaps), twist=state["twist"])
+        return _released_ramp(model, rel, T_end, u_p, history, snaps, timings, work, left, state.get("followed", []),
+                              t0, {**stepping, **scene}, twist=state["twist"])
     except SolveFailure as fail:      # keep the path walked (the same records as a finished ramp's)
         fail.path = history
         raise
@@ -692,9 +687,11 @@ def _saddle_note(left) -> str:
                    "; a saddle could not be left (followed on)" for T_ in left)
 
 
-def _released_ramp(model: Full3D, rel, u_p, history, snaps, timings, work, left, followed, t0, options, twist):
+def _released_ramp(model: Full3D, rel, T_end, u_p, history, snaps, timings, work, left, followed, t0, options,
+                   twist):
     """The rest of a ramp whose imposed-symmetry state `rel` (T, x, negative eigenvalues) is unstable in
-    the whole rod: leave it along the whole rod's softest mode, go on unconstrained, join the records."""
+    the whole rod: leave it along the whole rod's softest mode, go on unconstrained to T_end with the
+    ramp's `options`, join the records."""
     whole = unconstrained(model)
     wproblem = _problem(whole, u_p)
     x_whole = model.system.reduction.expand(rel.x)
@@ -706,11 +703,8 @@ def _released_ramp(model: Full3D, rel, u_p, history, snaps, timings, work, left,
     if options["progress"] is not None:
         options["progress"](f"T = {rel.T:8.3f} K  the imposed {model.spec.symmetry}-fold symmetric state is unstable "
                             f"in the whole rod ({rel.negative} negative eigenvalue(s)): {how}")
-    T_end = options.pop("T_end")
-    options.pop("extrapolate_snaps")
     rest = run_ramp(whole, rel.T, T_end, x0=x_whole if res is None else np.array(res.x), twist0=twist, u_p=u_p,
-                    work=work, settle_start=True, extrapolate_snaps=path is not None, _announce_start=True,
-                    **options)
+                    work=work, settle_start=True, _announce_start=True, **options)
     add_timings(timings, rest.timings)
     msg = (f"imposed {model.spec.symmetry}-fold symmetry up to T = {rel.T:.6g} K, where its state was unstable in "
            f"the whole rod ({rel.negative} negative eigenvalue(s)); unconstrained from there ({how})") + _saddle_note(left)
