@@ -26,6 +26,8 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
+from .dirichlet import DofPartition
+
 #: Two nodes are the same point when they are closer than this fraction of the mesh's extent.
 MATCH_TOL = 1e-9
 
@@ -69,7 +71,6 @@ class CyclicReduction:
     """u_f = P z for the k-fold symmetric states; `tangent_map` @ K_ff data = P^T K P data."""
     k: int
     P: sp.csr_matrix                 # [n_free, m]
-    weights: np.ndarray              # diag(P^T P) [m] (ones: P has orthonormal columns)
     pattern: ReducedPattern          # upper-triangle CSR of P^T K P
     tangent_map: sp.csr_matrix       # [pattern.nnz, ff.nnz]
 
@@ -85,8 +86,8 @@ class CyclicReduction:
         return self.P.T @ np.asarray(r, dtype=np.float64)
 
     def restrict(self, u_f) -> np.ndarray:
-        """The z whose P z is nearest u_f (exact for a symmetric u_f): (P^T P)^-1 P^T u_f."""
-        return self.project(u_f) / self.weights
+        """The z whose P z is nearest u_f (exact for a symmetric u_f): P^T u_f (P^T P = I)."""
+        return self.project(u_f)
 
     def asymmetry(self, u_f) -> float:
         """|u_f - P restrict(u_f)| / |u_f|: 0 for a k-fold symmetric state."""
@@ -106,15 +107,12 @@ def cyclic_reduction(X, mask, ff_indptr, ff_indices, k: int) -> CyclicReduction:
     if int(k) != k or k < 1:
         raise ValueError(f"symmetry = {k}: allowed: an integer >= 1 dividing the polygon count")
     k = int(k)
-    mask = np.asarray(mask, dtype=bool)
-    nn = mask.shape[0]
-    free_number = np.full(3 * nn, -1, np.int64)
-    free = np.flatnonzero(~mask.ravel())
-    free_number[free] = np.arange(free.size)
+    part = DofPartition(np.asarray(mask, dtype=bool))
+    mask, nn, free_number = part.mask, part.nnodes, part.free_number
     perm = node_turn_map(X, k) if k > 1 else np.arange(nn)
     R = turn(k)
     mixes = k > 2                       # the turn mixes x and y (k = 2 only flips them)
-    rows, cols, vals, weights = [], [], [], []
+    rows, cols, vals = [], [], []
     seen = np.zeros(nn, bool)
     m = 0
     for rep in range(nn):
@@ -143,14 +141,13 @@ def cyclic_reduction(X, mask, ff_indptr, ff_indices, k: int) -> CyclicReduction:
                         vals.append(Rs[c, d] / np.sqrt(len(orbit)))
                 Rs = R @ Rs
                 Rs[np.abs(Rs) < 1e-14] = 0.0
-            weights.append(1.0)
             m += 1
     rows, cols = np.asarray(rows, np.int64), np.asarray(cols, np.int64)
     if (rows < 0).any():
         raise ValueError(f"symmetry = {k}: a free unknown maps onto a prescribed DOF")
-    P = sp.csr_matrix((np.asarray(vals), (rows, cols)), shape=(free.size, m))
+    P = sp.csr_matrix((np.asarray(vals), (rows, cols)), shape=(part.n_free, m))
     pattern, tmap = _reduced_tangent_map(P, np.asarray(ff_indptr), np.asarray(ff_indices))
-    return CyclicReduction(k, P, np.asarray(weights), pattern, tmap)
+    return CyclicReduction(k, P, pattern, tmap)
 
 
 def _row_nonzeros(Pc: sp.csr_matrix, rows):
