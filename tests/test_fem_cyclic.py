@@ -11,11 +11,11 @@ import numpy as np
 import pytest
 
 from twistopt.config import ConfigError, load_config
-from twistopt.fem.cyclic import cyclic_reduction, node_turn_map, turn
+from twistopt.fem.cyclic import cyclic_reduction, node_turn_map, state_symmetry, turn
 from twistopt.mesh.actuator import MeshResolution, node_coordinates
 from twistopt.models import full3d_gradient as G
 from twistopt.models.full3d import (actuator_topology, build_full3d, path_warnings, run_ramp, spec_from_config,
-                                    unconstrained)
+                                    unconstrained, with_symmetry)
 from twistopt.solve.linear import symmetric_matrix
 
 TINY = MeshResolution(m_free=2, m_strip=2, m_gap=2, m_thick=2, nz=4)
@@ -140,10 +140,37 @@ def test_spec_symmetry_must_divide_the_polygon():
         build_full3d(spec, resolution=TINY)
 
 
+def test_state_symmetry_names_the_largest_subgroup_a_field_keeps():
+    m = _model(4)
+    X = np.asarray(m.X)
+    rng = np.random.default_rng(3)
+    red4, red2 = m.system.reduction, with_symmetry(m, 2).system.reduction
+    u_p = jnp.zeros(m.system.partition.n_prescribed)
+    field = lambda red: np.asarray(m.system.base.displacement(red.expand(rng.normal(size=red.m)), u_p))  # noqa: E731
+    assert state_symmetry(field(red4), X, 4) == 4
+    assert state_symmetry(field(red2), X, 4) == 2
+    free = np.asarray(m.system.base.displacement(rng.normal(size=m.system.base.partition.n_free), u_p))
+    assert state_symmetry(free, X, 4) == 1
+    assert state_symmetry(field(red4) + 1e-3 * free, X, 4) == 1      # a small asymmetry is one
+    assert state_symmetry(field(red4) + 1e-12 * free, X, 4) == 4     # round-off is not
+
+
+def test_with_symmetry_shares_the_whole_rod_and_checks_the_divisor():
+    m4 = _model(4)
+    m2, m1 = with_symmetry(m4, 2), with_symmetry(m4, 1)
+    assert m2.dofs == _model(2).dofs and m2.spec.symmetry == 2 and m2.system.base is m4.system.base
+    assert m2.whole_rod_solver is m4.whole_rod_solver and with_symmetry(m4, 4) is m4
+    assert m1.dofs == unconstrained(m4).dofs and m1.whole_rod_solver is None
+    with pytest.raises(ValueError, match="g = 3"):
+        with_symmetry(m4, 3)
+
+
 def test_released_symmetry_follows_the_whole_rods_path_past_the_bifurcation():
     """Past ~308.3 K the tiny square's 4-fold state is a saddle of the whole rod: the symmetric
     ramp releases it there and must then walk the unconstrained ramp's path (which leaves the
-    same saddle along the same softest mode); kept, the symmetry gives another (unstable) branch."""
+    same saddle along the same softest mode, into a state without symmetry, and reaches 2-fold
+    states by 308.6 K, where the ramp imposes 2-fold symmetry again); kept, the symmetry gives
+    another (unstable) branch."""
     T_end = 308.6
     runs = {}
     for k, release in ((1, True), (4, True), (4, False)):
@@ -151,16 +178,29 @@ def test_released_symmetry_follows_the_whole_rods_path_past_the_bifurcation():
         runs[k, release] = m, run_ramp(m, 290.0, T_end)
     (m1, free), (m4, rel), (_, kept) = runs[1, True], runs[4, True], runs[4, False]
     assert free.saddles and rel.released == pytest.approx(free.saddles[0], abs=1e-9)
-    assert "imposed 4-fold symmetry up to T = " in rel.message
-    assert rel.x_free.size == m1.dofs                         # the whole rod's state
+    assert "imposed 4-fold symmetry up to T = " in rel.message and "unconstrained from there" in rel.message
+    # the state the push reached has no symmetry; the path regains 2-fold symmetry before T_end
+    (T_rel, g_rel), (T_cap, g_cap) = rel.symmetry_changes
+    assert (T_rel, g_rel) == (rel.released, 1) and g_cap == 2 and rel.released < T_cap < T_end
+    assert "2-fold symmetry imposed again from T = " in rel.message
+    assert rel.symmetry == 2 and rel.x_free.size == with_symmetry(m4, 2).dofs
+    # the unconstrained ramp's state at T_cap is 2-fold too (the same path)
+    h_cap = next(h for h in free.history if h["T"] == pytest.approx(T_cap, abs=1e-9))
+    assert state_symmetry(np.asarray(free.u), np.asarray(m1.X), 4) == 2
+    assert h_cap["strip_moments"][0] == pytest.approx(h_cap["strip_moments"][2], rel=1e-6)
     h1, h4 = free.history[-1], rel.history[-1]
     assert h4["T"] == pytest.approx(T_end) and h4["twist"] == pytest.approx(h1["twist"], rel=1e-6)
     np.testing.assert_allclose(h4["strip_moments"], h1["strip_moments"], rtol=1e-5)
     assert np.ptp(h4["strip_moments"]) > 0.1 * np.max(np.abs(h4["strip_moments"]))   # symmetry broken
-    # before the release the states are the symmetric ones, after it the whole rod's (no such column)
-    before = [h for h in rel.history if h["T"] < rel.released]
-    assert before and all(h["whole_rod_negative_eigenvalues"] == 0 for h in before)
-    assert all("whole_rod_negative_eigenvalues" not in h for h in rel.history if h["T"] > rel.released)
+    # each state records the symmetry imposed on it; the symmetric ones are stable in the whole rod,
+    # the whole rod's (between the release and the regain) have no such column
+    imposed = [h["imposed_symmetry"] for h in rel.history]
+    assert imposed[0] == 4 and imposed[-1] == 2 and set(imposed) == {4, 1, 2}
+    # the first whole-rod state is the one left from the saddle at the release T (the saddle is not recorded)
+    assert [T_ for T_, g in zip([h["T"] for h in rel.history], imposed) if g == 1][0] == rel.released
+    assert all(h["whole_rod_negative_eigenvalues"] == 0 for h in rel.history if h["imposed_symmetry"] > 1)
+    assert all("whole_rod_negative_eigenvalues" not in h for h in rel.history if h["imposed_symmetry"] == 1)
+    assert (np.diff([h["T"] for h in rel.history]) > 0).all()                    # no state recorded twice
     # kept: 4-fold to the end, unstable in the whole rod, and said so
     assert kept.released is None and np.ptp(kept.history[-1]["strip_moments"]) < 1e-6 * abs(kept.history[-1]["strip_moment"])
     assert kept.history[-1]["whole_rod_negative_eigenvalues"] > 0
@@ -189,5 +229,6 @@ def test_a_release_on_the_walk_to_T_start_hands_on_the_whole_rod():
     r = run_ramp(m, 308.5, 308.6)
     assert r.released is not None and r.released < 308.5
     assert r.message.startswith("on the unrecorded walk to T_start: imposed 4-fold symmetry up to T = ")
-    assert r.x_free.size == unconstrained(m).dofs and r.history[0]["T"] == pytest.approx(308.5)
-    assert all("whole_rod_negative_eigenvalues" not in h for h in r.history)
+    assert r.symmetry_changes[0] == (r.released, 1) and r.history[0]["T"] == pytest.approx(308.5)
+    assert r.x_free.size == with_symmetry(m, r.symmetry).dofs
+    assert all(h["imposed_symmetry"] == 1 for h in r.history if h["T"] < 308.58)

@@ -373,7 +373,7 @@ def _full3d_model(spec, resolution, cache, linear):
 
 
 def _run_full3d_once(cfg, case, cache, checks, chirality=None):
-    from twistopt.models.full3d import run_ramp, spec_from_config, unconstrained
+    from twistopt.models.full3d import run_ramp, spec_from_config, with_symmetry
 
     spec = spec_from_config(cfg)
     if chirality is not None:
@@ -393,9 +393,12 @@ def _run_full3d_once(cfg, case, cache, checks, chirality=None):
         x0, twist0 = r.x_free, r.history[-1]["twist"]
         snaps += r.snaps
         saddles += r.saddles
-        if r.released is not None:    # an imposed symmetry released at a bifurcation: the whole rod from here
-            saddles.append(r.released)
-            model = unconstrained(model)
+        imposed = model.spec.symmetry     # an imposed symmetry released at a bifurcation (or regained): go on in it
+        for T_, g in r.symmetry_changes:
+            if g < imposed:
+                saddles.append(T_)
+            imposed = g
+        model = with_symmetry(model, r.symmetry)
     history[0]["snaps"] = snaps   # reported in the message: a snap is a deliberate branch change
     unstable = ([sn["T_before"] for sn in snaps] + saddles
                 + [h["T"] for h in history if h.get("negative_eigenvalues") or h.get("whole_rod_negative_eigenvalues")])

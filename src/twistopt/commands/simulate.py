@@ -20,12 +20,12 @@ HISTORY_COLUMNS = ("T", "twist", "twist_rate", "strip_moment", "core_moment", "s
                    "reaction_moment", "axial_stretch", "core_volume_ratio", "max_hencky",
                    "gel_J_min", "gel_J_max", "end_deflection", "bending_reaction", "centreline_radius",
                    "bending_curvature",
-                   "newton_iterations", "negative_eigenvalues", "whole_rod_negative_eigenvalues")
+                   "newton_iterations", "negative_eigenvalues", "whole_rod_negative_eigenvalues", "imposed_symmetry")
 CSV_NAMES = ("temperature_K", "twist_rad", "twist_rate_rad_per_m", "strip_moment_Nm", "core_moment_Nm",
              "section_moment_Nm", "reaction_moment_Nm", "axial_stretch", "core_volume_ratio",
              "max_hencky_strain", "gel_J_min", "gel_J_max", "end_deflection_m", "bending_reaction_Nm",
              "centreline_radius_m", "bending_curvature_per_m", "newton_iterations", "negative_eigenvalues",
-             "whole_rod_negative_eigenvalues")
+             "whole_rod_negative_eigenvalues", "imposed_symmetry")
 
 
 def _signed_max(values):
@@ -269,6 +269,8 @@ def run(args) -> int:
                                   # whole_rod_negative_eigenvalues is each state's stability in the whole rod
                                   symmetry=spec.symmetry, whole_rod_dofs=unconstrained(model).dofs,
                                   symmetry_released_at_K=res["symmetry_released_at_K"],
+                                  # every release or regain: where, and the symmetry imposed from there (1: none)
+                                  symmetry_changes=[dict(T_K=T_, symmetry=g) for T_, g in res["symmetry_changes"]],
                                   # every Newton solve, failed attempts included (newton_iterations
                                   # counts the recorded steps' only)
                                   newton_work=res["newton_work"]))

@@ -53,6 +53,21 @@ def node_turn_map(X, k: int) -> np.ndarray:
     return perm
 
 
+def state_symmetry(u, X, k: int, rtol: float = 1e-7) -> int:
+    """The largest divisor g of k whose turn by 2 pi / g maps the displacement field u [nnodes, 3]
+    on the nodes X onto itself (u(R x) = R u(x) to rtol of max |u|): the rotational symmetry a state
+    keeps within C_k (1: none).  A state reached from a symmetric one along a mode of wavenumber m
+    keeps the turns by multiples of 2 pi gcd(m, k) / k and no others, so after a symmetry-breaking
+    bifurcation this says which subgroup the path stays in."""
+    u = np.asarray(u, dtype=np.float64)
+    scale = float(np.abs(u).max())
+    for g in sorted((d for d in range(2, int(k) + 1) if k % d == 0), reverse=True):
+        perm = node_turn_map(X, g)
+        if float(np.abs(u[perm] - u @ turn(g).T).max()) <= rtol * scale:
+            return g
+    return 1
+
+
 class ReducedPartition(NamedTuple):
     """What callers read off a partition: sizes only (the unknowns are not a subset of the DOFs)."""
     n_free: int

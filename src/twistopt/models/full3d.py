@@ -27,7 +27,7 @@ import numpy as np
 from twistopt.config import MAX_AXIAL_REFINEMENT
 from twistopt.fem import DofPartition, ElementGroup, build_system
 from twistopt.fem.kernels import group_energy
-from twistopt.fem.cyclic import symmetric_system
+from twistopt.fem.cyclic import state_symmetry, symmetric_system
 from twistopt.materials import elastomer as elast
 from twistopt.materials.gel import (BOLTZMANN, GelParams, GelState, reference_energy,
                                     reference_stress_and_tangent_terms)
@@ -237,6 +237,25 @@ def unconstrained(model: Full3D) -> Full3D:
                                solver=model.whole_rod_solver, whole_rod_solver=None)
 
 
+def with_symmetry(model: Full3D, g: int) -> Full3D:
+    """The same rod on its g-fold symmetric states (g dividing the polygon count; 1: `unconstrained`),
+    sharing the whole rod's system and analysed solver with `model`: where a symmetric path
+    bifurcates along a mode that keeps a subgroup of its symmetry, the ramp goes on in that
+    subgroup (`run_ramp`'s release), on fewer unknowns than the whole rod's."""
+    g = int(g)
+    if g == model.spec.symmetry:
+        return model
+    whole = unconstrained(model)
+    if g == 1:
+        return whole
+    if model.spec.polygon % g:
+        raise ValueError(f"with_symmetry: g = {g}: allowed: a divisor of the polygon count {model.spec.polygon}")
+    system = symmetric_system(whole.system, np.asarray(model.X), g)
+    return dataclasses.replace(model, spec=dataclasses.replace(model.spec, symmetry=g), system=system,
+                               solver=analyse(system.ff.indptr, system.ff.indices, whole.solver.backend),
+                               whole_rod_solver=whole.solver)
+
+
 def whole_rod_inertia(model: Full3D, x, u_p, q) -> Optional[int]:
     """Negative eigenvalues of the whole rod's tangent K_ff at the state x of a model solved on
     k-fold symmetric states (None for a model without imposed symmetry, or where the
@@ -245,7 +264,8 @@ def whole_rod_inertia(model: Full3D, x, u_p, q) -> Optional[int]:
     if model.whole_rod_solver is None:
         return None
     base = model.system.base
-    data = base.tangent(jnp.asarray(model.system.reduction.expand(x)), u_p, model.X, q)
+    # residual_and_tangent, not tangent: the function Newton on z has compiled already
+    _, data = base.residual_and_tangent(jnp.asarray(model.system.reduction.expand(x)), u_p, model.X, q)
     return model.whole_rod_solver.factor(np.asarray(data)).negative_eigenvalues
 
 
@@ -374,8 +394,10 @@ class RampResult(NamedTuple):
                                # not recorded (leave_saddle's other side of a saddle), included
     saddles: list = []         # T [K] of every converged state with negative tangent eigenvalues met
                                # (left along its softest mode, or followed where that failed)
-    released: Optional[float] = None   # T [K] where an imposed symmetry was released (then x_free and u
-                                       # are the whole rod's, `unconstrained(model)`)
+    released: Optional[float] = None   # T [K] where an imposed symmetry was first released
+    symmetry_changes: list = []        # every release or regain: (T [K], the symmetry imposed from there; 1 = none)
+    symmetry: int = 1                  # the symmetry imposed at the end: x_free is `with_symmetry(model,
+                                       # symmetry)`'s (u is always the whole rod's displacement)
 
 
 def _force_scale(model: Full3D) -> float:
@@ -494,7 +516,7 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
              leave_saddles: bool = True, work: Optional[dict] = None,
              curvature_iterations: int = 3000, moments: bool = True, settle_start: bool = False,
              settle_indefinite: str = "positive", extrapolate_snaps: bool = True,
-             release_symmetry: Optional[bool] = None, _announce_start: bool = False) -> RampResult:
+             release_symmetry: Optional[bool] = None, _announce_start: bool = False, _group: int = 0) -> RampResult:
     """Quasi-static temperature ramp T_start -> T_end from the reference state.
 
     settle_start (with x0): x0 is not an equilibrium at T_start (the blocked end turned back to
@@ -528,17 +550,27 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
     A SolveFailure from the stepping propagates with its diagnostics and, in its ``path``,
     the history recorded up to the failure.
 
-    release_symmetry (a model with model.symmetry > 1): where a converged state of the imposed
-    symmetry is unstable in the whole rod (its full tangent has negative eigenvalues: a
+    release_symmetry (a model with model.symmetry = k > 1): where a state of the imposed symmetry
+    (the start included) is unstable in the whole rod (its full tangent has negative eigenvalues: a
     symmetry-breaking bifurcation), that state is left along the whole rod's softest mode
-    (`leave_saddle`, not recorded) and the ramp goes on unconstrained (`unconstrained(model)`); the
-    result's `released` is that T and its x_free, u are the whole rod's.  The symmetry then only
-    saved work up to the bifurcation, where an unconstrained ramp would have kept it as well.
-    False: the imposed symmetry is kept to T_end (one well-defined branch; every state's stability
-    in the whole rod is recorded in its history).  None: the spec's (`model.release_symmetry`).
+    (`leave_saddle`, not recorded), and the ramp goes on with the symmetry the state it reached
+    keeps (`fem.cyclic.state_symmetry`: a mode of wavenumber m keeps gcd(m, k)-fold symmetry; the
+    square's 4-fold states break into 2-fold ones) or unconstrained where it keeps none or no push
+    converged (`with_symmetry`); a later instability of that subgroup's states releases again.  An
+    unconstrained ramp keeps every symmetry its stable states have, so this is its path, on fewer
+    unknowns.  The result's `released` is the first release's T, `symmetry` the symmetry imposed at
+    the end (x_free is that model's).  False: the imposed
+    symmetry is kept to T_end (one well-defined branch; every state's stability in the whole rod is
+    recorded in its history).  None: the spec's (`model.release_symmetry`).  Every state of a model
+    with imposed symmetry records `imposed_symmetry` (1 after a full release).  After a release,
+    a recorded state (stable in the whole rod) that has regained more of the symmetry asked for
+    (`state_symmetry`) is continued in that symmetry again: past the square's transition the
+    unconstrained path passes through asymmetric states into 2-fold ones.  `symmetry_changes`
+    lists every change (T, symmetry from there).
     """
     if release_symmetry is None:
         release_symmetry = model.spec.release_symmetry
+    group = _group or model.spec.symmetry       # the symmetry asked for: a release may regain it later
     system, X = model.system, model.X
     part = system.partition
     u_p = jnp.zeros(part.n_prescribed) if u_p is None else jnp.asarray(u_p)
@@ -560,6 +592,11 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
             super().__init__()
             self.T, self.x, self.negative = float(T), np.array(x_), negative
 
+    class _Capture(Exception):        # a recorded state has regained more of the symmetry asked for
+        def __init__(self, T, x_, kept):
+            super().__init__()
+            self.T, self.x, self.kept = float(T), np.array(x_), kept
+
     class _Unstable(Exception):       # a converged step is a saddle: leave it before recording it
         def __init__(self, T, x_, res):
             super().__init__()
@@ -578,6 +615,7 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
                  negative_eigenvalues=res.negative_eigenvalues,
                  residual=float(res.residual_history[-1]) if res.residual_history else 0.0)
         if model.whole_rod_solver is not None:
+            o["imposed_symmetry"] = model.spec.symmetry
             o["whole_rod_negative_eigenvalues"] = whole_rod_inertia(model, x, u_p, load(T))
             if release_symmetry and o["whole_rod_negative_eigenvalues"]:
                 raise _Release(T, x, o["whole_rod_negative_eigenvalues"])
@@ -594,8 +632,13 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
         if stop_when is not None and stop_when(o):
             state["stop_x"] = np.array(x)
             raise _Stop
+        if release_symmetry and group > model.spec.symmetry and not o.get("whole_rod_negative_eigenvalues") \
+                and not res.negative_eigenvalues:
+            kept = state_symmetry(u, model.X, group)
+            if kept > model.spec.symmetry:
+                raise _Capture(T, x, kept)
 
-    # what a ramp continued from here (the walk to T_start, the whole rod after a release) runs with
+    # what a ramp continued from here (the walk to T_start, another symmetry after a change) runs with
     stepping = dict(step=step, min_step=min_step, max_step=max_step, rtol=rtol, max_newton=max_newton,
                     snap_step=snap_step, snap_iterations=snap_iterations, leave_saddles=leave_saddles,
                     curvature_iterations=curvature_iterations, extrapolate_snaps=extrapolate_snaps)
@@ -605,14 +648,17 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
     if x0 is None and abs(T_start - model.spec.T_reference) > 1e-12:
         # The mesh is the free-swollen state at T_reference: walk there first, unrecorded.
         pre = run_ramp(model, model.spec.T_reference, T_start, **stepping, work=work, moments=False,
-                       release_symmetry=release_symmetry)
+                       release_symmetry=release_symmetry, _group=group)
         x0, twist0 = pre.x_free, pre.history[-1]["twist"]
-        if pre.released is not None:      # released on the way: the rest is the whole rod's
-            rest = run_ramp(unconstrained(model), T_start, T_end, **stepping, **scene, x0=x0, twist0=twist0,
-                            u_p=u_p, work=work, _announce_start=True)
+        if pre.symmetry != model.spec.symmetry:      # released on the way: the rest in the symmetry kept
+            rest = run_ramp(with_symmetry(model, pre.symmetry), T_start, T_end, **stepping, **scene, x0=x0,
+                            twist0=twist0, u_p=u_p, work=work, release_symmetry=release_symmetry,
+                            _announce_start=True, _group=group)
             walk = pre.message.replace("; reached T_end", "")
+            for h in rest.history:
+                h.setdefault("imposed_symmetry", 1)
             return rest._replace(message=f"on the unrecorded walk to T_start: {walk}; {rest.message}",
-                                 released=pre.released)
+                                 released=pre.released, symmetry_changes=pre.symmetry_changes + rest.symmetry_changes)
     x = np.zeros(part.n_free) if x0 is None else np.asarray(x0, dtype=np.float64)
     settled = None
     if settle_start and x0 is not None:
@@ -628,7 +674,11 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
         o0.update(newton_iterations=int(settled.iterations), negative_eigenvalues=settled.negative_eigenvalues,
                   residual=float(settled.residual_history[-1]) if settled.residual_history else 0.0)
     if model.whole_rod_solver is not None:
+        o0["imposed_symmetry"] = model.spec.symmetry
         o0["whole_rod_negative_eigenvalues"] = whole_rod_inertia(model, x, u_p, load(T_start))
+        if release_symmetry and o0["whole_rod_negative_eigenvalues"]:   # a continued start (after a release)
+            return _released_ramp(model, _Release(T_start, x, o0["whole_rod_negative_eigenvalues"]), T_end, u_p,
+                                  history, snaps, timings, work, [], [], t0, {**stepping, **scene}, twist0, group)
     history.append(o0)
     if on_step is not None and (fresh or _announce_start):
         on_step(T_start, u0, o0)
@@ -665,7 +715,10 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
         x, msg = state["stop_x"], "stopped: requested end point reached"
     except _Release as rel:
         return _released_ramp(model, rel, T_end, u_p, history, snaps, timings, work, left, state.get("followed", []),
-                              t0, {**stepping, **scene}, twist=state["twist"])
+                              t0, {**stepping, **scene}, state["twist"], group)
+    except _Capture as cap:
+        return _captured_ramp(model, cap, T_end, u_p, history, snaps, timings, work, left, state.get("followed", []),
+                              t0, {**stepping, **scene}, group)
     except SolveFailure as fail:      # keep the path walked (the same records as a finished ramp's)
         fail.path = history
         raise
@@ -678,7 +731,7 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
     u = np.asarray(system.displacement(jnp.asarray(x_final), u_p))
     its = int(sum(h["newton_iterations"] for h in history))
     return RampResult(history, u, np.asarray(x_final), True, msg, time.perf_counter() - t0, its,
-                      timings, snaps, work, sorted(saddles))
+                      timings, snaps, work, sorted(saddles), symmetry=model.spec.symmetry)
 
 
 def _saddle_note(left) -> str:
@@ -687,32 +740,71 @@ def _saddle_note(left) -> str:
                    "; a saddle could not be left (followed on)" for T_ in left)
 
 
+def _whole_free(model: Full3D, x) -> np.ndarray:
+    """The whole rod's free DOFs of `model`'s unknowns x."""
+    return np.asarray(x) if model.whole_rod_solver is None else model.system.reduction.expand(x)
+
+
+def _joined(rest: RampResult, history, snaps, timings, left, followed, t0, msg: str, change) -> RampResult:
+    """A ramp's records up to a change of the imposed symmetry, joined with the ramp `rest` after it."""
+    for h in rest.history:
+        h.setdefault("imposed_symmetry", 1)
+    add_timings(timings, rest.timings)
+    return rest._replace(history=history + rest.history, snaps=snaps + rest.snaps, timings=timings,
+                         runtime_s=time.perf_counter() - t0, message=f"{msg}{_saddle_note(left)}; {rest.message}",
+                         newton_iterations=int(sum(h["newton_iterations"] for h in history + rest.history)),
+                         saddles=sorted([T_ for T_ in left if T_ is not None] + list(followed) + list(rest.saddles)),
+                         symmetry_changes=[change] + list(rest.symmetry_changes))
+
+
 def _released_ramp(model: Full3D, rel, T_end, u_p, history, snaps, timings, work, left, followed, t0, options,
-                   twist):
+                   twist, group):
     """The rest of a ramp whose imposed-symmetry state `rel` (T, x, negative eigenvalues) is unstable in
-    the whole rod: leave it along the whole rod's softest mode, go on unconstrained to T_end with the
-    ramp's `options`, join the records."""
+    the whole rod: leave it along the whole rod's softest mode, go on to T_end with the symmetry the
+    state reached keeps (unconstrained if none, or if no push converged) and the ramp's `options`, join
+    the records."""
+    k = model.spec.symmetry
     whole = unconstrained(model)
     wproblem = _problem(whole, u_p)
-    x_whole = model.system.reduction.expand(rel.x)
+    x_whole = _whole_free(model, rel.x)
     path = cylindrical_path(whole, u_p) if options["extrapolate_snaps"] else None
     res = leave_saddle(whole, wproblem, x_whole, rel.T, rtol=options["rtol"], max_iter=options["snap_iterations"],
                        work=work, curvature_iterations=options["curvature_iterations"], extrapolate=path)
+    kept = 1
+    if res is not None:
+        kept = state_symmetry(whole.system.displacement(jnp.asarray(res.x), u_p), model.X, k)
+        kept = 1 if kept >= k else kept       # back on the symmetric state: nothing learnt, go on unconstrained
     how = ("left along the whole rod's softest mode" if res is not None else
            "no minimisation along the whole rod's softest mode converged: the ramp goes on from the symmetric state")
+    then = f"{kept}-fold symmetry from there, which the state it reached keeps" if kept > 1 else "unconstrained from there"
     if options["progress"] is not None:
-        options["progress"](f"T = {rel.T:8.3f} K  the imposed {model.spec.symmetry}-fold symmetric state is unstable "
-                            f"in the whole rod ({rel.negative} negative eigenvalue(s)): {how}")
-    rest = run_ramp(whole, rel.T, T_end, x0=x_whole if res is None else np.array(res.x), twist0=twist, u_p=u_p,
-                    work=work, settle_start=True, _announce_start=True, **options)
-    add_timings(timings, rest.timings)
-    msg = (f"imposed {model.spec.symmetry}-fold symmetry up to T = {rel.T:.6g} K, where its state was unstable in "
-           f"the whole rod ({rel.negative} negative eigenvalue(s)); unconstrained from there ({how})") + _saddle_note(left)
-    return rest._replace(history=history + rest.history, snaps=snaps + rest.snaps, timings=timings,
-                         runtime_s=time.perf_counter() - t0, message=f"{msg}; {rest.message}",
-                         newton_iterations=int(sum(h["newton_iterations"] for h in history)) + rest.newton_iterations,
-                         saddles=sorted([T_ for T_ in left if T_ is not None] + list(followed) + list(rest.saddles)),
-                         released=rel.T)
+        options["progress"](f"T = {rel.T:8.3f} K  the imposed {k}-fold symmetric state is unstable in the whole rod "
+                            f"({rel.negative} negative eigenvalue(s)): {how}; {then}")
+    nxt = with_symmetry(model, kept)
+    x_next = x_whole if res is None else np.array(res.x)
+    if kept > 1:
+        x_next = nxt.system.reduction.restrict(x_next)
+    rest = run_ramp(nxt, rel.T, T_end, x0=x_next, twist0=twist, u_p=u_p, work=work, settle_start=True,
+                    _announce_start=True, release_symmetry=True, _group=group, **options)
+    msg = (f"imposed {k}-fold symmetry up to T = {rel.T:.6g} K, where its state was unstable in the whole rod "
+           f"({rel.negative} negative eigenvalue(s)); {then} ({how})")
+    return _joined(rest, history, snaps, timings, left, followed, t0, msg, (rel.T, kept))._replace(released=rel.T)
+
+
+def _captured_ramp(model: Full3D, cap, T_end, u_p, history, snaps, timings, work, left, followed, t0, options,
+                   group):
+    """The rest of a ramp whose recorded state `cap` (T, x, kept) has regained `kept`-fold symmetry:
+    go on in that symmetry from it (its record stands; the settled start is not recorded twice)."""
+    nxt = with_symmetry(model, cap.kept)
+    x_next = nxt.system.reduction.restrict(_whole_free(model, cap.x))
+    if options["progress"] is not None:
+        options["progress"](f"T = {cap.T:8.3f} K  the state keeps {cap.kept}-fold symmetry: imposed again from here")
+    rest = run_ramp(nxt, cap.T, T_end, x0=x_next, twist0=history[-1]["twist"], u_p=u_p, work=work,
+                    settle_start=True, release_symmetry=True, _group=group, **options)
+    rest = rest._replace(history=rest.history[1:])
+    msg = (f"{cap.kept}-fold symmetry imposed again from T = {cap.T:.6g} K, where the path's state (stable in the "
+           "whole rod) kept it")
+    return _joined(rest, history, snaps, timings, left, followed, t0, msg, (cap.T, cap.kept))
 
 
 def confirm_inertia(model: Full3D, problem, q, x, res):
@@ -798,8 +890,8 @@ def simulate(spec: ActuatorSpec, T_start: float, T_end: float, *, block_at: Opti
         free_twist = history[-1]["twist"]
         target = float(np.copysign(block_at, free_twist))
         blocked_at = dict(T=history[-1]["T"], twist=target, free_twist=free_twist)
-        # a ramp that released its imposed symmetry holds the whole rod's state
-        bspec = spec if first.released is None else dataclasses.replace(spec, symmetry=1)
+        # a ramp that released its imposed symmetry goes on in the symmetry it kept (1: the whole rod)
+        bspec = dataclasses.replace(spec, symmetry=first.symmetry)
         bmodel = build_full3d(bspec, linear=linear, resolution=resolution, blocked=True)
         overshoot = abs(free_twist - target) > 1e-12 * max(1.0, abs(target))
         u_held = turned_end(bmodel, first.u, target - free_twist) if overshoot else np.asarray(first.u)
@@ -827,7 +919,7 @@ def simulate(spec: ActuatorSpec, T_start: float, T_end: float, *, block_at: Opti
     if note:
         warnings.append(note)
     return dict(model=model, history=history, snaps=snaps, newton_iterations=its, newton_work=work, message=message,
-                symmetry_released_at_K=first.released,
+                symmetry_released_at_K=first.released, symmetry_changes=list(first.symmetry_changes),
                 blocked_at=blocked_at, u=final_u, runtime_s=time.perf_counter() - t0, warnings=warnings)
 
 
