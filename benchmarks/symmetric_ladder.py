@@ -16,7 +16,8 @@ the whole rod's path there.
 --compare LEVEL also runs that level unconstrained and with the symmetry released at the first
 whole-rod instability (`release_symmetry=True`, the default of `model.symmetry`), each from the
 reference state: their run times and end states (the released ramp should follow the unconstrained
-one to its bifurcation, then leave it as the unconstrained ramp does).
+one to its bifurcation, leave it as the unconstrained ramp does, and go on in the symmetry the
+path keeps: "symmetry changes" lists where the imposed symmetry changed, and to what).
 
 Rows are kept in DIR (one json per run), so a rerun reuses them; times are wall time with
 compilation, one process.
@@ -70,7 +71,7 @@ def run(level: int, k: int, release: bool, T: float, out: Path) -> dict:
                strip_moments=[float(m) for m in h[-1]["strip_moments"]],
                symmetry_kept=symmetry_order(h[-1]["strip_moments"]), end_deflection=float(h[-1]["end_deflection"]),
                first_unstable_T=next((T_ for T_, n in whole if n), None), end_negative=whole[-1][1],
-               released=r.released, message=r.message)
+               released=r.released, symmetry_changes=[list(c) for c in r.symmetry_changes], message=r.message)
     write_json_atomic(path, row)
     return row
 
@@ -121,12 +122,13 @@ def main(argv=None):
                     run(a.compare, a.k, False, a.T, out)]
         md += ["", f"Level {a.compare}, 290 -> {a.T:g} K from the reference state: unconstrained, {a.k}-fold "
                    "symmetry released at the first whole-rod instability, and kept.", "",
-               "| symmetry | unknowns | time [s] | Newton | snaps | released at [K] | twist [rad] | max twist [rad] | "
+               "| symmetry | unknowns | time [s] | Newton | snaps | symmetry changes [K: fold] | twist [rad] | max twist [rad] | "
                "strip moments at T [1e-9 N m] | symmetry kept | end deflection [um] |", "|" + "---|" * 11]
         for r in cmp_rows:
             how = "none" if r["k"] == 1 else (f"{r['k']}, released" if r["release"] else f"{r['k']}, kept")
-            rel = "-" if r["released"] is None else f"{r['released']:.4f}"
-            unknowns = str(r["unknowns"]) if r["released"] is None else f"{r['unknowns']}, then {r['whole_rod_dofs']}"
+            changes = r.get("symmetry_changes", [[r["released"], 1]] if r["released"] is not None else [])
+            rel = ", ".join(f"{T_:.3f}: {g}" for T_, g in changes) or "-"
+            unknowns = str(r["unknowns"]) if not changes else f"{r['unknowns']} ({r['whole_rod_dofs']} whole)"
             md.append(f"| {how} | {unknowns} | {r['seconds']:.1f} | {r['newton']} | {r['snaps']} | {rel} | "
                       f"{r['twist']:.6f} | {r['max_twist']:.6f} | "
                       f"{' / '.join(f'{1e9 * m:+.3f}' for m in r['strip_moments'])} | {r['symmetry_kept']}-fold | "
