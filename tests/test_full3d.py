@@ -95,6 +95,10 @@ def test_path_warnings_flag_twist_reversal_and_coexistence():
     assert len(msgs) == 2
     assert "reversed" in msgs[0] and "296.0000" in msgs[0]
     assert "coexist" in msgs[1] and "4.50" in msgs[1]
+    saddle = calm + [dict(T=295.0, twist=0.05, gel_J_min=0.9, gel_J_max=1.0, negative_eigenvalues=2)]
+    assert path_warnings(calm[:-1] + [dict(calm[-1], negative_eigenvalues=0)]) == []
+    (msg,) = path_warnings(saddle)
+    assert "final state (T = 295 K) is a saddle" in msg and "2 negative" in msg
 
 
 def test_a_failed_ramp_carries_the_path_it_walked(paper_square, monkeypatch):

@@ -110,8 +110,10 @@ class Model:
     # branch past the break, whose stability in the whole rod the result reports.
     symmetry: int = _spec(1, lo=1, hi=8, doc="3-D model: solve on the states with this rotational symmetry "
                                             "(a divisor of geometry.polygon; 1: none imposed)")
-    release_symmetry: bool = _spec(True, doc="with model.symmetry > 1: go on unconstrained from the first state "
-                                             "that is unstable in the whole rod (false: keep the symmetry to T_end)")
+    release_symmetry: bool = _spec(True, doc="with model.symmetry > 1: leave the first state that is unstable in "
+                                             "the whole rod and go on in the symmetry the path keeps (none: "
+                                             "unconstrained; regained later: imposed again); false: keep the "
+                                             "symmetry to T_end")
 
 
 @dataclass(frozen=True)

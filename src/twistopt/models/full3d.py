@@ -999,6 +999,11 @@ def path_warnings(history: list) -> list:
         i = int(np.argmax(ratio))
         out.append(f"gel volume ratio spans a factor {max(ratio):.2f} at T = {history[i]['T']:.4f} K: swollen and "
                    "collapsed gel coexist; check the J field and refine (NUMERICS.md 2)")
+    if history and history[-1].get("negative_eigenvalues"):
+        last = history[-1]
+        out.append(f"the final state (T = {last['T']:.6g} K) is a saddle: its tangent has {last['negative_eigenvalues']} "
+                   "negative eigenvalue(s) and no push along its softest mode converged; a slowly heated rod would "
+                   "leave it, so its numbers may not be the physical path's (refine the steps or the mesh)")
     unstable = [h for h in history if h.get("whole_rod_negative_eigenvalues")]
     if unstable:
         first, last = unstable[0], history[-1]
