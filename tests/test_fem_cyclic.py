@@ -232,3 +232,34 @@ def test_a_release_on_the_walk_to_T_start_hands_on_the_whole_rod():
     assert r.symmetry_changes[0] == (r.released, 1) and r.history[0]["T"] == pytest.approx(308.5)
     assert r.x_free.size == with_symmetry(m, r.symmetry).dofs
     assert all(h["imposed_symmetry"] == 1 for h in r.history if h["T"] < 308.58)
+
+
+def test_a_release_into_a_subgroup_goes_on_on_its_states(monkeypatch):
+    """Where the state left from the whole rod's saddle keeps a g-fold symmetry (the paper's square on
+    level 3 at 313.97 K: 4-fold -> 2-fold, docs/measurements.md), the ramp goes on on the g-fold
+    states.  Forced here on the tiny square, whose push reaches an asymmetric state: the state the
+    whole rod's push reaches is projected on the 2-fold states, and the ramp must take it there
+    (and leave it again where that state is a saddle of the whole rod)."""
+    from twistopt.models import full3d
+
+    m4 = _model(4)
+    red2 = with_symmetry(m4, 2).system.reduction
+    real = full3d.leave_saddle
+
+    def two_fold(model, problem, x, T, **kw):
+        res = real(model, problem, x, T, **kw)
+        if res is None or model.whole_rod_solver is not None or np.size(x) != red2.P.shape[0]:
+            return res
+        return res._replace(x=red2.expand(red2.restrict(res.x)))
+
+    monkeypatch.setattr(full3d, "leave_saddle", two_fold)
+    r = run_ramp(m4, 290.0, 308.4)
+    assert r.symmetry_changes[0] == (r.released, 2)
+    assert "2-fold symmetry from there, which the state it reached keeps" in r.message
+    # the 2-fold state settled there is itself a saddle of the whole rod (the tiny square's path is
+    # asymmetric there): released again at once, unrecorded, and the whole rod goes on
+    assert r.symmetry_changes == [(r.released, 2), (r.released, 1)] and r.symmetry == 1
+    assert "imposed 2-fold symmetry up to T = " in r.message
+    assert [h["imposed_symmetry"] for h in r.history if h["T"] >= r.released] == [1] * sum(
+        h["T"] >= r.released for h in r.history)
+    assert r.history[-1]["T"] == pytest.approx(308.4)
