@@ -222,6 +222,7 @@ def test_simulate_reports_the_imposed_symmetry(tmp_path):
     assert r["config"]["model"]["symmetry"] == 4 and r["config"]["model"]["release_symmetry"] is True
     rows = list(csv.DictReader(open(out / "history.csv")))
     assert rows and all(row["whole_rod_negative_eigenvalues"] == "0" for row in rows)
+    assert r["symmetry_changes"] == [] and all(row["imposed_symmetry"] == "4" for row in rows)
 
 
 def test_a_release_on_the_walk_to_T_start_hands_on_the_whole_rod():
@@ -263,3 +264,27 @@ def test_a_release_into_a_subgroup_goes_on_on_its_states(monkeypatch):
     assert [h["imposed_symmetry"] for h in r.history if h["T"] >= r.released] == [1] * sum(
         h["T"] >= r.released for h in r.history)
     assert r.history[-1]["T"] == pytest.approx(308.4)
+
+
+def test_simulate_lists_every_change_of_the_imposed_symmetry(tmp_path):
+    """Refinement 1 of the default square: 4-fold to ~308.27 K, the whole rod, 2-fold again from ~308.68 K
+    (docs/measurements.md, twenty-sixth session): result.json and history.csv say where and what."""
+    import csv
+    import json
+
+    from twistopt.cli import main
+
+    out = tmp_path / "sym"
+    code = main(["simulate", "--set", "mesh.refinement=1", "--set", "model.symmetry=4", "--set", "load.T_end_K=308.8",
+                 "--set", "material.elastomer_shear_ratio=1.0", "--set", "output.plot=false", "--out", str(out)])
+    assert code == 0
+    r = json.loads((out / "result.json").read_text())
+    changes = [(c["T_K"], c["symmetry"]) for c in r["symmetry_changes"]]
+    assert [g for _, g in changes] == [1, 2] and changes[0][0] == r["symmetry_released_at_K"]
+    rows = list(csv.DictReader(open(out / "history.csv")))
+    for row in rows:
+        T, imposed = float(row["temperature_K"]), int(row["imposed_symmetry"])
+        # the state at a release's T is the one left from the saddle (the new symmetry's); the state at a
+        # regain's T is the one found to keep it (the old model's record)
+        assert imposed == (4 if T < changes[0][0] else 1 if T <= changes[1][0] else 2)
+        assert (row["whole_rod_negative_eigenvalues"] == "") == (imposed == 1)
