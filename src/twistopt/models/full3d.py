@@ -555,18 +555,16 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
     symmetry-breaking bifurcation), that state is left along the whole rod's softest mode
     (`leave_saddle`, not recorded), and the ramp goes on with the symmetry the state it reached
     keeps (`fem.cyclic.state_symmetry`: a mode of wavenumber m keeps gcd(m, k)-fold symmetry; the
-    square's 4-fold states break into 2-fold ones) or unconstrained where it keeps none or no push
-    converged (`with_symmetry`); a later instability of that subgroup's states releases again.  An
-    unconstrained ramp keeps every symmetry its stable states have, so this is its path, on fewer
-    unknowns.  The result's `released` is the first release's T, `symmetry` the symmetry imposed at
-    the end (x_free is that model's).  False: the imposed
-    symmetry is kept to T_end (one well-defined branch; every state's stability in the whole rod is
-    recorded in its history).  None: the spec's (`model.release_symmetry`).  Every state of a model
-    with imposed symmetry records `imposed_symmetry` (1 after a full release).  After a release,
-    a recorded state (stable in the whole rod) that has regained more of the symmetry asked for
-    (`state_symmetry`) is continued in that symmetry again: past the square's transition the
-    unconstrained path passes through asymmetric states into 2-fold ones.  `symmetry_changes`
-    lists every change (T, symmetry from there).
+    square's 4-fold states break into 2-fold ones), unconstrained where it keeps none or no push
+    converged (`with_symmetry`); a later instability releases again, and a recorded state (stable
+    in the whole rod) that has regained more of the symmetry asked for is continued in that
+    symmetry again (past the square's transition the path passes through asymmetric states into
+    2-fold ones).  An unconstrained ramp keeps every symmetry its stable states have, so this is its
+    path on fewer unknowns.  The result's `released` is the first release's T, `symmetry_changes`
+    every change (T, symmetry from there), `symmetry` the one imposed at the end (x_free is that
+    model's); every state records `imposed_symmetry`.  False: the imposed symmetry is kept to T_end
+    (one well-defined branch; every state's stability in the whole rod is recorded in its
+    history).  None: the spec's (`model.release_symmetry`).
     """
     if release_symmetry is None:
         release_symmetry = model.spec.release_symmetry
@@ -1002,8 +1000,9 @@ def path_warnings(history: list) -> list:
     if history and history[-1].get("negative_eigenvalues"):
         last = history[-1]
         out.append(f"the final state (T = {last['T']:.6g} K) is a saddle: its tangent has {last['negative_eigenvalues']} "
-                   "negative eigenvalue(s) and no push along its softest mode converged; a slowly heated rod would "
-                   "leave it, so its numbers may not be the physical path's (refine the steps or the mesh)")
+                   "negative eigenvalue(s) (no push along its softest mode converged, or none was tried); a slowly "
+                   "heated rod would leave it, so its numbers may not be the physical path's (refine the steps or "
+                   "the mesh)")
     unstable = [h for h in history if h.get("whole_rod_negative_eigenvalues")]
     if unstable:
         first, last = unstable[0], history[-1]
