@@ -612,8 +612,9 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
         o.update(T=float(T), newton_iterations=int(res.iterations),
                  negative_eigenvalues=res.negative_eigenvalues,
                  residual=float(res.residual_history[-1]) if res.residual_history else 0.0)
-        if model.whole_rod_solver is not None:
+        if group > 1:
             o["imposed_symmetry"] = model.spec.symmetry
+        if model.whole_rod_solver is not None:
             o["whole_rod_negative_eigenvalues"] = whole_rod_inertia(model, x, u_p, load(T))
             if release_symmetry and o["whole_rod_negative_eigenvalues"]:
                 raise _Release(T, x, o["whole_rod_negative_eigenvalues"])
@@ -630,8 +631,8 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
         if stop_when is not None and stop_when(o):
             state["stop_x"] = np.array(x)
             raise _Stop
-        if release_symmetry and group > model.spec.symmetry and not o.get("whole_rod_negative_eigenvalues") \
-                and not res.negative_eigenvalues:
+        # (a state unstable in the whole rod was released above; one unstable in its own model is not regained)
+        if release_symmetry and group > model.spec.symmetry and not res.negative_eigenvalues:
             kept = state_symmetry(u, model.X, group)
             if kept > model.spec.symmetry:
                 raise _Capture(T, x, kept)
@@ -653,8 +654,6 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
                             twist0=twist0, u_p=u_p, work=work, release_symmetry=release_symmetry,
                             _announce_start=True, _group=group)
             walk = pre.message.replace("; reached T_end", "")
-            for h in rest.history:
-                h.setdefault("imposed_symmetry", 1)
             return rest._replace(message=f"on the unrecorded walk to T_start: {walk}; {rest.message}",
                                  released=pre.released, symmetry_changes=pre.symmetry_changes + rest.symmetry_changes)
     x = np.zeros(part.n_free) if x0 is None else np.asarray(x0, dtype=np.float64)
@@ -671,8 +670,9 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
     if settled is not None:
         o0.update(newton_iterations=int(settled.iterations), negative_eigenvalues=settled.negative_eigenvalues,
                   residual=float(settled.residual_history[-1]) if settled.residual_history else 0.0)
-    if model.whole_rod_solver is not None:
+    if group > 1:
         o0["imposed_symmetry"] = model.spec.symmetry
+    if model.whole_rod_solver is not None:
         o0["whole_rod_negative_eigenvalues"] = whole_rod_inertia(model, x, u_p, load(T_start))
         if release_symmetry and o0["whole_rod_negative_eigenvalues"]:   # a continued start (after a release)
             return _released_ramp(model, _Release(T_start, x, o0["whole_rod_negative_eigenvalues"]), T_end, u_p,
@@ -745,8 +745,6 @@ def _whole_free(model: Full3D, x) -> np.ndarray:
 
 def _joined(rest: RampResult, history, snaps, timings, left, followed, t0, msg: str, change) -> RampResult:
     """A ramp's records up to a change of the imposed symmetry, joined with the ramp `rest` after it."""
-    for h in rest.history:
-        h.setdefault("imposed_symmetry", 1)
     add_timings(timings, rest.timings)
     return rest._replace(history=history + rest.history, snaps=snaps + rest.snaps, timings=timings,
                          runtime_s=time.perf_counter() - t0, message=f"{msg}{_saddle_note(left)}; {rest.message}",
