@@ -288,3 +288,54 @@ def test_simulate_lists_every_change_of_the_imposed_symmetry(tmp_path):
         # regain's T is the one found to keep it (the old model's record)
         assert imposed == (4 if T < changes[0][0] else 1 if T <= changes[1][0] else 2)
         assert (row["whole_rod_negative_eigenvalues"] == "") == (imposed == 1)
+
+
+def test_a_ramp_continued_from_a_released_one_still_regains_the_symmetry_asked_for():
+    """A ramp run in segments (the stress test's up-and-down paths, the blocked end's second stage)
+    goes on from the first segment's end on `with_symmetry(model, result.symmetry)`; with
+    asked_symmetry it still regains what the first segment released (the tiny square: 4-fold
+    released at ~308.31 K, 2-fold again at ~308.58 K), and reaches the one ramp's state."""
+    m4 = _model(4)
+    whole = run_ramp(m4, 290.0, 308.8)
+    first = run_ramp(m4, 290.0, 308.45)
+    assert first.symmetry_changes == [(first.released, 1)] and first.symmetry == 1
+    seg = with_symmetry(m4, first.symmetry)
+    go_on = dict(x0=first.x_free, twist0=first.history[-1]["twist"])
+    plain = run_ramp(seg, 308.45, 308.8, **go_on)
+    assert plain.symmetry_changes == [] and plain.symmetry == 1
+    asked = run_ramp(seg, 308.45, 308.8, asked_symmetry=4, **go_on)
+    [(T_cap, g_cap)] = asked.symmetry_changes
+    assert g_cap == 2 and asked.symmetry == 2 and asked.x_free.size == with_symmetry(m4, 2).dofs
+    # the regain lies between the one ramp's last asymmetric state and its first 2-fold one: the
+    # segment finds it at its first state past the former, and none of its states before the latter
+    w_cap = whole.symmetry_changes[-1][0]
+    w_before = max(h["T"] for h in whole.history if h["T"] < w_cap)
+    assert T_cap > w_before and max(h["T"] for h in asked.history if h["T"] < T_cap) < w_cap
+    # the state that regained it is recorded as reached (on the whole rod); any after it on the 2-fold states
+    assert [h["imposed_symmetry"] for h in asked.history if h["T"] <= T_cap][-1] == 1
+    assert all(h["imposed_symmetry"] == 2 for h in asked.history if h["T"] > T_cap)
+    for r in (plain, asked):
+        assert r.history[-1]["twist"] == pytest.approx(whole.history[-1]["twist"], rel=1e-6)
+    with pytest.raises(ValueError, match="asked_symmetry = 2"):
+        run_ramp(m4, 290.0, 291.0, asked_symmetry=2)
+
+
+def test_the_blocked_ends_held_stage_reports_its_release_and_follows_the_whole_rod():
+    """Blocked at 0.02 rad (~296.5 K), the tiny square's held 4-fold state becomes unstable in the
+    whole rod at ~308.5 K and is released there into 2-fold states: the result lists that change
+    (the held stage's, not only the free stage's) and ends where the unconstrained blocked rod
+    does (the same 2-fold state up to a quarter turn: strip moments permuted)."""
+    from twistopt.models.full3d import simulate
+    out = {}
+    for k in (4, 1):
+        spec = spec_from_config(load_config(overrides=[f"model.symmetry={k}"]))
+        out[k] = simulate(spec, 290.0, 308.6, block_at=0.02, resolution=TINY)
+    sym, free = out[4], out[1]
+    assert sym["blocked_at"]["T"] < 300.0 and free["symmetry_changes"] == []
+    [(T_rel, g)] = sym["symmetry_changes"]
+    assert g == 2 and sym["blocked_at"]["T"] < T_rel == sym["symmetry_released_at_K"] < 308.6
+    assert "imposed 4-fold symmetry up to T = " in sym["message"]
+    h4, h1 = sym["history"][-1], free["history"][-1]
+    assert h4["imposed_symmetry"] == 2 and h4["T"] == pytest.approx(308.6) == h1["T"]
+    np.testing.assert_allclose(np.sort(h4["strip_moments"]), np.sort(h1["strip_moments"]), rtol=1e-6)
+    assert h4["reaction_moment"] == pytest.approx(h1["reaction_moment"], rel=1e-6)

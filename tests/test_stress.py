@@ -281,3 +281,18 @@ def test_the_mirror_check_scales_with_the_path_and_catches_a_wrong_chirality(mon
                         real(cfg, case, cache, checks))               # the "mirror" keeps its chirality
     wrong = stress.run_case(case._replace(temperatures=(290.0, 300.0)), load_config())
     assert wrong.outcome == "BAD" and "mirror image twists" in wrong.message
+
+
+def test_a_segmented_3d_path_regains_the_symmetry_an_earlier_segment_released():
+    """The stress test runs a path 290 -> T1 -> T2 as segments; the tiny square releases its 4-fold
+    symmetry at ~308.31 K in the first and regains 2-fold symmetry at ~308.58 K in the second
+    (`test_fem_cyclic`), which therefore ends on the 2-fold states, not on the whole rod's."""
+    stepping = ("solver.max_newton=30", "solver.min_step_K=0.002")     # run_ramp's defaults, as test_fem_cyclic
+    case = stress.StressCase("seg", "n", "full3d", ("model.symmetry=4", *stepping), (290.0, 308.45, 308.8),
+                             (2, 2, 2, 2, 4))
+    checks: list = []
+    model, history = stress._run_full3d_once(stress._case_config(load_config(), case), case, stress.ModelCache(),
+                                             checks)
+    imposed = [h["imposed_symmetry"] for h in history]
+    assert imposed[0] == 4 and 1 in imposed and imposed[-1] == 2 and model.spec.symmetry == 2
+    assert "strip symmetry up to an instability" in checks

@@ -386,9 +386,10 @@ def _run_full3d_once(cfg, case, cache, checks, chirality=None):
     checks.append("edge ratio")
     temps = list(case.temperatures)
     history, x0, twist0, snaps, saddles = [], None, 0.0, [], []
+    asked = model.spec.symmetry       # a later segment may regain what an earlier one released
     for T_a, T_b in zip(temps[:-1], temps[1:]):
         r = run_ramp(model, T_a, T_b, step=s.step_K, min_step=s.min_step_K, max_step=s.max_step_K,
-                     rtol=s.rtol, max_newton=s.max_newton, x0=x0, twist0=twist0)
+                     rtol=s.rtol, max_newton=s.max_newton, x0=x0, twist0=twist0, asked_symmetry=asked)
         history += r.history if not history else r.history[1:]
         x0, twist0 = r.x_free, r.history[-1]["twist"]
         snaps += r.snaps

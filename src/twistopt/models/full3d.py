@@ -516,7 +516,8 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
              leave_saddles: bool = True, work: Optional[dict] = None,
              curvature_iterations: int = 3000, moments: bool = True, settle_start: bool = False,
              settle_indefinite: str = "positive", extrapolate_snaps: bool = True,
-             release_symmetry: Optional[bool] = None, _announce_start: bool = False, _group: int = 0) -> RampResult:
+             release_symmetry: Optional[bool] = None, asked_symmetry: int = 0,
+             _announce_start: bool = False) -> RampResult:
     """Quasi-static temperature ramp T_start -> T_end from the reference state.
 
     settle_start (with x0): x0 is not an equilibrium at T_start (the blocked end turned back to
@@ -565,10 +566,16 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
     model's); every state records `imposed_symmetry`.  False: the imposed symmetry is kept to T_end
     (one well-defined branch; every state's stability in the whole rod is recorded in its
     history).  None: the spec's (`model.release_symmetry`).
+    asked_symmetry: the symmetry asked for, which a recorded state may regain (0: the model's own);
+    a ramp continued from another's end (`x0`) on `with_symmetry(model, result.symmetry)` passes
+    the first ramp's, so that it still regains what the first one had released.
     """
     if release_symmetry is None:
         release_symmetry = model.spec.release_symmetry
-    group = _group or model.spec.symmetry       # the symmetry asked for: a release may regain it later
+    group = asked_symmetry or model.spec.symmetry       # the symmetry asked for: a release may regain it
+    if group % model.spec.symmetry or model.spec.polygon % group:
+        raise ValueError(f"run_ramp: asked_symmetry = {asked_symmetry}: allowed: 0, or a divisor of the polygon count "
+                         f"{model.spec.polygon} that the model's symmetry {model.spec.symmetry} divides")
     system, X = model.system, model.X
     part = system.partition
     u_p = jnp.zeros(part.n_prescribed) if u_p is None else jnp.asarray(u_p)
@@ -647,12 +654,12 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
     if x0 is None and abs(T_start - model.spec.T_reference) > 1e-12:
         # The mesh is the free-swollen state at T_reference: walk there first, unrecorded.
         pre = run_ramp(model, model.spec.T_reference, T_start, **stepping, work=work, moments=False,
-                       release_symmetry=release_symmetry, _group=group)
+                       release_symmetry=release_symmetry, asked_symmetry=group)
         x0, twist0 = pre.x_free, pre.history[-1]["twist"]
         if pre.symmetry != model.spec.symmetry:      # released on the way: the rest in the symmetry kept
             rest = run_ramp(with_symmetry(model, pre.symmetry), T_start, T_end, **stepping, **scene, x0=x0,
                             twist0=twist0, u_p=u_p, work=work, release_symmetry=release_symmetry,
-                            _announce_start=True, _group=group)
+                            _announce_start=True, asked_symmetry=group)
             walk = pre.message.replace("; reached T_end", "")
             return rest._replace(message=f"on the unrecorded walk to T_start: {walk}; {rest.message}",
                                  released=pre.released, symmetry_changes=pre.symmetry_changes + rest.symmetry_changes)
@@ -781,7 +788,7 @@ def _released_ramp(model: Full3D, rel, T_end, u_p, history, snaps, timings, work
     if kept > 1:
         x_next = nxt.system.reduction.restrict(x_next)
     rest = run_ramp(nxt, rel.T, T_end, x0=x_next, twist0=twist, u_p=u_p, work=work, settle_start=True,
-                    _announce_start=True, release_symmetry=True, _group=group, **options)
+                    _announce_start=True, release_symmetry=True, asked_symmetry=group, **options)
     msg = (f"imposed {k}-fold symmetry up to T = {rel.T:.6g} K, where its state was unstable in the whole rod "
            f"({rel.negative} negative eigenvalue(s)); {then} ({how})")
     return _joined(rest, history, snaps, timings, left, followed, t0, msg, (rel.T, kept))._replace(released=rel.T)
@@ -796,7 +803,7 @@ def _captured_ramp(model: Full3D, cap, T_end, u_p, history, snaps, timings, work
     if options["progress"] is not None:
         options["progress"](f"T = {cap.T:8.3f} K  the state keeps {cap.kept}-fold symmetry: imposed again from here")
     rest = run_ramp(nxt, cap.T, T_end, x0=x_next, twist0=history[-1]["twist"], u_p=u_p, work=work,
-                    settle_start=True, release_symmetry=True, _group=group, **options)
+                    settle_start=True, release_symmetry=True, asked_symmetry=group, **options)
     rest = rest._replace(history=rest.history[1:])
     msg = (f"{cap.kept}-fold symmetry imposed again from T = {cap.T:.6g} K, where the path's state (stable in the "
            "whole rod) kept it")
@@ -880,6 +887,7 @@ def simulate(spec: ActuatorSpec, T_start: float, T_end: float, *, block_at: Opti
                      **ramp_options)
     history, snaps, its = list(first.history), list(first.snaps), first.newton_iterations
     message, blocked_at = first.message, None
+    released, changes = first.released, list(first.symmetry_changes)
     if block_at is not None and first.message.startswith("stopped"):
         # The step that reached block_at may have gone past it (a snap jumps over it): the end is
         # turned back to exactly block_at and held there, and the state at that T is re-solved.
@@ -894,7 +902,7 @@ def simulate(spec: ActuatorSpec, T_start: float, T_end: float, *, block_at: Opti
         try:
             second = run_ramp(bmodel, history[-1]["T"], T_end, progress=progress, on_step=on_step,
                               x0=bmodel.system.free_values(u_held), twist0=target,
-                              u_p=bmodel.system.prescribed_values(u_held),
+                              u_p=bmodel.system.prescribed_values(u_held), asked_symmetry=spec.symmetry,
                               work=work, settle_start=overshoot, **ramp_options)
         except SolveFailure as fail:  # the free part of the path belongs to it too
             fail.path = history + (fail.path or [])[1:]
@@ -904,6 +912,8 @@ def simulate(spec: ActuatorSpec, T_start: float, T_end: float, *, block_at: Opti
         history += second.history[1:]
         snaps += second.snaps
         its += second.newton_iterations
+        released = second.released if released is None else released
+        changes += second.symmetry_changes      # the held stage may release (or regain) a symmetry too
         message = (f"blocked at T = {blocked_at['T']:.4f} K (twist {target:.4f} rad"
                    + (f"; that step's free path went on to {free_twist:.4f} rad, so the end was turned back "
                       "and held" if overshoot else "") + f"); {second.message}")
@@ -915,7 +925,7 @@ def simulate(spec: ActuatorSpec, T_start: float, T_end: float, *, block_at: Opti
     if note:
         warnings.append(note)
     return dict(model=model, history=history, snaps=snaps, newton_iterations=its, newton_work=work, message=message,
-                symmetry_released_at_K=first.released, symmetry_changes=list(first.symmetry_changes),
+                symmetry_released_at_K=released, symmetry_changes=changes,
                 blocked_at=blocked_at, u=final_u, runtime_s=time.perf_counter() - t0, warnings=warnings)
 
 
