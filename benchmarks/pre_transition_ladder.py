@@ -1,7 +1,7 @@
 """The 3-D mesh ladder before the limit point only: 290 -> T_end (default 306 K) on refinement levels.
 
     python benchmarks/pre_transition_ladder.py [--levels 1 2 3] [--T-end 306] [--at 300]
-        [--grading G | --grading-per-level K | --grading-power P] [--nz NZ]
+        [--grading G | --grading-per-level K | --grading-power P] [--nz NZ] [--symmetry K]
         [--out DIR] [--md FILE]
 
 The paper's square (a = 200 um, b = c = a/2, L = 1 mm, pH 2, truncated mixing, mu_e/NkT = 1), the
@@ -21,6 +21,11 @@ finer level starts from the previous level's state at T_end carried onto it (`fu
 only settles there (before the limit point the state at T_end is unique, so it is the state the
 level's own ramp reaches); its recorded time is cumulative (all levels up to it: its value needs
 them), and its displacement is kept beside its json (DIR/<setting>.u.npy) so a rerun reuses it.
+--symmetry K: solve on the K-fold symmetric states (`model.symmetry` = K: K times fewer unknowns;
+before the transition every state keeps the section's n-fold symmetry, so the states are
+the whole rod's); every recorded state's stability in the whole rod is checked (one factorisation
+of the full tangent, counted in the time) and a state unstable there would be released
+(`model.release_symmetry`), which the row records.
 Writes DIR/<setting>.json per level (history, DOFs, wall time incl. compilation) and prints the
 Richardson table (observed rate from the three finest levels) of the twist at each --at
 temperature and at T_end.
@@ -45,8 +50,11 @@ def grading_of(level, grading, per_level):
     return per_level * level if per_level else grading
 
 
-def build_model(level, grading=1.0, nz=None, power=1.0, axial_grading=1.0):
-    """The ladder's 3-D model of one level (axial_grading: `mesh.axial_grading`, for axial_ladder.py)."""
+def build_model(level, grading=1.0, nz=None, power=1.0, axial_grading=1.0, symmetry=1):
+    """The ladder's 3-D model of one level (axial_grading: `mesh.axial_grading`, for axial_ladder.py;
+    symmetry: `model.symmetry`)."""
+    import dataclasses
+
     from error_vs_time import _spec        # the same pinned problem (mu_e/NkT = 1) as the whole-ramp ladder
     from twistopt.mesh.actuator import mesh_resolution
     from twistopt.models.full3d import build_full3d
@@ -55,10 +63,10 @@ def build_model(level, grading=1.0, nz=None, power=1.0, axial_grading=1.0):
                           z_free_ratio=axial_grading)
     if nz is not None:
         res = res._replace(nz=nz)
-    return build_full3d(_spec(quick=False), resolution=res)
+    return build_full3d(dataclasses.replace(_spec(quick=False), symmetry=symmetry), resolution=res)
 
 
-def run(level, T_end, grading=1.0, nz=None, power=1.0, one_step=False, nested_from=None):
+def run(level, T_end, grading=1.0, nz=None, power=1.0, one_step=False, nested_from=None, symmetry=1):
     """One ladder run -> (row, model, displacement [nn, 3]); one_step: the whole ramp as one
     temperature step (step = max_step = T_end - 290 K; the stepper still cuts it if Newton fails):
     before the limit point the path is smooth and its end state unique, so the step control changes
@@ -72,9 +80,9 @@ def run(level, T_end, grading=1.0, nz=None, power=1.0, one_step=False, nested_fr
     if nested_from is not None:
         coarse_level, coarse, u_coarse, twist_coarse, before = nested_from
         if coarse is None:                  # a reused level: its model was not kept
-            coarse = build_model(coarse_level, grading, nz, power)
+            coarse = build_model(coarse_level, grading, nz, power, symmetry=symmetry)
     t0 = time.perf_counter()
-    model = build_model(level, grading, nz, power)
+    model = build_model(level, grading, nz, power, symmetry=symmetry)
     step, max_step = (T_end - 290.0, T_end - 290.0) if one_step else (s.step_K, s.max_step_K)
     if nested_from is None:
         r = run_ramp(model, 290.0, T_end, step=step, max_step=max_step, min_step=s.min_step_K, rtol=s.rtol,
@@ -91,7 +99,9 @@ def run(level, T_end, grading=1.0, nz=None, power=1.0, one_step=False, nested_fr
                nested=nested_from is not None, steps=len(T) - 1, dofs=model.dofs, elements=model.elements,
                seconds=before + own, level_seconds=own, newton=r.work["iterations"], snaps=len(r.snaps), T=T,
                twist=tw, strip_moment=sm, negative_eigenvalues=r.history[-1]["negative_eigenvalues"],
-               load_average=os.getloadavg()[0])
+               load_average=os.getloadavg()[0], symmetry=symmetry, unknowns=int(r.x_free.size),
+               symmetry_changes=r.symmetry_changes,
+               whole_rod_negative_eigenvalues=r.history[-1].get("whole_rod_negative_eigenvalues"))
     return row, model, np.asarray(r.u)
 
 
@@ -117,6 +127,7 @@ def main(argv=None):
                     help="the ramp as one temperature step (default: the solver settings of `twistopt simulate`)")
     ap.add_argument("--nested", action="store_true",
                     help="mesh sequencing: each level after the first settles from the previous one's state")
+    ap.add_argument("--symmetry", type=int, default=1, help="model.symmetry: solve on the K-fold symmetric states")
     ap.add_argument("--out", default="benchmarks/out/pre_transition")
     ap.add_argument("--md", default=None, help="also write the tables as markdown to this file")
     a = ap.parse_args(argv)
@@ -126,7 +137,7 @@ def main(argv=None):
               f"grading power {a.grading_power:g}" if a.grading_power != 1.0 else
               "uniform" if a.grading == 1.0 else f"grading {a.grading:g}") + \
         (f", nz = {a.nz}" if a.nz is not None else ", nz = 10 l") + (", one step" if a.one_step else "") + \
-        (", nested" if a.nested else "")
+        (", nested" if a.nested else "") + (f", {a.symmetry}-fold" if a.symmetry > 1 else "")
     if a.nested and (a.one_step or a.grading != 1.0 or a.grading_per_level or a.grading_power != 1.0
                      or a.levels != sorted(set(a.levels))):
         raise SystemExit("--nested: uniform meshes, the ramp's own step control, levels increasing")
@@ -136,7 +147,8 @@ def main(argv=None):
         gr = grading_of(lv, a.grading, a.grading_per_level)
         pw = f"_p{a.grading_power:g}" if a.grading_power != 1.0 else ""
         f = out / (f"l{lv}_g{gr:g}{pw}_nz{a.nz if a.nz is not None else 10 * lv}_T{a.T_end:g}"
-                   f"{'_onestep' if a.one_step else ''}{'_nested' if a.nested else ''}.json")
+                   f"{'_onestep' if a.one_step else ''}{'_nested' if a.nested else ''}"
+                   f"{f'_k{a.symmetry}' if a.symmetry > 1 else ''}.json")
         fu = f.with_suffix(".u.npy")
         if f.exists() and (not a.nested or fu.exists()):
             rows.append(json.loads(f.read_text()))
@@ -144,7 +156,7 @@ def main(argv=None):
                 prev = (lv, None, np.load(fu), rows[-1]["twist"][-1], rows[-1]["seconds"])
         else:
             row, model, u = run(lv, a.T_end, gr, a.nz, a.grading_power, a.one_step,
-                                nested_from=prev if a.nested else None)
+                                nested_from=prev if a.nested else None, symmetry=a.symmetry)
             row["cumulative"] = a.nested        # seconds include the coarser levels this one started from
             rows.append(row)
             if a.nested:
@@ -168,7 +180,8 @@ def main(argv=None):
            f"{f' --grading-per-level {a.grading_per_level:g}' if a.grading_per_level else ''}"
            f"{f' --grading {a.grading:g}' if a.grading != 1.0 else ''}"
            f"{f' --grading-power {a.grading_power:g}' if a.grading_power != 1.0 else ''}{f' --nz {a.nz}' if a.nz else ''}"
-           f"{' --one-step' if a.one_step else ''}{' --nested' if a.nested else ''}`; "
+           f"{' --one-step' if a.one_step else ''}{' --nested' if a.nested else ''}"
+           f"{f' --symmetry {a.symmetry}' if a.symmetry > 1 else ''}`; "
            f"mesh family: {family}): the paper's square, mu_e/NkT = 1, 290 -> {a.T_end:g} K, solver settings of "
            f"`twistopt simulate`{' but one temperature step' if a.one_step else ''}"
            f"{'; each level after the first settled from the previous one (time: cumulative)' if a.nested else ''}"

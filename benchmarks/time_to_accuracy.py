@@ -4,7 +4,7 @@
         [--reference NAME] [--md FILE]
     python benchmarks/time_to_accuracy.py --run OUT [--levels-uniform 1 2 3 4] [--levels-graded 2 3 4]
         [--grading 3] [--levels-power 2 3 4] [--power 2] [--levels-onestep 2 3 4] [--levels-nested 1 2 3 4]
-        [--T 300.5] [--md FILE]
+        [--symmetry 4] [--levels-symmetric 1 2 3 4] [--T 300.5] [--md FILE]
 
 --run OUT first runs (or reuses) the four ladders `pre_transition_ladder.py` would, ending at T:
 uniform meshes in OUT/uniform, `mesh.grading` = G in OUT/graded, `mesh.grading_power` = P in
@@ -12,7 +12,10 @@ OUT/power, the uniform meshes again with the ramp as one temperature step (`--on
 the step control; before the limit point the end state is unique) in OUT/onestep, and the uniform
 meshes by mesh sequencing (`--nested`: each level after the first settles at T from the previous
 level's state; its run time is cumulative, so a nested triple costs its finest level's time, not
-the sum) in OUT/nested; it takes the
+the sum) in OUT/nested, and the uniform meshes solved on the K-fold symmetric states (`--symmetry
+K`, `model.symmetry`; before the transition every state keeps the square's 4-fold symmetry, and
+each state's stability in the whole rod is checked and timed), ramped in OUT/uniform_kK and
+nested in OUT/nested_kK (--symmetry 1: neither); it takes the
 power-graded family as the reference (its meshes are one family, so its extrapolation is the
 one Richardson's assumptions fit best).
 
@@ -59,6 +62,9 @@ def main(argv=None):
                     help="uniform meshes with the ramp as one temperature step (a step-control family)")
     ap.add_argument("--levels-nested", type=int, nargs="+", default=[1, 2, 3, 4],
                     help="uniform meshes, each level after the first settled from the previous one (mesh sequencing)")
+    ap.add_argument("--symmetry", type=int, default=4,
+                    help="model.symmetry of the symmetric families (uniform and nested; 1: none)")
+    ap.add_argument("--levels-symmetric", type=int, nargs="+", default=[1, 2, 3, 4])
     ap.add_argument("--md", default=None)
     a = ap.parse_args(argv)
     if a.run:
@@ -76,6 +82,14 @@ def main(argv=None):
         a.family += [f"uniform={out / 'uniform'}", f"graded {a.grading:g}={out / 'graded'}",
                      f"power {a.power:g}={out / 'power'}", f"uniform, one step={out / 'onestep'}",
                      f"uniform, nested={out / 'nested'}"]
+        if a.symmetry > 1:
+            k = a.symmetry
+            levels = [str(lv) for lv in a.levels_symmetric]
+            ladder.main(["--levels", *levels, "--T-end", f"{a.T:g}", "--symmetry", str(k),
+                         "--out", str(out / f"uniform_k{k}")])
+            ladder.main(["--levels", *levels, "--T-end", f"{a.T:g}", "--symmetry", str(k), "--nested",
+                         "--out", str(out / f"nested_k{k}")])
+            a.family += [f"uniform, {k}-fold={out / f'uniform_k{k}'}", f"uniform, nested, {k}-fold={out / f'nested_k{k}'}"]
         a.reference = a.reference or f"power {a.power:g}"
     if not a.family:
         raise SystemExit("give --family NAME=DIR (one or more) or --run OUT")
@@ -126,6 +140,13 @@ def main(argv=None):
                        if single else "none")
         md.append(f"- within {tol:.1%} of the reference (the reference itself left out): cheapest {best}; "
                   f"cheapest single mesh: {best_single}")
+    for name, rows in fams.items():     # a symmetric family's answer is the whole rod's only where its states are stable
+        if any(r.get("symmetry", 1) > 1 for r in rows):
+            neg = [r.get("whole_rod_negative_eigenvalues") for r in rows]
+            changes = [c for r in rows for c in r.get("symmetry_changes", [])]
+            md.append(f"- {name}: whole-rod negative eigenvalues at {a.T:g} K by level "
+                      f"{', '.join(f'{r['level']}: {v}' for r, v in zip(rows, neg))}; symmetry changes on the way: "
+                      f"{changes if changes else 'none'}")
     text = "\n".join(md)
     print(text)
     if a.md:
