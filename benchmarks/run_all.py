@@ -52,15 +52,16 @@ def suite(quick: bool, error_models=None):
         # the pre-transition twist at 300.5 K: single meshes and three-level extrapolations, uniform
         # against mesh.grading = 3 and mesh.grading_power = 2, and uniform meshes with the ramp as one
         # temperature step, and uniform meshes by mesh sequencing (each level settled from the last;
-        # full: uniform and nested l = 1..4, graded, power and one-step l = 2..4; quick: l = 1..3 each)
+        # full: uniform and nested l = 1..4, graded, power and one-step l = 2..4; the uniform and nested
+        # ladders again on the 4-fold symmetric states, l = 1..4; quick: l = 1..3 each)
         ("time_to_accuracy", ["benchmarks/time_to_accuracy.py", "--run", "OUT", "--T", "300.5", "--md",
                               "OUT/time_to_accuracy.md",
                               *(["--levels-uniform", "1", "2", "3", "--levels-graded", "1", "2", "3",
                                  "--levels-power", "1", "2", "3", "--levels-onestep", "1", "2", "3",
-                                 "--levels-nested", "1", "2", "3"]
+                                 "--levels-nested", "1", "2", "3", "--levels-symmetric", "1", "2", "3"]
                                 if quick else [])],
          "Run time against error before the transition: uniform, graded and power-graded meshes, one-step and "
-         "nested ramps",
+         "nested ramps, 4-fold symmetric states",
          "time_to_accuracy.md"),
         # past the transition: the twist against the axial layers, uniform and graded towards both ends
         # (full: level 2 at 320 K, nz 40..320, mesh.axial_grading 1 and 8; quick: level 1 at 300 K)

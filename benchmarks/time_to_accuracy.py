@@ -146,7 +146,8 @@ def main(argv=None):
             changes = [c for r in rows for c in r.get("symmetry_changes", [])]
             md.append(f"- {name}: whole-rod negative eigenvalues at {a.T:g} K by level "
                       f"{', '.join(f'{r['level']}: {v}' for r, v in zip(rows, neg))}; symmetry changes on the way: "
-                      f"{changes if changes else 'none'}")
+                      f"{changes if changes else 'none'}; its DOFs are the unknowns of the symmetric states (the whole "
+                      f"rod has {rows[0]['symmetry']} times as many)")
     text = "\n".join(md)
     print(text)
     if a.md:
