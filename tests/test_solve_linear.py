@@ -146,3 +146,30 @@ def test_importing_twistopt_turns_on_mkls_reproducible_mode_unless_the_user_chos
                 "print(get(1))\n")
         out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env)
         assert out.stdout.strip() == "2", out.stdout
+
+
+def test_lowest_eigenpair_finds_negative_eigenvalues_behind_many_soft_positive_ones():
+    """The level-3 square at 320 K: two negative eigenvalues (-0.34, -0.22) behind dozens of soft
+    positive ones (from 1.6e-4): the search about 0 alone returns a positive one; told the
+    inertia's count, the search goes on below 0 and returns the lowest.  Reference: a matrix
+    with known spectrum (diagonal, mixed by Givens rotations of disjoint pairs: still sparse)."""
+    from twistopt.solve.linear import lowest_eigenpair
+
+    rng = np.random.default_rng(3)
+    n = 600
+    lam = np.concatenate([[-0.336, -0.220], np.geomspace(1.6e-4, 5e-2, 40), rng.uniform(1.0, 1e3, n - 42)])
+    rng.shuffle(lam)
+    perm = rng.permutation(n)
+    c, s_ = np.cos(0.7), np.sin(0.7)
+    G = sp.lil_matrix((n, n))
+    for i, j in perm.reshape(-1, 2):
+        G[i, i], G[i, j], G[j, i], G[j, j] = c, -s_, s_, c
+    G = sp.csr_matrix(G)
+    K = sp.csr_matrix(G @ sp.diags(lam) @ G.T)
+    w0, _ = lowest_eigenpair(K)
+    assert w0 > 0                      # what the search about 0 gives: a soft positive mode
+    w, v = lowest_eigenpair(K, negative=2)
+    assert w == pytest.approx(-0.336, rel=1e-10)
+    assert np.linalg.norm(K @ v - w * v) <= 1e-10 * np.abs(lam).max()
+    # a known count that is already reached about 0 changes nothing
+    assert lowest_eigenpair(K + 0.25 * sp.identity(n), negative=1)[0] == pytest.approx(-0.086, rel=1e-10)

@@ -841,7 +841,10 @@ def leave_saddle(model: Full3D, problem, x, T: float, *, rtol: float, max_iter: 
     q = problem.load(float(T))
     _, data = problem.residual_and_tangent(x, q)
     sol = model.solver
-    w, v = lowest_eigenpair(symmetric_matrix(sol.indptr, sol.indices, data))
+    # the inertia tells the eigen-search how many negative eigenvalues to look for (they can lie
+    # behind many soft positive ones: the level-3 square at 320 K)
+    negative = sol.factor(np.asarray(data)).negative_eigenvalues
+    w, v = lowest_eigenpair(symmetric_matrix(sol.indptr, sol.indices, data), negative=negative)
     if w >= 0:
         return None
     amp = 1e-3 * model.spec.edge / np.max(np.abs(v))

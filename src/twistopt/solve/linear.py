@@ -176,24 +176,50 @@ def symmetric_matrix(indptr, indices, data) -> sp.csr_matrix:
     return (U + sp.triu(U, 1).T).tocsr()
 
 
-def lowest_eigenpair(K, dense_max: int = 200) -> tuple[float, np.ndarray]:
+#: Shifts below 0 (each x4 further) that `lowest_eigenpair` tries for negative eigenvalues the
+#: inertia counts but the search about 0 did not reach.
+NEGATIVE_SEARCH_SHIFTS = 12
+
+
+def lowest_eigenpair(K, dense_max: int = 200, negative: Optional[int] = None) -> tuple[float, np.ndarray]:
     """(lowest eigenvalue, its unit eigenvector) of a symmetric sparse K: dense up to dense_max
     rows, else shift-invert about 0.  Soft positive modes can lie nearer 0 than the negative one
     (the 3-D square at 308.18 K: -4.4e-3 behind 1.2e-4 and 2.1e-4 twice), so the search widens
     from 6 to 24 eigenvalues nearest 0 before it settles for a non-negative lowest one.
+    negative: the count of negative eigenvalues (the factorisation's inertia), if known: the
+    search then goes on about shifts ever further below 0 (x4 each) until it has found that many
+    (or NEGATIVE_SEARCH_SHIFTS shifts), and returns the lowest found.  Without it, negative
+    eigenvalues farther from 0 than the 24 nearest positive ones are missed: the level-3 square
+    at 320 K (2-fold state, 30,330 DOFs) has -0.336 and -0.220 behind positives from 1.6e-4, and
+    the search about 0 alone returned +1.6e-4.
     Deterministic: the same K gives the same bits in every process."""
     n = K.shape[0]
     if n <= dense_max:
         w, v = np.linalg.eigh(K.toarray())
-    else:
-        K = sp.csc_matrix(K)
-        # ARPACK's own start vector is random per process (scipy 1.18): a seeded one makes the
-        # eigenvector, and with it every saddle push and the ramp after it, the same run to run
-        v0 = np.random.default_rng(0).standard_normal(n)
-        for k in (6, 24):
-            w, v = spla.eigsh(K, k=min(k, n - 2), sigma=0.0, which="LM", v0=v0)
-            if w.min() < 0:
-                break
+        i = int(np.argmin(w))
+        return float(w[i]), v[:, i]
+    K = sp.csc_matrix(K)
+    # ARPACK's own start vector is random per process (scipy 1.18): a seeded one makes the
+    # eigenvector, and with it every saddle push and the ramp after it, the same run to run
+    v0 = np.random.default_rng(0).standard_normal(n)
+    for k in (6, 24):
+        w, v = spla.eigsh(K, k=min(k, n - 2), sigma=0.0, which="LM", v0=v0)
+        if w.min() < 0:
+            break
+    found = {float(x): v[:, j] for j, x in enumerate(w) if x < 0}
+    reach = float(np.max(np.abs(w)))
+    for _ in range(NEGATIVE_SEARCH_SHIFTS if negative else 0):
+        if len(found) >= negative:
+            break
+        reach *= 4.0
+        w_s, v_s = spla.eigsh(K, k=min(6, n - 2), sigma=-reach, which="LM", v0=v0)
+        for j, x in enumerate(w_s):
+            if x < 0 and not any(abs(x - y) <= 1e-9 * abs(y) for y in found):
+                found[float(x)] = v_s[:, j]
+        reach = max(reach, float(np.max(np.abs(w_s))))
+    if found:
+        lowest = min(found)
+        return lowest, found[lowest]
     i = int(np.argmin(w))
     return float(w[i]), v[:, i]
 
