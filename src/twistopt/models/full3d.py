@@ -707,7 +707,8 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
                 # lower-energy side (a state with negative eigenvalues is not one a slow heating
                 # experiment sees, and a shifted Newton drifts off it only slowly)
                 res = leave_saddle(model, problem, un.x, un.T, rtol=rtol, max_iter=snap_iterations, work=work,
-                                   curvature_iterations=curvature_iterations, extrapolate=path)
+                                   curvature_iterations=curvature_iterations, extrapolate=path,
+                                   negative=un.res.negative_eigenvalues)      # confirmed at un.x
                 if res is None or res.negative_eigenvalues:      # do not seed again: follow it as before
                     state["seed"] = False
                 left.append(un.T if res is not None else None)
@@ -772,7 +773,8 @@ def _released_ramp(model: Full3D, rel, T_end, u_p, history, snaps, timings, work
     x_whole = _whole_free(model, rel.x)
     path = cylindrical_path(whole, u_p) if options["extrapolate_snaps"] else None
     res = leave_saddle(whole, wproblem, x_whole, rel.T, rtol=options["rtol"], max_iter=options["snap_iterations"],
-                       work=work, curvature_iterations=options["curvature_iterations"], extrapolate=path)
+                       work=work, curvature_iterations=options["curvature_iterations"], extrapolate=path,
+                       negative=rel.negative)      # the whole rod's inertia at this state (whole_rod_inertia)
     kept = 1
     if res is not None:
         kept = state_symmetry(whole.system.displacement(jnp.asarray(res.x), u_p), model.X, k)
@@ -825,7 +827,7 @@ def confirm_inertia(model: Full3D, problem, q, x, res):
 
 def leave_saddle(model: Full3D, problem, x, T: float, *, rtol: float, max_iter: int,
                  work: Optional[dict] = None, curvature_iterations: int = 0,
-                 extrapolate: Optional[Callable] = None):
+                 extrapolate: Optional[Callable] = None, negative: Optional[int] = None):
     """Leave the saddle x at T along the eigenvector of the tangent's lowest (negative)
     eigenvalue: push both ways (amplitude 1e-3 a, then 1e-4 a where it inverts an element or
     does not converge), minimise each with Newton in pure-minimisation mode, and return the
@@ -835,15 +837,16 @@ def leave_saddle(model: Full3D, problem, x, T: float, *, rtol: float, max_iter: 
     first step 1e-3 a) with that budget: near a saddle the shifted steps creep (the square
     a = 100 um, L/a = 10, pH 2 at 307.34 K: every push failed after 1000 iterations).
     work: Newton work record (`stepping.count_newton`); extrapolate: the pushes' path extrapolation
-    (`cylindrical_path`, None: none)."""
+    (`cylindrical_path`, None: none); negative: the inertia of the tangent at x where the caller has
+    it (None: one more factorisation here).  The eigen-search needs that count: negative eigenvalues
+    can lie behind many soft positive ones (the level-3 square at 320 K)."""
     from twistopt.solve.linear import lowest_eigenpair, symmetric_matrix
 
     q = problem.load(float(T))
     _, data = problem.residual_and_tangent(x, q)
     sol = model.solver
-    # the inertia tells the eigen-search how many negative eigenvalues to look for (they can lie
-    # behind many soft positive ones: the level-3 square at 320 K)
-    negative = sol.factor(np.asarray(data)).negative_eigenvalues
+    if negative is None:
+        negative = sol.factor(np.asarray(data)).negative_eigenvalues
     w, v = lowest_eigenpair(symmetric_matrix(sol.indptr, sol.indices, data), negative=negative)
     if w >= 0:
         return None
