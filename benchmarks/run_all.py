@@ -76,6 +76,12 @@ def suite(quick: bool, error_models=None):
                                 else ["--levels", "2", "3", "4", "--T", "320", "--compare", "2"])],
          "The 3-D model on imposed symmetric states: one branch's mesh ladder, and the unconstrained rod's path",
          "symmetric_ladder.md"),
+        # the whole rod's stability check at a symmetric state: one factorisation against the Fourier blocks
+        # (full: levels 2-4, k = 4 and 2; quick: level 1)
+        ("stability_check", ["benchmarks/stability_check.py", "--md", "OUT/stability_check.md",
+                             *(["--levels", "1", "--repeat", "2"] if quick else ["--levels", "2", "3", "4"])],
+         "The whole rod's stability check at a symmetric state: one factorisation against the Fourier blocks",
+         "stability_check.md"),
         ("scaling", ["benchmarks/scaling.py", *q, "--out", "OUT"], "Scaling against DOFs", "scaling.md"),
         ("peer_skfem", ["benchmarks/peer_skfem.py", *q, "--json", "OUT/peer_skfem.json"],
          "Peer comparison: scikit-fem (hand-written tangent, spsolve) vs twistopt", None),

@@ -11,11 +11,11 @@ import numpy as np
 import pytest
 
 from twistopt.config import ConfigError, load_config
-from twistopt.fem.cyclic import cyclic_reduction, node_turn_map, state_symmetry, turn
+from twistopt.fem.cyclic import cyclic_reduction, fourier_blocks, node_turn_map, state_symmetry, turn
 from twistopt.mesh.actuator import MeshResolution, node_coordinates
 from twistopt.models import full3d_gradient as G
 from twistopt.models.full3d import (actuator_topology, build_full3d, path_warnings, run_ramp, spec_from_config,
-                                    unconstrained, with_symmetry)
+                                    unconstrained, whole_rod_softest_mode, whole_rod_stability, with_symmetry)
 from twistopt.solve.linear import symmetric_matrix
 
 TINY = MeshResolution(m_free=2, m_strip=2, m_gap=2, m_thick=2, nz=4)
@@ -63,6 +63,76 @@ def test_reduced_residual_and_tangent_are_the_projections_of_the_whole_rods(n, k
     np.testing.assert_allclose(red.restrict(red.expand(z)), z, rtol=0, atol=1e-13 * np.abs(z).max())
     assert red.asymmetry(red.expand(z)) < 1e-14
     assert red.asymmetry(rng.normal(size=red.P.shape[0])) > 0.5
+
+
+def _whole_rod_tangent_at(m, z, T):
+    q = m.mats(m.materials(T))
+    u_p = jnp.zeros(m.system.partition.n_prescribed)
+    base = m.system.base
+    _, db = base.residual_and_tangent(jnp.asarray(m.system.reduction.expand(z)), u_p, m.X, q)
+    return q, u_p, np.asarray(db), symmetric_matrix(base.ff.indptr, base.ff.indices, np.asarray(db))
+
+
+@pytest.mark.parametrize("n, k", [(4, 4), (4, 2), (3, 3), (6, 6), (6, 3)])
+def test_fourier_blocks_split_the_whole_rods_spectrum(n, k):
+    """At a k-fold symmetric state the whole rod's tangent is block diagonal in the turn's invariant
+    subspaces: reference, its dense spectrum (the blocks' eigenvalues together) and its own inertia."""
+    m = _model(k, [f"geometry.polygon={n}"])
+    blocks = fourier_blocks(m.X, m.system.base.partition.mask, k)
+    assert [b.m for b in blocks] == list(range(k // 2 + 1))
+    B = np.hstack([b.B.toarray() for b in blocks])
+    assert B.shape == (m.system.base.partition.n_free,) * 2
+    assert np.abs(B.T @ B - np.eye(B.shape[1])).max() < 1e-13
+    # W_0 is the symmetric states' space (the reduction's P, up to the columns' order)
+    P = m.system.reduction.P.toarray()
+    assert np.abs(blocks[0].B.toarray() @ (blocks[0].B.T @ P) - P).max() < 1e-13
+    z = 1e-6 * np.random.default_rng(1).normal(size=m.system.reduction.m)
+    _, _, _, K = _whole_rod_tangent_at(m, z, 300.0)
+    KB = B.T @ K.toarray() @ B
+    split = np.cumsum([0] + [b.B.shape[1] for b in blocks])
+    scale = np.abs(KB).max()
+    for i in range(len(blocks)):
+        for j in range(len(blocks)):
+            if i != j:
+                assert np.abs(KB[split[i]:split[i + 1], split[j]:split[j + 1]]).max() < 1e-13 * scale
+    w = np.linalg.eigvalsh(K.toarray())
+    wb = np.sort(np.concatenate([np.linalg.eigvalsh(KB[split[i]:split[i + 1], split[i]:split[i + 1]])
+                                 for i in range(len(blocks))]))
+    assert np.abs(w - wb).max() < 1e-12 * np.abs(w).max()
+
+
+@pytest.mark.parametrize("n", [4, 6, 3])
+def test_whole_rod_stability_from_the_blocks_is_the_whole_rods_inertia_and_names_the_mode(n):
+    """A perturbed reference state at 300 K has an indefinite tangent (tens of negative eigenvalues):
+    the blocks' counts add up to the whole factorisation's and the dense spectrum's, and the softest
+    mode found in them is the whole rod's lowest eigenpair and keeps its block's symmetry."""
+    m = _model(n, [f"geometry.polygon={n}"])
+    assert len(m.whole_rod_blocks) == n // 2 + 1
+    z = 1e-6 * np.random.default_rng(0).normal(size=m.system.reduction.m)
+    q, u_p, db, K = _whole_rod_tangent_at(m, z, 300.0)
+    w = np.linalg.eigvalsh(K.toarray())
+    st = whole_rod_stability(m, z, u_p, q)
+    assert st.negative == int((w < 0).sum()) == m.whole_rod_solver.factor(db).negative_eigenvalues > 0
+    assert [b[0] for b in st.by_block] == list(range(n // 2 + 1))
+    assert [b[1] for b in st.by_block] == [int(np.gcd(b[0], n)) if b[0] else n for b in st.by_block]
+    assert sum(b[2] for b in st.by_block) == st.negative
+    lowest, v, wavenumber = whole_rod_softest_mode(m, z, u_p, q, st)
+    assert abs(lowest - w[0]) < 1e-10 * abs(w[0])
+    assert abs(v @ (K @ v) - w[0]) < 1e-10 * abs(w[0]) and abs(np.linalg.norm(v) - 1) < 1e-12
+    u = np.asarray(m.system.base.displacement(jnp.asarray(v), u_p))
+    assert state_symmetry(u, np.asarray(m.X), n) == int(np.gcd(wavenumber, n))
+    # an unconstrained model has none; a model on a subgroup gets that subgroup's blocks
+    assert whole_rod_stability(unconstrained(m), m.system.reduction.expand(z), u_p, q) is None
+    if n == 4:
+        m2 = with_symmetry(m, 2)
+        st2 = whole_rod_stability(m2, m2.system.reduction.restrict(m.system.reduction.expand(z)), u_p, q)
+        assert [b[0] for b in st2.by_block] == [0, 1] and st2.negative == st.negative
+
+
+def _equal_up_to_a_turn(a, b, rtol):
+    """The strips' values a and b agree after some turn of the pinwheel (a cyclic shift of the strips)."""
+    a, b = np.asarray(a), np.asarray(b)
+    return any(np.allclose(np.roll(a, j), b, rtol=rtol, atol=0) for j in range(a.size))
 
 
 @pytest.fixture(scope="module")
@@ -179,6 +249,9 @@ def test_released_symmetry_follows_the_whole_rods_path_past_the_bifurcation():
     (m1, free), (m4, rel), (_, kept) = runs[1, True], runs[4, True], runs[4, False]
     assert free.saddles and rel.released == pytest.approx(free.saddles[0], abs=1e-9)
     assert "imposed 4-fold symmetry up to T = " in rel.message and "unconstrained from there" in rel.message
+    # the Fourier blocks name the unstable mode: wavenumber 2, which keeps 2-fold symmetry (the whole
+    # rod's minimisation from the push leaves that too, as the unconstrained ramp's does)
+    assert "(wavenumber 2, a mode that keeps 2-fold symmetry)" in rel.message
     # the state the push reached has no symmetry; the path regains 2-fold symmetry before T_end
     (T_rel, g_rel), (T_cap, g_cap) = rel.symmetry_changes
     assert (T_rel, g_rel) == (rel.released, 1) and g_cap == 2 and rel.released < T_cap < T_end
@@ -190,7 +263,10 @@ def test_released_symmetry_follows_the_whole_rods_path_past_the_bifurcation():
     assert h_cap["strip_moments"][0] == pytest.approx(h_cap["strip_moments"][2], rel=1e-6)
     h1, h4 = free.history[-1], rel.history[-1]
     assert h4["T"] == pytest.approx(T_end) and h4["twist"] == pytest.approx(h1["twist"], rel=1e-6)
-    np.testing.assert_allclose(h4["strip_moments"], h1["strip_moments"], rtol=1e-5)
+    # the same state up to a turn by 90 degrees: a mode v of wavenumber 2 turns into -v, so the pushes
+    # along +v and -v reach turned copies of one state at equal energy (to round-off), and which one the
+    # lower-energy rule takes depends on the sign the eigen-search returns (the whole rod's or a block's)
+    assert _equal_up_to_a_turn(h4["strip_moments"], h1["strip_moments"], rtol=1e-5)
     assert np.ptp(h4["strip_moments"]) > 0.1 * np.max(np.abs(h4["strip_moments"]))   # symmetry broken
     # each state records the symmetry imposed on it; the symmetric ones are stable in the whole rod,
     # the whole rod's (between the release and the regain) have no such column

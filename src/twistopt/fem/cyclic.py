@@ -16,6 +16,10 @@ the same shifts and so the same step control, while the states are symmetric.
 
 `cyclic_reduction` builds P and the linear map from the stored upper triangle of K_ff to that of
 P^T K P once per topology; `SymmetricSystem` wraps an `fem.FESystem` with the same methods on z.
+`fourier_blocks` splits the whole rod's DOFs into the turn's invariant subspaces: at a symmetric
+state the whole rod's tangent is block diagonal in them, so its inertia (the stability of the
+symmetric state in the whole rod) is the sum of smaller blocks', and the block of a negative
+eigenvalue names the symmetry its mode keeps.
 """
 from __future__ import annotations
 
@@ -57,7 +61,7 @@ def state_symmetry(u, X, k: int, rtol: float = 1e-7) -> int:
     """The largest divisor g of k whose turn by 2 pi / g maps the displacement field u [nnodes, 3]
     on the nodes X onto itself (u(R x) = R u(x) to rtol of max |u|): the rotational symmetry a state
     keeps within C_k (1: none).  A state reached from a symmetric one along a mode of wavenumber m
-    keeps the turns by multiples of 2 pi gcd(m, k) / k and no others, so after a symmetry-breaking
+    keeps the turns by multiples of 2 pi / gcd(m, k) and no others (`FourierBlock.keeps`), so after a symmetry-breaking
     bifurcation this says which subgroup the path stays in."""
     u = np.asarray(u, dtype=np.float64)
     scale = float(np.abs(u).max())
@@ -255,6 +259,123 @@ class SymmetricSystem:
 
     def compiled_counts(self) -> dict:
         return self.base.compiled_counts()
+
+
+def _orbits(perm: np.ndarray, k: int):
+    """(axis nodes, reps, orbit [reps, k]): the nodes the turn fixes, and for every other orbit its
+    lowest node and its nodes in turn order (orbit[:, j] = perm^j(rep))."""
+    nn = perm.size
+    images = [np.arange(nn)]
+    for _ in range(k - 1):
+        images.append(perm[images[-1]])
+    images = np.stack(images, axis=1)                    # [nn, k]: perm^j(i)
+    axis = np.flatnonzero(perm == np.arange(nn))
+    closes = perm[images[:, -1]] == np.arange(nn)
+    if not closes.all():
+        raise ValueError(f"symmetry = {k}: node {int(np.flatnonzero(~closes)[0])}'s orbit under the turn does not "
+                         f"close after {k} turns")
+    free = np.setdiff1d(np.arange(nn), axis)
+    reps = free[images[free].min(axis=1) == free]
+    orbit = images[reps]
+    if np.unique(orbit).size != orbit.size or orbit.size + axis.size != nn:
+        raise ValueError(f"symmetry = {k}: the turn's orbits are not all of 1 or {k} nodes")
+    return axis, reps, orbit
+
+
+@dataclass(frozen=True, eq=False)
+class FourierBlock:
+    """The real invariant subspace W_m of the turn T on the free DOFs: the states whose complex
+    parts satisfy T v = exp(+-2 pi i m / k) v.  B's columns are an orthonormal basis of it."""
+    m: int
+    k: int
+    B: sp.csr_matrix                 # [n_free, dim W_m]
+
+    @property
+    def keeps(self) -> int:
+        """The symmetry every state of W_m keeps: T^j v = v exactly when k divides j m, so the turns by
+        2 pi / gcd(m, k) (m = 0: all k of them)."""
+        return int(np.gcd(self.m, self.k))
+
+
+def fourier_blocks(X, mask, k: int) -> tuple:
+    """The whole rod's free DOFs split into the turn's real invariant subspaces W_0 ... W_{k // 2}
+    (`FourierBlock`s, whose bases together form an orthogonal matrix).  The tangent K at a k-fold
+    symmetric state commutes with the turn, so it maps every W_m into itself: B_m^T K B_m are the
+    diagonal blocks of K in that basis and its eigenvalues are theirs together (those of W_m,
+    0 < m < k / 2, twice, as K's come in pairs there).  The inertia of K is the sum of the blocks',
+    on matrices of about 1 / k (W_0, W_{k/2}) and 2 / k (the others) of its size, and the block of
+    a negative eigenvalue says which symmetry the unstable mode keeps (`FourierBlock.keeps`).
+
+    Free orbits (k nodes) give every W_m three columns per free component (a cosine and a sine
+    combination for 0 < m < k / 2); an axis node gives u_z to W_0 and u_x, u_y to W_1.  The mask
+    (True = prescribed, free DOFs in increasing flat order as `fem.DofPartition`) must be the same
+    on every node of an orbit, and on x and y where the turn mixes them."""
+    if int(k) != k or k < 2:
+        raise ValueError(f"symmetry = {k}: allowed: an integer >= 2 dividing the polygon count")
+    k = int(k)
+    part = DofPartition(np.asarray(mask, dtype=bool))
+    mask, free_number = part.mask, part.free_number
+    perm = node_turn_map(X, k)
+    axis, reps, orbit = _orbits(perm, k)
+    if (mask[orbit] != mask[orbit[:, :1]]).any():
+        raise ValueError(f"symmetry = {k}: the prescribed DOFs of a node and its turned images differ")
+    if k > 2 and (mask[:, 0] != mask[:, 1]).any():
+        raise ValueError(f"symmetry = {k}: a node has x prescribed and y free (or the reverse), which the turn mixes")
+    Rj = [np.linalg.matrix_power(turn(k), j) for j in range(k)]
+    blocks = []
+    for m in range(k // 2 + 1):
+        real_only = m == 0 or 2 * m == k
+        phase = 2.0 * np.pi * m * np.arange(k) / k
+        weights = [np.sqrt(1.0 / k) * np.cos(phase)] if real_only else \
+            [np.sqrt(2.0 / k) * np.cos(phase), np.sqrt(2.0 / k) * np.sin(phase)]
+        rows, cols, vals = [], [], []
+        ncol = 0
+        for d in range(3):                               # the rep's component the column starts from
+            live = ~mask[reps, d]
+            r_nodes = orbit[live]                        # [nr, k]
+            nr = r_nodes.shape[0]
+            for w in weights:
+                col = ncol + np.arange(nr)
+                for j in range(k):
+                    for c in range(3):
+                        coef = Rj[j][c, d] * w[j]
+                        if abs(coef) < 1e-14:
+                            continue
+                        rows.append(free_number[3 * r_nodes[:, j] + c])
+                        cols.append(col)
+                        vals.append(np.full(nr, coef))
+                ncol += nr
+        axis_comps = [2] if m == 0 else ([0, 1] if m == 1 else [])
+        for c in axis_comps:
+            live = axis[~mask[axis, c]]
+            rows.append(free_number[3 * live + c])
+            cols.append(ncol + np.arange(live.size))
+            vals.append(np.ones(live.size))
+            ncol += live.size
+        rows, cols = np.concatenate(rows).astype(np.int64), np.concatenate(cols).astype(np.int64)
+        if (rows < 0).any():
+            raise ValueError(f"symmetry = {k}: a free unknown maps onto a prescribed DOF")
+        B = sp.csr_matrix((np.concatenate(vals), (rows, cols)), shape=(part.n_free, ncol))
+        blocks.append(FourierBlock(m, k, B))
+    if sum(b.B.shape[1] for b in blocks) != part.n_free:
+        raise ValueError(f"symmetry = {k}: the Fourier blocks do not cover the free DOFs")
+    return tuple(blocks)
+
+
+@dataclass(frozen=True, eq=False)
+class BlockTangent:
+    """One Fourier block of the whole rod's tangent: data(B^T K B) = tangent_map @ data(K_ff)."""
+    block: FourierBlock
+    pattern: ReducedPattern          # upper-triangle CSR of B^T K B
+    tangent_map: sp.csr_matrix       # [pattern.nnz, ff.nnz]
+
+
+def fourier_tangent_blocks(X, mask, ff_indptr, ff_indices, k: int) -> tuple:
+    """`fourier_blocks` with the linear maps from the stored upper triangle of K_ff to each block's
+    (`BlockTangent`), once per topology.  On the level-4 square (69,240 whole-rod DOFs, k = 4) each
+    map has about as many entries as K_ff's upper triangle."""
+    return tuple(BlockTangent(b, *_reduced_tangent_map(b.B, np.asarray(ff_indptr), np.asarray(ff_indices)))
+                 for b in fourier_blocks(X, mask, k))
 
 
 def symmetric_system(system, X, k: int) -> SymmetricSystem:

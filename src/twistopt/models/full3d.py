@@ -27,7 +27,7 @@ import numpy as np
 from twistopt.config import MAX_AXIAL_REFINEMENT
 from twistopt.fem import DofPartition, ElementGroup, build_system
 from twistopt.fem.kernels import group_energy
-from twistopt.fem.cyclic import state_symmetry, symmetric_system
+from twistopt.fem.cyclic import fourier_tangent_blocks, state_symmetry, symmetric_system
 from twistopt.materials import elastomer as elast
 from twistopt.materials.gel import (BOLTZMANN, GelParams, GelState, reference_energy,
                                     reference_stress_and_tangent_terms)
@@ -167,6 +167,7 @@ class Full3D:
     _fns: dict = field(repr=False)
     blocked: bool = False             # free end held fixed too (reaction moment reported)
     whole_rod_solver: object = None   # with spec.symmetry > 1: the analysed solver of the whole rod's K_ff
+    whole_rod_blocks: tuple = ()      # ... and (fem.cyclic.BlockTangent, its analysed solver) per Fourier block
 
     @property
     def dofs(self) -> int:
@@ -215,16 +216,28 @@ def build_full3d(spec: ActuatorSpec, *, linear: str = "auto", resolution=None,
         mask[np.asarray(topology.free_end)] = True
     groups = _groups(topology, spec.mixing)
     system = build_system(groups, DofPartition(mask), X)
-    whole = None
+    whole, blocks = None, ()
     if spec.symmetry > 1:
         if spec.polygon % spec.symmetry:
             raise ValueError(f"model.symmetry = {spec.symmetry}: allowed: a divisor of the polygon count {spec.polygon}")
         whole = analyse(system.ff.indptr, system.ff.indices, linear)
+        blocks = _whole_rod_blocks(system, X, spec.symmetry, whole)
         system = symmetric_system(system, np.asarray(X), spec.symmetry)
     solver = analyse(system.ff.indptr, system.ff.indices, linear)
     lam0 = float(reference_stretch(spec.T_reference, spec.ph, spec.params, spec.mixing))
     fns = _observable_functions(topology, groups, spec.length)
-    return Full3D(spec, topology, X, system, solver, lam0, fns, blocked, whole)
+    return Full3D(spec, topology, X, system, solver, lam0, fns, blocked, whole, blocks)
+
+
+def _whole_rod_blocks(whole_system, X, k: int, whole_solver) -> tuple:
+    """The Fourier blocks of the whole rod's tangent for the k-fold turn, each with its analysed
+    solver (`fem.cyclic.fourier_tangent_blocks`); () where the whole rod's solver gives no inertia
+    (scipy), which then serves alone."""
+    if whole_solver.backend != "pardiso":
+        return ()
+    return tuple((bt, analyse(bt.pattern.indptr, bt.pattern.indices, whole_solver.backend))
+                 for bt in fourier_tangent_blocks(np.asarray(X), whole_system.partition.mask, whole_system.ff.indptr,
+                                                  whole_system.ff.indices, k))
 
 
 def unconstrained(model: Full3D) -> Full3D:
@@ -234,7 +247,7 @@ def unconstrained(model: Full3D) -> Full3D:
     if model.whole_rod_solver is None:
         return model
     return dataclasses.replace(model, spec=dataclasses.replace(model.spec, symmetry=1), system=model.system.base,
-                               solver=model.whole_rod_solver, whole_rod_solver=None)
+                               solver=model.whole_rod_solver, whole_rod_solver=None, whole_rod_blocks=())
 
 
 def with_symmetry(model: Full3D, g: int) -> Full3D:
@@ -253,20 +266,73 @@ def with_symmetry(model: Full3D, g: int) -> Full3D:
     system = symmetric_system(whole.system, np.asarray(model.X), g)
     return dataclasses.replace(model, spec=dataclasses.replace(model.spec, symmetry=g), system=system,
                                solver=analyse(system.ff.indptr, system.ff.indices, whole.solver.backend),
-                               whole_rod_solver=whole.solver)
+                               whole_rod_solver=whole.solver,
+                               whole_rod_blocks=_whole_rod_blocks(whole.system, model.X, g, whole.solver))
+
+
+class WholeRodStability(NamedTuple):
+    """The whole rod's tangent's inertia at a k-fold symmetric state: `negative` eigenvalues in all,
+    and per Fourier block (wavenumber m, the symmetry its modes keep, its negative eigenvalues;
+    () where the whole rod was factored as one matrix)."""
+    negative: Optional[int]
+    by_block: tuple = ()
+
+    def unstable_modes(self) -> list:
+        """[[m, symmetry kept, negative eigenvalues]] of the blocks with negative eigenvalues."""
+        return [list(b) for b in self.by_block if b[2]]
+
+
+def _whole_rod_tangent(model: Full3D, x, u_p, q) -> np.ndarray:
+    base = model.system.base
+    # residual_and_tangent, not tangent: the function Newton on z has compiled already
+    _, data = base.residual_and_tangent(jnp.asarray(model.system.reduction.expand(x)), u_p, model.X, q)
+    return np.asarray(data)
+
+
+def whole_rod_stability(model: Full3D, x, u_p, q) -> Optional[WholeRodStability]:
+    """The whole rod's tangent's inertia at the state x of a model solved on k-fold symmetric states
+    (None for a model without imposed symmetry).  With PARDISO, from the Fourier blocks
+    (`fem.cyclic.fourier_blocks`): the same count as one factorisation of the whole K_ff, on
+    matrices of 1/k to 2/k of its size, and it says which symmetry each unstable mode keeps."""
+    if model.whole_rod_solver is None:
+        return None
+    data = _whole_rod_tangent(model, x, u_p, q)
+    if not model.whole_rod_blocks:
+        return WholeRodStability(model.whole_rod_solver.factor(data).negative_eigenvalues)
+    by_block = tuple((bt.block.m, bt.block.keeps, sol.factor(bt.tangent_map @ data).negative_eigenvalues)
+                     for bt, sol in model.whole_rod_blocks)
+    counts = [b[2] for b in by_block]
+    return WholeRodStability(None if None in counts else int(sum(counts)), by_block)
 
 
 def whole_rod_inertia(model: Full3D, x, u_p, q) -> Optional[int]:
     """Negative eigenvalues of the whole rod's tangent K_ff at the state x of a model solved on
     k-fold symmetric states (None for a model without imposed symmetry, or where the
     factorisation gives no inertia): > 0 where the symmetric equilibrium is a saddle of the
-    unconstrained rod, which would leave it along a symmetry-breaking mode."""
-    if model.whole_rod_solver is None:
+    unconstrained rod, which would leave it along a symmetry-breaking mode (`whole_rod_stability`)."""
+    st = whole_rod_stability(model, x, u_p, q)
+    return None if st is None else st.negative
+
+
+def whole_rod_softest_mode(model: Full3D, x, u_p, q, stability: WholeRodStability):
+    """(lowest eigenvalue, its unit eigenvector on the whole rod's free DOFs, its Fourier block's
+    wavenumber) of the whole rod's tangent at the symmetric state x, searched in the blocks the
+    inertia `stability` finds unstable (each told its count: `solve.lowest_eigenpair`); None
+    without blocks or where none is unstable."""
+    from twistopt.solve.linear import lowest_eigenpair, symmetric_matrix
+
+    counts = {b[0]: b[2] for b in stability.by_block}
+    unstable = [(bt, counts[bt.block.m]) for bt, _ in model.whole_rod_blocks if counts.get(bt.block.m)]
+    if not unstable:
         return None
-    base = model.system.base
-    # residual_and_tangent, not tangent: the function Newton on z has compiled already
-    _, data = base.residual_and_tangent(jnp.asarray(model.system.reduction.expand(x)), u_p, model.X, q)
-    return model.whole_rod_solver.factor(np.asarray(data)).negative_eigenvalues
+    data = _whole_rod_tangent(model, x, u_p, q)
+    best = None
+    for bt, count in unstable:
+        Km = symmetric_matrix(bt.pattern.indptr, bt.pattern.indices, bt.tangent_map @ data)
+        w, v = lowest_eigenpair(Km, negative=count)
+        if best is None or w < best[0]:
+            best = (w, np.asarray(bt.block.B @ v), bt.block.m)
+    return best
 
 
 def _observable_functions(topology: ActuatorTopology, groups, length: float):
@@ -593,9 +659,9 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
         pass
 
     class _Release(Exception):        # the imposed symmetry's state is unstable in the whole rod
-        def __init__(self, T, x_, negative):
+        def __init__(self, T, x_, stability):
             super().__init__()
-            self.T, self.x, self.negative = float(T), np.array(x_), negative
+            self.T, self.x, self.negative, self.stability = float(T), np.array(x_), stability.negative, stability
 
     class _Capture(Exception):        # a recorded state has regained more of the symmetry asked for
         def __init__(self, T, x_, kept):
@@ -622,9 +688,12 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
         if group > 1:
             o["imposed_symmetry"] = model.spec.symmetry
         if model.whole_rod_solver is not None:
-            o["whole_rod_negative_eigenvalues"] = whole_rod_inertia(model, x, u_p, load(T))
-            if release_symmetry and o["whole_rod_negative_eigenvalues"]:
-                raise _Release(T, x, o["whole_rod_negative_eigenvalues"])
+            st = whole_rod_stability(model, x, u_p, load(T))
+            o["whole_rod_negative_eigenvalues"] = st.negative
+            if st.unstable_modes():
+                o["whole_rod_unstable_modes"] = st.unstable_modes()
+            if release_symmetry and st.negative:
+                raise _Release(T, x, st)
         if state.pop("snapping", False):
             snaps.append(dict(T_before=history[-1]["T"], T_after=o["T"], twist_before=history[-1]["twist"],
                               twist_after=o["twist"], newton_iterations=o["newton_iterations"]))
@@ -680,9 +749,12 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
     if group > 1:
         o0["imposed_symmetry"] = model.spec.symmetry
     if model.whole_rod_solver is not None:
-        o0["whole_rod_negative_eigenvalues"] = whole_rod_inertia(model, x, u_p, load(T_start))
-        if release_symmetry and o0["whole_rod_negative_eigenvalues"]:   # a continued start (after a release)
-            return _released_ramp(model, _Release(T_start, x, o0["whole_rod_negative_eigenvalues"]), T_end, u_p,
+        st = whole_rod_stability(model, x, u_p, load(T_start))
+        o0["whole_rod_negative_eigenvalues"] = st.negative
+        if st.unstable_modes():
+            o0["whole_rod_unstable_modes"] = st.unstable_modes()
+        if release_symmetry and st.negative:   # a continued start (after a release)
+            return _released_ramp(model, _Release(T_start, x, st), T_end, u_p,
                                   history, snaps, timings, work, [], [], t0, {**stepping, **scene}, twist0, group)
     history.append(o0)
     if on_step is not None and (fresh or _announce_start):
@@ -772,14 +844,20 @@ def _released_ramp(model: Full3D, rel, T_end, u_p, history, snaps, timings, work
     wproblem = _problem(whole, u_p)
     x_whole = _whole_free(model, rel.x)
     path = cylindrical_path(whole, u_p) if options["extrapolate_snaps"] else None
+    # the softest mode from the unstable Fourier blocks (smaller eigen-problems, and its wavenumber)
+    mode = whole_rod_softest_mode(model, rel.x, u_p, wproblem.load(rel.T), rel.stability)
     res = leave_saddle(whole, wproblem, x_whole, rel.T, rtol=options["rtol"], max_iter=options["snap_iterations"],
                        work=work, curvature_iterations=options["curvature_iterations"], extrapolate=path,
-                       negative=rel.negative)      # the whole rod's inertia at this state (whole_rod_inertia)
+                       negative=rel.negative,      # the whole rod's inertia at this state (whole_rod_stability)
+                       mode=None if mode is None else mode[:2])
     kept = 1
     if res is not None:
         kept = state_symmetry(whole.system.displacement(jnp.asarray(res.x), u_p), model.X, k)
         kept = 1 if kept >= k else kept       # back on the symmetric state: nothing learnt, go on unconstrained
-    how = ("left along the whole rod's softest mode" if res is not None else
+    g = None if mode is None else int(np.gcd(mode[2], k))
+    along = "" if mode is None else (f" (wavenumber {mode[2]}, a mode that keeps "
+                                     f"{f'{g}-fold symmetry' if g > 1 else 'no rotational symmetry'})")
+    how = (f"left along the whole rod's softest mode{along}" if res is not None else
            "no minimisation along the whole rod's softest mode converged: the ramp goes on from the symmetric state")
     then = f"{kept}-fold symmetry from there, which the state it reached keeps" if kept > 1 else "unconstrained from there"
     if options["progress"] is not None:
@@ -827,7 +905,8 @@ def confirm_inertia(model: Full3D, problem, q, x, res):
 
 def leave_saddle(model: Full3D, problem, x, T: float, *, rtol: float, max_iter: int,
                  work: Optional[dict] = None, curvature_iterations: int = 0,
-                 extrapolate: Optional[Callable] = None, negative: Optional[int] = None):
+                 extrapolate: Optional[Callable] = None, negative: Optional[int] = None,
+                 mode: Optional[tuple] = None):
     """Leave the saddle x at T along the eigenvector of the tangent's lowest (negative)
     eigenvalue: push both ways (amplitude 1e-3 a, then 1e-4 a where it inverts an element or
     does not converge), minimise each with Newton in pure-minimisation mode, and return the
@@ -839,15 +918,19 @@ def leave_saddle(model: Full3D, problem, x, T: float, *, rtol: float, max_iter: 
     work: Newton work record (`stepping.count_newton`); extrapolate: the pushes' path extrapolation
     (`cylindrical_path`, None: none); negative: the inertia of the tangent at x where the caller has
     it (None: one more factorisation here).  The eigen-search needs that count: negative eigenvalues
-    can lie behind many soft positive ones (the level-3 square at 320 K)."""
+    can lie behind many soft positive ones (the level-3 square at 320 K).  mode: (lowest eigenvalue,
+    its eigenvector) where the caller has found it (`whole_rod_softest_mode`): no search here."""
     from twistopt.solve.linear import lowest_eigenpair, symmetric_matrix
 
     q = problem.load(float(T))
-    _, data = problem.residual_and_tangent(x, q)
     sol = model.solver
-    if negative is None:
-        negative = sol.factor(np.asarray(data)).negative_eigenvalues
-    w, v = lowest_eigenpair(symmetric_matrix(sol.indptr, sol.indices, data), negative=negative)
+    if mode is not None:
+        w, v = mode
+    else:
+        _, data = problem.residual_and_tangent(x, q)
+        if negative is None:
+            negative = sol.factor(np.asarray(data)).negative_eigenvalues
+        w, v = lowest_eigenpair(symmetric_matrix(sol.indptr, sol.indices, data), negative=negative)
     if w >= 0:
         return None
     amp = 1e-3 * model.spec.edge / np.max(np.abs(v))
