@@ -182,6 +182,12 @@ def test_unstable_symmetric_states_are_reported():
     w = [x for x in path_warnings(hist) if "imposed rotational symmetry" in x]
     assert len(w) == 1 and "from T = 310 K (2 negative" in w[0] and "1 at 320 K" in w[0]
     assert not [x for x in path_warnings(hist[:1]) if "imposed" in x]
+    hist[1]["whole_rod_unstable_modes"] = [[1, 1, 2]]            # the Fourier blocks say which modes
+    [w] = [x for x in path_warnings(hist) if "imposed rotational symmetry" in x]
+    assert "(2 negative tangent eigenvalue(s) there in 2 of wavenumber 1 (modes keeping none), 1 at 320 K)" in w
+    hist[1]["whole_rod_unstable_modes"] = [[1, 1, 1], [2, 2, 1]]
+    [w] = [x for x in path_warnings(hist) if "imposed rotational symmetry" in x]
+    assert "1 of wavenumber 1 (modes keeping none), 1 of wavenumber 2 (modes keeping 2-fold symmetry)" in w
 
 
 def test_reduction_refuses_an_orbit_with_mixed_constraints():

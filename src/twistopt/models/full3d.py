@@ -1104,10 +1104,14 @@ def path_warnings(history: list) -> list:
     if unstable:
         first, last = unstable[0], history[-1]
         end = last.get("whole_rod_negative_eigenvalues")
+        modes = first.get("whole_rod_unstable_modes")
+        which = "" if not modes else " in " + ", ".join(
+            f"{c} of wavenumber {m_} ({f'modes keeping {g}-fold symmetry' if g > 1 else 'modes keeping none'})"
+            for m_, g, c in modes)
         out.append(f"the states of the imposed rotational symmetry (model.symmetry) are unstable in the whole rod from "
                    f"T = {first['T']:.6g} K ({first['whole_rod_negative_eigenvalues']} negative tangent eigenvalue(s) "
-                   f"there, {end if end is not None else 'unknown'} at {last['T']:.6g} K): an unconstrained rod leaves "
-                   "this branch along a symmetry-breaking mode (model.symmetry = 1 follows it)")
+                   f"there{which}, {end if end is not None else 'unknown'} at {last['T']:.6g} K): an unconstrained rod "
+                   "leaves this branch along a symmetry-breaking mode (model.symmetry = 1 follows it)")
     broken = symmetry_break(history)
     if broken:
         from twistopt.models.reduced_diagnostics import symmetry_break_note
