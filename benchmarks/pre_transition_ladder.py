@@ -23,8 +23,8 @@ level's own ramp reaches); its recorded time is cumulative (all levels up to it:
 them), and its displacement is kept beside its json (DIR/<setting>.u.npy) so a rerun reuses it.
 --symmetry K: solve on the K-fold symmetric states (`model.symmetry` = K: K times fewer unknowns;
 before the transition every state keeps the section's n-fold symmetry, so the states are
-the whole rod's); every recorded state's stability in the whole rod is checked (one factorisation
-of the full tangent, counted in the time) and a state unstable there would be released
+the whole rod's); every recorded state's stability in the whole rod is checked (the inertia of the
+full tangent from its Fourier blocks, `full3d.whole_rod_stability`, counted in the time) and a state unstable there would be released
 (`model.release_symmetry`), which the row records.
 Writes DIR/<setting>.json per level (history, DOFs, wall time incl. compilation) and prints the
 Richardson table (observed rate from the three finest levels) of the twist at each --at
