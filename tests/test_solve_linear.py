@@ -173,3 +173,20 @@ def test_lowest_eigenpair_finds_negative_eigenvalues_behind_many_soft_positive_o
     assert np.linalg.norm(K @ v - w * v) <= 1e-10 * np.abs(lam).max()
     # a known count that is already reached about 0 changes nothing
     assert lowest_eigenpair(K + 0.25 * sp.identity(n), negative=1)[0] == pytest.approx(-0.086, rel=1e-10)
+
+
+
+def test_negative_eigenpairs_of_several_searches_are_counted_once_with_their_multiplicity():
+    """`lowest_eigenpair`'s tally of the negative eigenvalues found: a value one search returns
+    twice (an exactly degenerate pair) counts twice, the same value found again by a later search
+    is not counted again, and the lowest is kept with its vector."""
+    from twistopt.solve.linear import _merge_negative
+
+    found = []
+    V = np.eye(5)
+    _merge_negative(found, np.array([-0.5, -0.5, 0.1, -0.2, 3.0]), V)
+    assert [(f[0], f[1]) for f in found] == [(-0.5, 2), (-0.2, 1)]
+    _merge_negative(found, np.array([-0.5 * (1 + 1e-12), -0.9, 2.0, 4.0, 5.0]), V)
+    assert [(f[0], f[1]) for f in found] == [(-0.5, 2), (-0.2, 1), (-0.9, 1)]
+    assert sum(f[1] for f in found) == 4
+    np.testing.assert_array_equal(found[0][2], V[:, 0])

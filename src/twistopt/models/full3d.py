@@ -329,7 +329,12 @@ def whole_rod_softest_mode(model: Full3D, x, u_p, q, stability: WholeRodStabilit
     best = None
     for bt, count in unstable:
         Km = symmetric_matrix(bt.pattern.indptr, bt.pattern.indices, bt.tangent_map @ data)
-        w, v = lowest_eigenpair(Km, negative=count)
+        # 0 < m < k/2: W_m holds the cos and sin copies of every mode, so each eigenvalue is there
+        # twice; Lanczos finds one vector per degenerate pair, so it is told the distinct count
+        # (told the block's, it searched every shift below 0 for copies it cannot find: 1,100 s
+        # of the level-2 released ramp)
+        pairs = 0 < bt.block.m and 2 * bt.block.m != bt.block.k
+        w, v = lowest_eigenpair(Km, negative=(count + 1) // 2 if pairs else count)
         if best is None or w < best[0]:
             best = (w, np.asarray(bt.block.B @ v), bt.block.m)
     return best

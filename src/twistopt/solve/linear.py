@@ -206,22 +206,41 @@ def lowest_eigenpair(K, dense_max: int = 200, negative: Optional[int] = None) ->
         w, v = spla.eigsh(K, k=min(k, n - 2), sigma=0.0, which="LM", v0=v0)
         if w.min() < 0:
             break
-    found = {float(x): v[:, j] for j, x in enumerate(w) if x < 0}
+    found = []                               # [value, multiplicity, vector] per distinct negative eigenvalue
+    _merge_negative(found, w, v)
     reach = float(np.max(np.abs(w)))
     for _ in range(NEGATIVE_SEARCH_SHIFTS if negative else 0):
-        if len(found) >= negative:
+        if sum(f[1] for f in found) >= negative:
             break
         reach *= 4.0
         w_s, v_s = spla.eigsh(K, k=min(6, n - 2), sigma=-reach, which="LM", v0=v0)
-        for j, x in enumerate(w_s):
-            if x < 0 and not any(abs(x - y) <= 1e-9 * abs(y) for y in found):
-                found[float(x)] = v_s[:, j]
+        _merge_negative(found, w_s, v_s)
         reach = max(reach, float(np.max(np.abs(w_s))))
     if found:
-        lowest = min(found)
-        return lowest, found[lowest]
+        lowest = min(found, key=lambda f: f[0])
+        return lowest[0], lowest[2]
     i = int(np.argmin(w))
     return float(w[i]), v[:, i]
+
+
+def _merge_negative(found: list, w, v, rtol: float = 1e-9) -> None:
+    """Add one search's negative eigenpairs to `found` ([value, multiplicity, vector]): values equal
+    to rtol are one eigenvalue, counted as often as one search returned it (a pair that a symmetry
+    makes exactly degenerate -- a Fourier block of wavenumber 0 < m < k / 2 -- counts twice, so
+    the search stops once it has the inertia's count instead of shifting ever further), and a
+    value found again by a later search is not counted again."""
+    this = []
+    for x, j in sorted((float(x), j) for j, x in enumerate(w) if x < 0):
+        if this and abs(x - this[-1][0]) <= rtol * abs(this[-1][0]):
+            this[-1][1] += 1
+        else:
+            this.append([x, 1, v[:, j]])
+    for x, mult, vec in this:
+        same = next((f for f in found if abs(x - f[0]) <= rtol * abs(f[0])), None)
+        if same is None:
+            found.append([x, mult, vec])
+        else:
+            same[1] = max(same[1], mult)
 
 
 class ScipySolver:
