@@ -225,10 +225,11 @@ def lowest_eigenpair(K, dense_max: int = 200, negative: Optional[int] = None) ->
 
 def _merge_negative(found: list, w, v, rtol: float = 1e-9) -> None:
     """Add one search's negative eigenpairs to `found` ([value, multiplicity, vector]): values equal
-    to rtol are one eigenvalue, counted as often as one search returned it (a pair that a symmetry
-    makes exactly degenerate -- a Fourier block of wavenumber 0 < m < k / 2 -- counts twice, so
-    the search stops once it has the inertia's count instead of shifting ever further), and a
-    value found again by a later search is not counted again."""
+    to rtol are one eigenvalue, counted as often as one search returned it (both copies of a
+    degenerate pair, where the search returns both), and a value found again by a later search is
+    not counted again.  Lanczos often returns one vector of an exactly degenerate pair (a Fourier
+    block of wavenumber 0 < m < k / 2), so such a block is told its distinct count
+    (`models.full3d.whole_rod_softest_mode`): told more, the search shifts ever further below 0."""
     this = []
     for x, j in sorted((float(x), j) for j, x in enumerate(w) if x < 0):
         if this and abs(x - this[-1][0]) <= rtol * abs(this[-1][0]):
