@@ -66,6 +66,11 @@ def measure(level: int, k: int, repeat: int) -> dict:
     return out
 
 
+def _agree(s: dict) -> bool:
+    """The whole factorisation's count = the blocks' sum = `whole_rod_stability`'s."""
+    return s["whole_negative"] == sum(s["block_negative"]) == s["stability_negative"]
+
+
 def table(rows) -> str:
     lines = ["| level | k | whole-rod DOFs | block sizes | state | negative (whole / blocks) | assembly [s] | "
              "whole factor [s] | blocks [s] | speed-up | set-up [s] |",
@@ -73,7 +78,7 @@ def table(rows) -> str:
     for r in rows:
         for name in ("reference", "perturbed"):
             s = r[name]
-            agree = "" if s["whole_negative"] == sum(s["block_negative"]) else " DIFFER"
+            agree = "" if _agree(s) else " DIFFER"
             lines.append(f"| {r['level']} | {r['k']} | {r['dofs']:,} | {' + '.join(f'{b:,}' for b in r['blocks'])} | "
                          f"{name} | {s['whole_negative']} / {' + '.join(map(str, s['block_negative']))}{agree} | "
                          f"{s['assemble_s']:.3f} | {s['whole_s']:.3f} | {s['blocks_s']:.3f} | "
@@ -95,7 +100,7 @@ def main(argv=None):
             print(f"level {level}, k = {k}: done", flush=True)
     text = table(rows)
     print(text)
-    bad = [r for r in rows for s in ("reference", "perturbed") if r[s]["whole_negative"] != sum(r[s]["block_negative"])]
+    bad = [r for r in rows for s in ("reference", "perturbed") if not _agree(r[s])]
     if args.md is not None:
         write_text_atomic(args.md, text + "\n")
     if bad:

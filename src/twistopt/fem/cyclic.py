@@ -128,25 +128,17 @@ def cyclic_reduction(X, mask, ff_indptr, ff_indices, k: int) -> CyclicReduction:
     k = int(k)
     part = DofPartition(np.asarray(mask, dtype=bool))
     mask, nn, free_number = part.mask, part.nnodes, part.free_number
-    perm = node_turn_map(X, k) if k > 1 else np.arange(nn)
+    if k > 1:
+        axis, reps, orbit = _checked_orbits(node_turn_map(X, k), mask, k)
+        orbits = {int(a): [int(a)] for a in axis}
+        orbits.update({int(r): [int(n) for n in o] for r, o in zip(reps, orbit)})
+    else:
+        orbits = {i: [i] for i in range(nn)}
     R = turn(k)
-    mixes = k > 2                       # the turn mixes x and y (k = 2 only flips them)
     rows, cols, vals = [], [], []
-    seen = np.zeros(nn, bool)
     m = 0
-    for rep in range(nn):
-        if seen[rep]:
-            continue
-        orbit = [rep]
-        while perm[orbit[-1]] != rep:
-            orbit.append(int(perm[orbit[-1]]))
-            if len(orbit) > k:
-                raise ValueError(f"symmetry = {k}: node {rep}'s orbit under the turn does not close after {k} turns")
-        seen[orbit] = True
-        if len(orbit) not in (1, k):
-            raise ValueError(f"symmetry = {k}: node {rep} has an orbit of {len(orbit)} nodes (allowed: 1 or {k})")
-        if any((mask[o] != mask[rep]).any() for o in orbit) or (mixes and mask[rep, 0] != mask[rep, 1]):
-            raise ValueError(f"symmetry = {k}: the prescribed DOFs of node {rep} and its turned images differ")
+    for rep in sorted(orbits):                     # the columns in the order of each orbit's lowest node
+        orbit = orbits[rep]
         comps = [2] if (len(orbit) == 1 and k > 1) else [0, 1, 2]
         for d in comps:
             if mask[rep, d]:
@@ -282,6 +274,23 @@ def _orbits(perm: np.ndarray, k: int):
     return axis, reps, orbit
 
 
+def _checked_orbits(perm: np.ndarray, mask: np.ndarray, k: int):
+    """`_orbits`, and ValueError where the prescribed-DOF mask [nnodes, 3] differs between the nodes
+    of an orbit, or between x and y where the turn mixes them (k > 2)."""
+    axis, reps, orbit = _orbits(perm, k)
+    differs = (mask[orbit] != mask[orbit[:, :1]]).any(axis=(1, 2))
+    mixed = (mask[:, 0] != mask[:, 1]) if k > 2 else np.zeros(perm.size, bool)
+    bad = np.concatenate([reps[differs], np.flatnonzero(mixed)])
+    if bad.size:
+        raise ValueError(f"symmetry = {k}: the prescribed DOFs of node {int(bad.min())} and its turned images differ")
+    return axis, reps, orbit
+
+
+def _copies(m: int, k: int) -> int:
+    """2 where W_m holds a cosine and a sine copy of each mode (0 < m < k / 2), else 1."""
+    return 1 if m == 0 or 2 * m == k else 2
+
+
 @dataclass(frozen=True, eq=False)
 class FourierBlock:
     """The real invariant subspace W_m of the turn T on the free DOFs: the states whose complex
@@ -289,6 +298,12 @@ class FourierBlock:
     m: int
     k: int
     B: sp.csr_matrix                 # [n_free, dim W_m]
+
+    @property
+    def copies(self) -> int:
+        """How often each of K's eigenvalues on W_m appears there: 2 for 0 < m < k / 2 (its cosine
+        and sine copies, an exactly degenerate pair), else 1."""
+        return _copies(self.m, self.k)
 
     @property
     def keeps(self) -> int:
@@ -315,18 +330,12 @@ def fourier_blocks(X, mask, k: int) -> tuple:
     k = int(k)
     part = DofPartition(np.asarray(mask, dtype=bool))
     mask, free_number = part.mask, part.free_number
-    perm = node_turn_map(X, k)
-    axis, reps, orbit = _orbits(perm, k)
-    if (mask[orbit] != mask[orbit[:, :1]]).any():
-        raise ValueError(f"symmetry = {k}: the prescribed DOFs of a node and its turned images differ")
-    if k > 2 and (mask[:, 0] != mask[:, 1]).any():
-        raise ValueError(f"symmetry = {k}: a node has x prescribed and y free (or the reverse), which the turn mixes")
+    axis, reps, orbit = _checked_orbits(node_turn_map(X, k), mask, k)
     Rj = [np.linalg.matrix_power(turn(k), j) for j in range(k)]
     blocks = []
     for m in range(k // 2 + 1):
-        real_only = m == 0 or 2 * m == k
         phase = 2.0 * np.pi * m * np.arange(k) / k
-        weights = [np.sqrt(1.0 / k) * np.cos(phase)] if real_only else \
+        weights = [np.sqrt(1.0 / k) * np.cos(phase)] if _copies(m, k) == 1 else \
             [np.sqrt(2.0 / k) * np.cos(phase), np.sqrt(2.0 / k) * np.sin(phase)]
         rows, cols, vals = [], [], []
         ncol = 0

@@ -305,15 +305,6 @@ def whole_rod_stability(model: Full3D, x, u_p, q) -> Optional[WholeRodStability]
     return WholeRodStability(None if None in counts else int(sum(counts)), by_block)
 
 
-def whole_rod_inertia(model: Full3D, x, u_p, q) -> Optional[int]:
-    """Negative eigenvalues of the whole rod's tangent K_ff at the state x of a model solved on
-    k-fold symmetric states (None for a model without imposed symmetry, or where the
-    factorisation gives no inertia): > 0 where the symmetric equilibrium is a saddle of the
-    unconstrained rod, which would leave it along a symmetry-breaking mode (`whole_rod_stability`)."""
-    st = whole_rod_stability(model, x, u_p, q)
-    return None if st is None else st.negative
-
-
 def whole_rod_softest_mode(model: Full3D, x, u_p, q, stability: WholeRodStability):
     """(lowest eigenvalue, its unit eigenvector on the whole rod's free DOFs, its Fourier block's
     wavenumber) of the whole rod's tangent at the symmetric state x, searched in the blocks the
@@ -329,12 +320,10 @@ def whole_rod_softest_mode(model: Full3D, x, u_p, q, stability: WholeRodStabilit
     best = None
     for bt, count in unstable:
         Km = symmetric_matrix(bt.pattern.indptr, bt.pattern.indices, bt.tangent_map @ data)
-        # 0 < m < k/2: W_m holds the cos and sin copies of every mode, so each eigenvalue is there
-        # twice; Lanczos finds one vector per degenerate pair, so it is told the distinct count
-        # (told the block's, it searched every shift below 0 for copies it cannot find: 1,100 s
-        # of the level-2 released ramp)
-        pairs = 0 < bt.block.m and 2 * bt.block.m != bt.block.k
-        w, v = lowest_eigenpair(Km, negative=(count + 1) // 2 if pairs else count)
+        # a block with two copies of each eigenvalue (`FourierBlock.copies`): Lanczos finds one vector
+        # per degenerate pair, so it is told the distinct count (told the block's, it searched every
+        # shift below 0 for copies it cannot find: 1,100 s of the level-2 released ramp)
+        w, v = lowest_eigenpair(Km, negative=-(-count // bt.block.copies))
         if best is None or w < best[0]:
             best = (w, np.asarray(bt.block.B @ v), bt.block.m)
     return best
@@ -666,7 +655,7 @@ def run_ramp(model: Full3D, T_start: float, T_end: float, *, step: float = 1.0, 
     class _Release(Exception):        # the imposed symmetry's state is unstable in the whole rod
         def __init__(self, T, x_, stability):
             super().__init__()
-            self.T, self.x, self.negative, self.stability = float(T), np.array(x_), stability.negative, stability
+            self.T, self.x, self.stability = float(T), np.array(x_), stability
 
     class _Capture(Exception):        # a recorded state has regained more of the symmetry asked for
         def __init__(self, T, x_, kept):
@@ -853,7 +842,7 @@ def _released_ramp(model: Full3D, rel, T_end, u_p, history, snaps, timings, work
     mode = whole_rod_softest_mode(model, rel.x, u_p, wproblem.load(rel.T), rel.stability)
     res = leave_saddle(whole, wproblem, x_whole, rel.T, rtol=options["rtol"], max_iter=options["snap_iterations"],
                        work=work, curvature_iterations=options["curvature_iterations"], extrapolate=path,
-                       negative=rel.negative,      # the whole rod's inertia at this state (whole_rod_stability)
+                       negative=rel.stability.negative,      # the whole rod's inertia at this state (whole_rod_stability)
                        mode=None if mode is None else mode[:2])
     kept = 1
     if res is not None:
@@ -867,7 +856,7 @@ def _released_ramp(model: Full3D, rel, T_end, u_p, history, snaps, timings, work
     then = f"{kept}-fold symmetry from there, which the state it reached keeps" if kept > 1 else "unconstrained from there"
     if options["progress"] is not None:
         options["progress"](f"T = {rel.T:8.3f} K  the imposed {k}-fold symmetric state is unstable in the whole rod "
-                            f"({rel.negative} negative eigenvalue(s)): {how}; {then}")
+                            f"({rel.stability.negative} negative eigenvalue(s)): {how}; {then}")
     nxt = with_symmetry(model, kept)
     x_next = x_whole if res is None else np.array(res.x)
     if kept > 1:
@@ -875,7 +864,7 @@ def _released_ramp(model: Full3D, rel, T_end, u_p, history, snaps, timings, work
     rest = run_ramp(nxt, rel.T, T_end, x0=x_next, twist0=twist, u_p=u_p, work=work, settle_start=True,
                     _announce_start=True, release_symmetry=True, asked_symmetry=group, **options)
     msg = (f"imposed {k}-fold symmetry up to T = {rel.T:.6g} K, where its state was unstable in the whole rod "
-           f"({rel.negative} negative eigenvalue(s)); {then} ({how})")
+           f"({rel.stability.negative} negative eigenvalue(s)); {then} ({how})")
     return _joined(rest, history, snaps, timings, left, followed, t0, msg, (rel.T, kept))._replace(released=rel.T)
 
 
