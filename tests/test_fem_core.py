@@ -273,9 +273,12 @@ def test_structured_contraction_equals_general_contraction(with_cf):
     np.testing.assert_allclose(got, ref, rtol=0, atol=1e-13 * np.abs(ref).max())
 
 
-def test_split_and_fused_assembly_agree():
-    """Above FUSED_MAX_ELEMENTS the assembling methods run as separately compiled parts: the
-    same numbers as the one-executable form (forced here on a small two-group mesh)."""
+@pytest.mark.parametrize("chunk", [2048, 5])
+def test_split_and_fused_assembly_agree(chunk):
+    """Above FUSED_MAX_ELEMENTS the assembling methods run as separately compiled parts, each
+    group's pass over chunks of at most CHUNK_ELEMENTS elements: the same numbers as the
+    one-executable form (forced here on a small two-group mesh; chunk 5 splits its groups of 13
+    and 14 elements into padded chunks of 5), each pass compiled once."""
     X, conn, _ = distorted_block(3, seed=8)
     part = DofPartition(np.isclose(X[:, 2], 0.0)[:, None] & np.ones((1, 3), bool))
     half = conn.shape[0] // 2
@@ -286,7 +289,7 @@ def test_split_and_fused_assembly_agree():
     u = 0.03 * rng.standard_normal(X.shape)
     u_f, u_p, Xj = jnp.asarray(u.ravel()[part.free]), jnp.asarray(u.ravel()[part.prescribed]), jnp.asarray(X)
     fused = build_system(groups, part, X)
-    split = build_system(groups, part, X, fused_max_elements=0)
+    split = build_system(groups, part, X, fused_max_elements=0, chunk_elements=chunk)
     for name in ("residual", "residual_and_tangent", "tangent", "tangent_blocks", "element_matrices"):
         a = jax.tree_util.tree_leaves(getattr(fused, name)(u_f, u_p, Xj, mats))
         b = jax.tree_util.tree_leaves(getattr(split, name)(u_f, u_p, Xj, mats))

@@ -118,17 +118,37 @@ class FESystem:
 #: 48-66 ms), where XLA's schedule of the larger arrays in one program loses.
 FUSED_MAX_ELEMENTS = 4000
 
+#: In the separately compiled form a group's Gauss-point pass runs over chunks of at most this
+#: many elements, one compiled executable called once per chunk: the pass's intermediate arrays
+#: then stay in cache.  Measured on this 2-core machine (/work/s30/chunk3.py, 2026-12-25, one
+#: thread): the level-4 square's 10,240-element groups take 78-98 ms in one pass and 32-46 ms in
+#: chunks of 1,536-2,048; 3.7 us per element up to ~2,560 elements, 8-9 us at 10,240.
+CHUNK_ELEMENTS = 2048
+
+
+def _chunked(conn: np.ndarray, size: int) -> tuple:
+    """conn [ne, 8] as equal chunks of at most `size` elements (the last padded by repeating its
+    last element, whose results the caller drops): one compiled shape for all of them."""
+    nch = -(-conn.shape[0] // size)
+    per = -(-conn.shape[0] // nch)
+    padded = np.concatenate([conn, np.repeat(conn[-1:], nch * per - conn.shape[0], axis=0)])
+    return tuple(padded[i * per:(i + 1) * per] for i in range(nch))
+
 
 def build_system(groups: Sequence[ElementGroup], partition: DofPartition, X, *,
-                 fused_max_elements: int = FUSED_MAX_ELEMENTS) -> FESystem:
+                 fused_max_elements: int = FUSED_MAX_ELEMENTS,
+                 chunk_elements: int = CHUNK_ELEMENTS) -> FESystem:
     """Validate the mesh, build the pattern and compile-ready functions.
 
     groups: element groups sharing the node set of X [nnodes, 3] (m);
     partition: DofPartition of the same nnodes.  X is used only to check
     the elements here; every method takes the (dynamic) coordinates again.
     fused_max_elements: above this many elements the assembling methods run as separately
-    compiled parts (`FUSED_MAX_ELEMENTS`).
+    compiled parts (`FUSED_MAX_ELEMENTS`), each group's pass over chunks of at most
+    `chunk_elements` elements (`CHUNK_ELEMENTS`).
     """
+    if int(chunk_elements) != chunk_elements or chunk_elements < 1:
+        raise ValueError(f"chunk_elements = {chunk_elements}: allowed: an integer >= 1")
     groups = tuple(groups)
     if not groups:
         raise ValueError("groups must contain at least one ElementGroup, got none")
@@ -231,18 +251,74 @@ def build_system(groups: Sequence[ElementGroup], partition: DofPartition, X, *,
             return jax.jit(method)
         fns.update({name: fused(k, f) for name, (k, f) in finishes.items()})
     else:
-        # each group's pass compiled on its own, the assembly apart, composed on the host
-        passes = {k: tuple(jax.jit(lambda u, X, m, c, g=g, k=k: k(g, u, X, m, c)) for g in groups)
-                  for k in {k for k, _ in finishes.values()}}
-
-        def split(kernel, finish):
-            finish = jax.jit(finish)
-
-            def method(arr, u_f, u_p, X, mats):
-                _check_mats(mats)
-                u = fns["scatter"](arr, u_f, u_p)
-                return finish(arr, [f(u, X, m, c) for f, m, c in zip(passes[kernel], mats, arr["conns"])])
-            method.parts = (finish,) + passes[kernel]
-            return method
-        fns.update({name: split(k, f) for name, (k, f) in finishes.items()})
+        fns.update(_split_methods(groups, ff, fp, int(chunk_elements), fns["scatter"], _check_mats,
+                                  {name: k for name, (k, _) in finishes.items()}, finish_residual, arrays))
     return FESystem(groups, partition, ff, fp, arrays, fns)
+
+
+def _chunk_maps(block: BlockMap, starts, valid, entries: int = 576) -> tuple:
+    """Per chunk (first element `starts[c]` of the stack, `valid[c]` real elements): the block's
+    (select, target) restricted to that chunk's entries, select counted from the chunk's own
+    first entry.  Targets stay sorted, so a chunk's entries scatter-add in the order of the whole
+    stack's (`assemble`) and the data come out bit for bit the same."""
+    element = np.asarray(block.select, np.int64) // entries
+    out = []
+    for s0, v in zip(starts, valid):
+        keep = (element >= s0) & (element < s0 + v)
+        out.append((jnp.asarray((block.select[keep] - s0 * entries).astype(np.int32)),
+                    jnp.asarray(block.target[keep])))
+    return tuple(out)
+
+
+def _split_methods(groups, ff: BlockMap, fp: BlockMap, chunk_elements: int, scatter_fn, check_mats,
+                   kernels: dict, finish_residual, arrays: dict) -> dict:
+    """The assembling methods as separately compiled parts composed on the host: each group's
+    Gauss-point pass (one executable per group and kernel) called on equal chunks of at most
+    `chunk_elements` of its elements (`CHUNK_ELEMENTS`), then one executable that scatter-adds the
+    chunks' element matrices into the CSR data chunk by chunk (no copy of the whole stack).
+    `arrays` gains the chunks' connectivities and maps (they are arguments, not constants)."""
+    passes = {k: tuple(jax.jit(lambda u, X, m, c, g=g, k=k: k(g, u, X, m, c)) for g in groups)
+              for k in set(kernels.values())}
+    owner, conns, starts, valid = [], [], [], []
+    offset = 0
+    for gi, g in enumerate(groups):
+        for c, part in enumerate(_chunked(np.asarray(g.conn), chunk_elements)):
+            owner.append(gi)
+            conns.append(jnp.asarray(part))
+            starts.append(offset + c * part.shape[0])
+            valid.append(min(part.shape[0], g.n_elements - c * part.shape[0]))
+        offset += g.n_elements
+    arrays["chunk_conns"] = tuple(conns)
+    arrays["ff_chunks"] = _chunk_maps(ff, starts, valid)
+    arrays["fp_chunks"] = _chunk_maps(fp, starts, valid)
+
+    def scatter_add(maps, Ks, nnz):
+        data = jnp.zeros(nnz, Ks[0].dtype)
+        for K, (sel, tgt) in zip(Ks, maps):
+            data = data.at[tgt].add(K.reshape(-1)[sel], indices_are_sorted=True)
+        return data
+
+    def kff(arr, Ks):
+        return scatter_add(arr["ff_chunks"], Ks, ff.nnz)
+
+    def residual(arr, rs):
+        return finish_residual(arr, [r[:v] for r, v in zip(rs, valid)])
+
+    finishes = dict(
+        residual=residual,
+        residual_and_tangent=lambda arr, parts: (residual(arr, [r for r, _ in parts]), kff(arr, [K for _, K in parts])),
+        tangent=kff,
+        tangent_blocks=lambda arr, parts: (kff(arr, parts), scatter_add(arr["fp_chunks"], parts, fp.nnz)),
+        element_matrices=lambda arr, parts: jnp.concatenate([K[:v] for K, v in zip(parts, valid)]))
+
+    def split(kernel, finish):
+        finish = jax.jit(finish)
+        mine = passes[kernel]
+
+        def method(arr, u_f, u_p, X, mats):
+            check_mats(mats)
+            u = scatter_fn(arr, u_f, u_p)
+            return finish(arr, [mine[gi](u, X, mats[gi], c) for gi, c in zip(owner, arr["chunk_conns"])])
+        method.parts = (finish,) + mine
+        return method
+    return {name: split(kernels[name], finishes[name]) for name in kernels}
