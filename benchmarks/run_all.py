@@ -82,6 +82,12 @@ def suite(quick: bool, error_models=None):
                              *(["--levels", "1", "--repeat", "2"] if quick else ["--levels", "2", "3", "4"])],
          "The whole rod's stability check at a symmetric state: one factorisation against the Fourier blocks",
          "stability_check.md"),
+        # the symmetric states' assembly from one element per orbit, against the whole rod's projected
+        # (full: levels 2-3 kept 4-fold to 320 K, each assembly in its own process; quick: level 1 to 305 K)
+        ("sector_assembly", ["benchmarks/sector_assembly.py", "--md", "OUT/sector_assembly.md",
+                             *(["--levels", "1", "--T", "305"] if quick else ["--levels", "2", "3"])],
+         "The symmetric states' assembly: one element per orbit of the turn against the whole rod's, projected",
+         "sector_assembly.md"),
         ("scaling", ["benchmarks/scaling.py", *q, "--out", "OUT"], "Scaling against DOFs", "scaling.md"),
         ("peer_skfem", ["benchmarks/peer_skfem.py", *q, "--json", "OUT/peer_skfem.json"],
          "Peer comparison: scikit-fem (hand-written tangent, spsolve) vs twistopt", None),

@@ -65,6 +65,57 @@ def test_reduced_residual_and_tangent_are_the_projections_of_the_whole_rods(n, k
     assert red.asymmetry(rng.normal(size=red.P.shape[0])) > 0.5
 
 
+@pytest.mark.parametrize("n, k, blocked, overrides", [(4, 4, False, []), (4, 2, True, []), (3, 3, True, []),
+                                                       (6, 3, False, []), (5, 5, False, ["geometry.offset_um=20"])])
+def test_sector_assembly_is_the_whole_rods_projection(n, k, blocked, overrides):
+    """The symmetric system assembled from one element per orbit of the turn (`fem.sector`): its
+    energy, residual and tangent equal the whole rod's energy, P^T r and dense P^T K P at symmetric
+    states, and its representatives' element matrices turned onto their orbits the whole rod's K_ff, also with a symmetric prescribed end (the blocked end turned by 0.1 rad and pulled), on
+    a quarter / half / third / sixth / fifth of the elements."""
+    spec = spec_from_config(load_config(overrides=[f"model.symmetry={k}", f"geometry.polygon={n}", *overrides]))
+    m = build_full3d(spec, resolution=TINY, blocked=blocked)
+    ss, red, base = m.system, m.system.reduction, m.system.base
+    assert ss.sector is not None
+    assert sum(int(s.weight.sum()) for s in ss.sector.sectors) == sum(g.n_elements for g in base.groups)
+    assert sum(s.conn.shape[0] for s in ss.sector.sectors) <= sum(g.n_elements for g in base.groups) // k + 2 * n
+    X = np.asarray(m.X)
+    u_full = np.zeros_like(X)
+    if blocked:
+        fe = np.asarray(m.topology.free_end)
+        c, s_ = np.cos(0.1), np.sin(0.1)
+        xy = X[fe, :2] @ np.array([[c, s_], [-s_, c]])
+        u_full[fe, :2] = xy - X[fe, :2]
+        u_full[fe, 2] = -0.05 * spec.edge
+    u_p = jnp.asarray(base.prescribed_values(u_full))
+    rng = np.random.default_rng(3)
+    z = 1e-6 * rng.normal(size=red.m)
+    q = m.mats(m.materials(303.0))
+    u_f = jnp.asarray(red.expand(z))
+    rb, db = base.residual_and_tangent(u_f, u_p, m.X, q)
+    K = symmetric_matrix(base.ff.indptr, base.ff.indices, np.asarray(db))
+    ref = (red.P.T @ K @ red.P).toarray()
+    r, data = ss.residual_and_tangent(z, u_p, m.X, q)
+    Kz = symmetric_matrix(ss.ff.indptr, ss.ff.indices, data).toarray()
+    assert np.abs(Kz - ref).max() <= 1e-13 * np.abs(ref).max()
+    np.testing.assert_allclose(r, red.P.T @ np.asarray(rb), rtol=0, atol=1e-12 * np.abs(rb).max())
+    np.testing.assert_allclose(ss.residual(z, u_p, m.X, q), r, rtol=0, atol=1e-14 * np.abs(rb).max())
+    np.testing.assert_allclose(ss.tangent(z, u_p, m.X, q), data, rtol=0, atol=1e-14 * np.abs(data).max())
+    # the whole rod's K_ff (the stability check's) from the representatives turned onto their orbits
+    np.testing.assert_allclose(ss.whole_tangent(z, u_p, m.X, q), np.asarray(db), rtol=0,
+                               atol=1e-13 * np.abs(np.asarray(db)).max())
+    e_whole = float(base.energy(u_f, u_p, m.X, q))
+    assert abs(float(ss.energy(z, u_p, m.X, q)) - e_whole) <= 1e-13 * abs(e_whole)
+
+
+def test_sector_assembly_refuses_a_group_that_does_not_map_onto_itself():
+    from twistopt.fem.sector import build_sector
+    m = _model(4)
+    groups = m.system.base.groups
+    broken = (dataclasses.replace(groups[0], conn=groups[0].conn[1:]),) + groups[1:]
+    with pytest.raises(ValueError, match="symmetry = 4: element .* is not an element of its group"):
+        build_sector(broken, np.asarray(m.X), m.system.base.partition, m.system.reduction, m.system.base.ff)
+
+
 def _whole_rod_tangent_at(m, z, T):
     q = m.mats(m.materials(T))
     u_p = jnp.zeros(m.system.partition.n_prescribed)
@@ -237,6 +288,10 @@ def test_with_symmetry_shares_the_whole_rod_and_checks_the_divisor():
     assert m2.dofs == _model(2).dofs and m2.spec.symmetry == 2 and m2.system.base is m4.system.base
     assert m2.whole_rod_solver is m4.whole_rod_solver and with_symmetry(m4, 4) is m4
     assert m1.dofs == unconstrained(m4).dofs and m1.whole_rod_solver is None
+    # a path that releases and regains a symmetry reuses the systems (compiled sector, analysed solvers) built
+    again2, again4 = with_symmetry(m1, 2), with_symmetry(m1, 4)
+    assert again2.system is m2.system and again2.solver is m2.solver and again2.whole_rod_blocks is m2.whole_rod_blocks
+    assert again4.system is m4.system and again4.solver is m4.solver
     with pytest.raises(ValueError, match="g = 3"):
         with_symmetry(m4, 3)
 

@@ -26,6 +26,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import NamedTuple
 
+import jax.numpy as jnp
 import numpy as np
 import scipy.sparse as sp
 from scipy.spatial import cKDTree
@@ -197,9 +198,13 @@ def _reduced_tangent_map(P: sp.csr_matrix, indptr, indices):
 @dataclass(frozen=True, eq=False)
 class SymmetricSystem:
     """An `fem.FESystem` restricted to k-fold symmetric states: the same methods, with the
-    unknowns z (`CyclicReduction`) in place of u_f.  Prescribed values u_p as the base system's."""
+    unknowns z (`CyclicReduction`) in place of u_f.  Prescribed values u_p as the base system's
+    (k-fold symmetric themselves).  With a `sector` (`fem.sector.Sector`) the energy, residual and
+    tangent come from one element per orbit of the turn, straight into P^T K P; without one,
+    from the whole rod's, projected."""
     base: object
     reduction: CyclicReduction
+    sector: object = None
 
     @property
     def partition(self) -> ReducedPartition:
@@ -225,6 +230,8 @@ class SymmetricSystem:
         return self.base.displacement(self.reduction.expand(z), u_p)
 
     def energy(self, z, u_p, X, mats):
+        if self.sector is not None:
+            return self.sector.energy(self.displacement(z, u_p), X, mats)
         return self.base.energy(self.reduction.expand(z), u_p, X, mats)
 
     def total_energy(self, u, X, mats):
@@ -234,6 +241,8 @@ class SymmetricSystem:
         return self.base.full_residual(u, X, mats)
 
     def residual(self, z, u_p, X, mats):
+        if self.sector is not None:
+            return np.asarray(self.sector.residual(self.displacement(z, u_p), X, mats))
         return self.reduction.project(self.base.residual(self.reduction.expand(z), u_p, X, mats))
 
     def energy_gradient(self, z, u_p, X, mats):
@@ -243,14 +252,26 @@ class SymmetricSystem:
         return self.reduction.project(self.base.linearised_residual(self.reduction.expand(z), u_p, X, mats, dmats))
 
     def residual_and_tangent(self, z, u_p, X, mats):
+        if self.sector is not None:
+            r, data = self.sector.residual_and_tangent(self.displacement(z, u_p), X, mats)
+            return np.asarray(r), np.asarray(data)
         r, data = self.base.residual_and_tangent(self.reduction.expand(z), u_p, X, mats)
         return self.reduction.project(r), self.reduction.tangent_map @ np.asarray(data)
 
     def tangent(self, z, u_p, X, mats):
+        if self.sector is not None:
+            return np.asarray(self.sector.tangent(self.displacement(z, u_p), X, mats))
         return self.reduction.tangent_map @ np.asarray(self.base.tangent(self.reduction.expand(z), u_p, X, mats))
 
+    def whole_tangent(self, z, u_p, X, mats) -> np.ndarray:
+        """The whole rod's K_ff upper-CSR data (`base.ff`) at the symmetric state z: from the sector's
+        element matrices where there is one (no whole-rod kernels compiled), else the base's."""
+        if self.sector is not None:
+            return np.asarray(self.sector.whole_tangent(self.displacement(z, u_p), X, mats))
+        return np.asarray(self.base.residual_and_tangent(jnp.asarray(self.reduction.expand(z)), u_p, X, mats)[1])
+
     def compiled_counts(self) -> dict:
-        return self.base.compiled_counts()
+        return {**self.base.compiled_counts(), **(self.sector.compiled_counts() if self.sector is not None else {})}
 
 
 def _orbits(perm: np.ndarray, k: int):
@@ -387,7 +408,11 @@ def fourier_tangent_blocks(X, mask, ff_indptr, ff_indices, k: int) -> tuple:
                  for b in fourier_blocks(X, mask, k))
 
 
-def symmetric_system(system, X, k: int) -> SymmetricSystem:
-    """`system` (an `fem.FESystem` on nodes X) restricted to k-fold symmetric states."""
+def symmetric_system(system, X, k: int, sector: bool = True) -> SymmetricSystem:
+    """`system` (an `fem.FESystem` on nodes X) restricted to k-fold symmetric states; sector=True
+    assembles them from one element per orbit of the turn (`fem.sector`), False from the whole rod."""
     red = cyclic_reduction(X, system.partition.mask, system.ff.indptr, system.ff.indices, k)
-    return SymmetricSystem(system, red)
+    if not sector or k == 1:
+        return SymmetricSystem(system, red)
+    from .sector import build_sector          # sector imports this module
+    return SymmetricSystem(system, red, build_sector(system.groups, X, system.partition, red, system.ff))

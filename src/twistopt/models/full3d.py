@@ -168,6 +168,10 @@ class Full3D:
     blocked: bool = False             # free end held fixed too (reaction moment reported)
     whole_rod_solver: object = None   # with spec.symmetry > 1: the analysed solver of the whole rod's K_ff
     whole_rod_blocks: tuple = ()      # ... and (fem.cyclic.BlockTangent, its analysed solver) per Fourier block
+    #: {g: (system, solver, whole_rod_blocks)} of the g-fold symmetric states built for this rod, shared by
+    #: every model derived from one build (`with_symmetry`): a path that releases a symmetry and regains
+    #: it compiles the sector assembly and analyses the solvers once per g.
+    symmetric_systems: dict = field(default_factory=dict, repr=False)
 
     @property
     def dofs(self) -> int:
@@ -226,7 +230,10 @@ def build_full3d(spec: ActuatorSpec, *, linear: str = "auto", resolution=None,
     solver = analyse(system.ff.indptr, system.ff.indices, linear)
     lam0 = float(reference_stretch(spec.T_reference, spec.ph, spec.params, spec.mixing))
     fns = _observable_functions(topology, groups, spec.length)
-    return Full3D(spec, topology, X, system, solver, lam0, fns, blocked, whole, blocks)
+    model = Full3D(spec, topology, X, system, solver, lam0, fns, blocked, whole, blocks)
+    if spec.symmetry > 1:
+        model.symmetric_systems[spec.symmetry] = (system, solver, blocks)
+    return model
 
 
 def _whole_rod_blocks(whole_system, X, k: int, whole_solver) -> tuple:
@@ -263,11 +270,13 @@ def with_symmetry(model: Full3D, g: int) -> Full3D:
         return whole
     if model.spec.polygon % g:
         raise ValueError(f"with_symmetry: g = {g}: allowed: a divisor of the polygon count {model.spec.polygon}")
-    system = symmetric_system(whole.system, np.asarray(model.X), g)
+    if g not in model.symmetric_systems:
+        system = symmetric_system(whole.system, np.asarray(model.X), g)
+        model.symmetric_systems[g] = (system, analyse(system.ff.indptr, system.ff.indices, whole.solver.backend),
+                                      _whole_rod_blocks(whole.system, model.X, g, whole.solver))
+    system, solver, blocks = model.symmetric_systems[g]
     return dataclasses.replace(model, spec=dataclasses.replace(model.spec, symmetry=g), system=system,
-                               solver=analyse(system.ff.indptr, system.ff.indices, whole.solver.backend),
-                               whole_rod_solver=whole.solver,
-                               whole_rod_blocks=_whole_rod_blocks(whole.system, model.X, g, whole.solver))
+                               solver=solver, whole_rod_solver=whole.solver, whole_rod_blocks=blocks)
 
 
 class WholeRodStability(NamedTuple):
@@ -283,10 +292,9 @@ class WholeRodStability(NamedTuple):
 
 
 def _whole_rod_tangent(model: Full3D, x, u_p, q) -> np.ndarray:
-    base = model.system.base
-    # residual_and_tangent, not tangent: the function Newton on z has compiled already
-    _, data = base.residual_and_tangent(jnp.asarray(model.system.reduction.expand(x)), u_p, model.X, q)
-    return np.asarray(data)
+    # from the sector's element matrices (or the base's residual_and_tangent): functions Newton on z
+    # has compiled already
+    return model.system.whole_tangent(x, u_p, model.X, q)
 
 
 def whole_rod_stability(model: Full3D, x, u_p, q) -> Optional[WholeRodStability]:
