@@ -45,6 +45,11 @@ def turn(k: int) -> np.ndarray:
     return R
 
 
+def turn_powers(k: int) -> np.ndarray:
+    """[k, 3, 3]: the turn's powers R^0 .. R^(k-1)."""
+    return np.stack([np.linalg.matrix_power(turn(k), j) for j in range(k)])
+
+
 def node_turn_map(X, k: int) -> np.ndarray:
     """perm [nnodes]: X[perm[i]] = R X[i] for the turn R by 2 pi / k; ValueError if the nodes do
     not map onto themselves (the mesh is not k-fold symmetric about the z axis)."""
@@ -93,6 +98,8 @@ class CyclicReduction:
     P: sp.csr_matrix                 # [n_free, m]
     pattern: ReducedPattern          # upper-triangle CSR of P^T K P
     tangent_map: sp.csr_matrix       # [pattern.nnz, ff.nnz]
+    columns: np.ndarray              # [nnodes, 3]: z's column of component d of the orbit whose lowest node
+                                     # is i (-1 elsewhere, and where prescribed or pinned on the axis)
 
     @property
     def m(self) -> int:
@@ -137,6 +144,7 @@ def cyclic_reduction(X, mask, ff_indptr, ff_indices, k: int) -> CyclicReduction:
         orbits = {i: [i] for i in range(nn)}
     R = turn(k)
     rows, cols, vals = [], [], []
+    columns = np.full((nn, 3), -1, np.int64)
     m = 0
     for rep in sorted(orbits):                     # the columns in the order of each orbit's lowest node
         orbit = orbits[rep]
@@ -153,13 +161,14 @@ def cyclic_reduction(X, mask, ff_indptr, ff_indices, k: int) -> CyclicReduction:
                         vals.append(Rs[c, d] / np.sqrt(len(orbit)))
                 Rs = R @ Rs
                 Rs[np.abs(Rs) < 1e-14] = 0.0
+            columns[rep, d] = m
             m += 1
     rows, cols = np.asarray(rows, np.int64), np.asarray(cols, np.int64)
     if (rows < 0).any():
         raise ValueError(f"symmetry = {k}: a free unknown maps onto a prescribed DOF")
     P = sp.csr_matrix((np.asarray(vals), (rows, cols)), shape=(part.n_free, m))
     pattern, tmap = _reduced_tangent_map(P, np.asarray(ff_indptr), np.asarray(ff_indices))
-    return CyclicReduction(k, P, pattern, tmap)
+    return CyclicReduction(k, P, pattern, tmap, columns)
 
 
 def _row_nonzeros(Pc: sp.csr_matrix, rows):
@@ -352,7 +361,7 @@ def fourier_blocks(X, mask, k: int) -> tuple:
     part = DofPartition(np.asarray(mask, dtype=bool))
     mask, free_number = part.mask, part.free_number
     axis, reps, orbit = _checked_orbits(node_turn_map(X, k), mask, k)
-    Rj = [np.linalg.matrix_power(turn(k), j) for j in range(k)]
+    Rj = turn_powers(k)
     blocks = []
     for m in range(k // 2 + 1):
         phase = 2.0 * np.pi * m * np.arange(k) / k

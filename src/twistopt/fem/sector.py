@@ -22,7 +22,7 @@ import numpy as np
 import jax
 import jax.numpy as jnp
 
-from .cyclic import CyclicReduction, _checked_orbits, node_turn_map, turn
+from .cyclic import CyclicReduction, _checked_orbits, node_turn_map, turn_powers
 from .kernels import group_element_energies, group_residuals_and_tangents
 from .sparsity import BlockMap, _block, assemble
 
@@ -89,37 +89,18 @@ def _node_orbits(X, mask, k: int):
     return perm, rep_of, power, size
 
 
-def _columns(reduction: CyclicReduction, free_number: np.ndarray, nnodes: int) -> np.ndarray:
-    """col [nnodes, 3]: z's column of component d of the orbit whose lowest node is i (read off P,
-    whose row for (i, d) holds exactly that column's entry 1 / sqrt(s) there), -1 where none."""
-    P = reduction.P.tocsr()
-    col = np.full((nnodes, 3), -1, np.int64)
-    rows = free_number.reshape(nnodes, 3)
-    for d in range(3):
-        live = rows[:, d] >= 0
-        r = rows[live, d]
-        counts = np.diff(P.indptr)[r]
-        first = np.where(counts > 0, P.indices[P.indptr[r].clip(max=P.indices.size - 1)], -1)
-        col[np.flatnonzero(live), d] = first
-    return col
-
-
 def sector_groups(groups, X, partition, reduction: CyclicReduction) -> tuple:
     """`SectorGroup`s of the element groups for the reduction's k-fold turn."""
     k = reduction.k
     mask = partition.mask
     perm, rep_of, power, size = _node_orbits(np.asarray(X, np.float64), mask, k)
-    col = _columns(reduction, partition.free_number, partition.nnodes)
-    Rp = np.stack([np.linalg.matrix_power(turn(k), p) for p in range(k)])
+    Rp = turn_powers(k)
     out = []
     for g in groups:
         reps, sizes, which, power_e, local = element_orbits(g.conn, perm, k)
         conn = np.asarray(g.conn)[reps]
         rotation = Rp[power[conn]] / np.sqrt(size[conn])[..., None, None]          # [nr, 8, 3, 3]
-        slots = col[rep_of[conn]]                                                   # [nr, 8, 3]
-        # the symmetry pins an axis node's u_x, u_y: no column (and its rows of P are zero)
-        on_axis = (size[conn] == 1)[..., None] & (np.arange(3) < 2)
-        slots = np.where(on_axis, -1, slots)
+        slots = reduction.columns[rep_of[conn]]                                     # [nr, 8, 3]
         out.append(SectorGroup(conn.astype(np.int32), sizes.astype(np.float64), rotation, slots.reshape(-1, 24),
                                which, power_e, local))
     return tuple(out)
@@ -187,7 +168,7 @@ def build_sector(groups, X, partition, reduction: CyclicReduction, whole_ff: Blo
             or not np.array_equal(pattern.indices, reduction.pattern.indices)):
         raise ValueError(f"symmetry = {reduction.k}: the sector's pattern differs from the reduction's")
     slots = np.concatenate([s.slots for s in sectors]).ravel()
-    Rp = np.stack([np.linalg.matrix_power(turn(reduction.k), p) for p in range(reduction.k)])
+    Rp = turn_powers(reduction.k)
     offsets = np.cumsum([0] + [s.conn.shape[0] for s in sectors])[:-1]
     # K_E[c, :, d, :] = R^p K_e[a, :, b, :] R^p^T with c = local[E, a]: gather rows through the inverse
     inverse = np.concatenate([np.argsort(s.local, axis=1) for s in sectors])
